@@ -1,0 +1,32 @@
+# `make run` and `make test` set up .venv on first use; nothing else needs to be installed
+# beyond Python 3.11, pip and a C compiler.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+ARGS ?=
+
+.PHONY: run test bench venv clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.txt
+	# src/ on the venv's path (a .pth file): no build step, edits take effect at once.
+	$(PY) -c "import os, site; open(os.path.join(site.getsitepackages()[0], 'khepera_schemas.pth'), 'w').write(os.path.abspath('src') + '\\n')"
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
+
+test: $(STAMP)
+	$(ROS_ENV) $(PY) -m pytest $(ARGS)
+
+bench: $(STAMP)
+	$(ROS_ENV) $(PY) scripts/bench.py all
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info src/*.egg-info

@@ -1,0 +1,37 @@
+# The arena of the paper's section 5.1 / 6.1 (Figure III). REP-103: metres, radians,
+# x east, y north, origin at the centre of the arena, yaw counter-clockwise from +x.
+# Colours are rgb8 triples as the camera sees them (before shading and noise).
+arena:
+  size: 1.5                 # square side [m]
+  wall_thickness: 0.02      # [m]
+  wall_colour: [150, 150, 150]
+  # Per-wall brightness factors (a fixed light): make the corner of a landmark panel
+  # visible as an intensity step in the image, which the position sense uses.
+  shading: {north: 1.0, east: 0.85, south: 0.7, west: 0.8}
+
+# One landmark per corner, a coloured panel running `extent` metres along both walls.
+landmarks:
+  - {name: north_east, corner: [0.75, 0.75], colour: [40, 70, 230], extent: 0.3}
+  - {name: south_east, corner: [0.75, -0.75], colour: [230, 210, 30], extent: 0.3}
+  - {name: south_west, corner: [-0.75, -0.75], colour: [200, 40, 200], extent: 0.3}
+  - {name: north_west, corner: [-0.75, 0.75], colour: [230, 40, 40], extent: 0.3}
+
+# The feeder of the north-west corner: a solid cylinder, full until a robot touches it,
+# then empty for `refill_time` seconds.
+feeder:
+  position: [-0.58, 0.58]
+  radius: 0.03
+  colour_full: [30, 210, 60]
+  colour_empty: [70, 90, 70]
+  contact_distance: 0.01    # gap between robot body and feeder that counts as contact [m]
+  refill_time: 10.0         # [s]
+
+# Two fixed box obstacles (centre, size, yaw).
+obstacles:
+  - {name: obstacle_east, centre: [0.25, 0.15], size: [0.16, 0.16], yaw: 0.0, colour: [235, 235, 235]}
+  - {name: obstacle_west, centre: [-0.2, -0.25], size: [0.12, 0.2], yaw: 0.4, colour: [235, 235, 235]}
+
+# Robots and their start poses. Each trial draws the actual start from the seed:
+# position uniformly within +/- jitter_xy, yaw within +/- jitter_yaw of the given pose.
+robots:
+  - {name: khepera1, pose: [0.35, -0.45, 1.5708], jitter_xy: 0.1, jitter_yaw: 3.1416, strength: 1.0, colour: [240, 140, 20]}

@@ -1,0 +1,1 @@
+"""khepera_sim package."""
