@@ -33,5 +33,8 @@ obstacles:
 
 # Robots and their start poses. Each trial draws the actual start from the seed:
 # position uniformly within +/- jitter_xy, yaw within +/- jitter_yaw of the given pose.
+# A run uses the first N robots (the simulator's `robots` option; foraging: 1, conflict: 2).
+# strength: the conflict domain's fixed strength (paper 6.1); khepera2 is the weak one.
 robots:
   - {name: khepera1, pose: [0.35, -0.45, 1.5708], jitter_xy: 0.1, jitter_yaw: 3.1416, strength: 1.0, colour: [240, 140, 20]}
+  - {name: khepera2, pose: [-0.45, 0.1, -1.5708], jitter_xy: 0.1, jitter_yaw: 3.1416, strength: 0.6, colour: [20, 200, 220]}

@@ -1,0 +1,287 @@
+"""Load and validate the simulator's YAML files (config/world.yaml, config/khepera.yaml).
+
+Validation is declarative: a spec is a dict of field -> validator (nested dicts for
+sub-mappings, `ListOf` for lists). Every mistake raises `ConfigError` naming the file and the
+dotted field path, e.g. "config/world.yaml: feeder.radius: must be > 0, got -0.1", so the
+CLI can print one line instead of a traceback.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+DEFAULT_WORLD = CONFIG_DIR / "world.yaml"
+DEFAULT_ROBOT = CONFIG_DIR / "khepera.yaml"
+
+
+class ConfigError(ValueError):
+    """A user mistake in a config file; the message names the file and the field path."""
+
+
+class _FieldError(Exception):
+    """Internal: a validation failure at a field path, turned into ConfigError with the file."""
+
+    def __init__(self, path: str, message: str):
+        super().__init__(message)
+        self.path = path
+        self.message = message
+
+
+# ---------------------------------------------------------------- leaf validators
+
+def _number(value, path):
+    # bool is an int in Python: "true" must not pass as a size.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _FieldError(path, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _FieldError(path, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def num(value, path):
+    """Any finite number."""
+    return _number(value, path)
+
+
+def pos(value, path):
+    """A number > 0 (sizes, periods)."""
+    value = _number(value, path)
+    if value <= 0:
+        raise _FieldError(path, f"must be > 0, got {value:g}")
+    return value
+
+
+def nonneg(value, path):
+    """A number >= 0 (noise levels, rates, jitter)."""
+    value = _number(value, path)
+    if value < 0:
+        raise _FieldError(path, f"must be >= 0, got {value:g}")
+    return value
+
+
+def fraction(value, path):
+    """A number in [0, 1] (shading factors)."""
+    value = _number(value, path)
+    if not 0.0 <= value <= 1.0:
+        raise _FieldError(path, f"must be within [0, 1], got {value:g}")
+    return value
+
+
+def pos_int(value, path):
+    """An integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _FieldError(path, f"must be an integer, got {value!r}")
+    if value < 1:
+        raise _FieldError(path, f"must be >= 1, got {value}")
+    return value
+
+
+def string(value, path):
+    """A non-empty string."""
+    if not isinstance(value, str) or not value:
+        raise _FieldError(path, f"must be a non-empty string, got {value!r}")
+    return value
+
+
+def vec(n, item=num):
+    """A list of exactly n items, each checked by `item`."""
+    def check(value, path):
+        if not isinstance(value, list) or len(value) != n:
+            raise _FieldError(path, f"must be a list of {n} numbers, got {value!r}")
+        return [item(v, f"{path}[{i}]") for i, v in enumerate(value)]
+    return check
+
+
+def colour(value, path):
+    """An rgb8 triple of integers 0..255."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise _FieldError(path, f"must be a list of 3 integers 0..255, got {value!r}")
+    for i, c in enumerate(value):
+        if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c <= 255:
+            raise _FieldError(f"{path}[{i}]", f"must be an integer 0..255, got {c!r}")
+    return list(value)
+
+
+class ListOf:
+    """A list whose items all match one spec; min/max length."""
+
+    def __init__(self, spec, min_len=0, max_len=None):
+        self.spec, self.min_len, self.max_len = spec, min_len, max_len
+
+    def __call__(self, value, path):
+        if not isinstance(value, list):
+            raise _FieldError(path, f"must be a list, got {value!r}")
+        if len(value) < self.min_len or (self.max_len is not None and len(value) > self.max_len):
+            bound = f"{self.min_len}..{self.max_len}" if self.max_len is not None else f">= {self.min_len}"
+            raise _FieldError(path, f"must have {bound} entries, got {len(value)}")
+        return [_check(self.spec, v, f"{path}[{i}]") for i, v in enumerate(value)]
+
+
+def _check(spec, value, path):
+    if isinstance(spec, dict):
+        if not isinstance(value, dict):
+            raise _FieldError(path or "(top level)", f"must be a mapping, got {value!r}")
+        unknown = sorted(set(value) - set(spec), key=str)
+        if unknown:
+            where = f"{path}.{unknown[0]}" if path else str(unknown[0])
+            raise _FieldError(where, f"unknown field (known: {', '.join(spec)})")
+        out = {}
+        for key, sub in spec.items():
+            where = f"{path}.{key}" if path else key
+            if key not in value:
+                raise _FieldError(where, "missing field")
+            out[key] = _check(sub, value[key], where)
+        return out
+    return spec(value, path)
+
+
+# ---------------------------------------------------------------- specs
+
+WORLD_SPEC = {
+    "arena": {
+        "size": pos,
+        "wall_thickness": pos,
+        "wall_colour": colour,
+        "shading": {"north": fraction, "east": fraction, "south": fraction, "west": fraction},
+    },
+    "landmarks": ListOf({"name": string, "corner": vec(2), "colour": colour, "extent": pos}),
+    "feeder": {
+        "position": vec(2),
+        "radius": pos,
+        "colour_full": colour,
+        "colour_empty": colour,
+        "contact_distance": nonneg,
+        "refill_time": nonneg,
+    },
+    "obstacles": ListOf({"name": string, "centre": vec(2), "size": vec(2, pos), "yaw": num, "colour": colour}),
+    "robots": ListOf({"name": string, "pose": vec(3), "jitter_xy": nonneg, "jitter_yaw": nonneg,
+                      "strength": nonneg, "colour": colour}, min_len=1, max_len=2),
+}
+
+ROBOT_SPEC = {
+    "tick_period": pos,
+    "physics_substeps": pos_int,
+    "physics_iterations": pos_int,
+    "collision_slop": nonneg,
+    "command_timeout": pos,
+    "start_timeout": pos,
+    "watchdog_period": pos,
+    "body": {"diameter": pos, "mass": pos},
+    "wheels": {"base": pos, "radius": pos, "max_speed": pos, "noise_sd": nonneg},
+    "ir": {"source": string, "angles_deg": vec(6), "max_range": pos, "amplitude": pos, "offset": nonneg,
+           "scale": pos, "max_value": pos, "noise_sd": nonneg},
+    "camera": {"pixels": pos_int, "fov_deg": pos, "noise_sd": nonneg},
+    "energy": {"initial": pos, "max": pos, "decay_per_tick": nonneg},
+    "injury": {"proximity": nonneg, "rate": nonneg, "threshold": pos},
+    "node": {"markers_every_ticks": pos_int, "warn_throttle": pos},
+    "wander": {"speed": num, "turn_rate": num, "obstacle_range": pos},
+}
+
+
+# ---------------------------------------------------------------- semantic checks
+
+def _check_world(cfg):
+    half = cfg["arena"]["size"] / 2.0
+    for i, lm in enumerate(cfg["landmarks"]):
+        x, y = lm["corner"]
+        if not (math.isclose(abs(x), half, abs_tol=1e-9) and math.isclose(abs(y), half, abs_tol=1e-9)):
+            raise _FieldError(f"landmarks[{i}].corner", f"must be an arena corner (+/-{half:g}, +/-{half:g}), got {lm['corner']}")
+        if lm["extent"] > 2 * half:
+            raise _FieldError(f"landmarks[{i}].extent", f"must be <= arena size {2 * half:g}, got {lm['extent']:g}")
+    fx, fy = cfg["feeder"]["position"]
+    if max(abs(fx), abs(fy)) + cfg["feeder"]["radius"] > half:
+        raise _FieldError("feeder.position", f"feeder must lie inside the arena, got {cfg['feeder']['position']}")
+    names = [r["name"] for r in cfg["robots"]]
+    for i, r in enumerate(cfg["robots"]):
+        if names.index(r["name"]) != i:
+            raise _FieldError(f"robots[{i}].name", f"duplicate robot name {r['name']!r}")
+        if max(abs(r["pose"][0]), abs(r["pose"][1])) >= half:
+            raise _FieldError(f"robots[{i}].pose", f"must lie inside the arena, got {r['pose']}")
+
+
+def _check_robot(cfg):
+    ir = cfg["ir"]
+    if ir["max_value"] > ir["amplitude"] * math.exp(ir["offset"] / ir["scale"]):
+        raise _FieldError("ir.max_value", "must be <= the curve's value at distance 0")
+    if cfg["energy"]["initial"] > cfg["energy"]["max"]:
+        raise _FieldError("energy.initial", f"must be <= energy.max ({cfg['energy']['max']:g})")
+    if cfg["camera"]["fov_deg"] >= 360:
+        raise _FieldError("camera.fov_deg", f"must be < 360, got {cfg['camera']['fov_deg']:g}")
+
+
+# ---------------------------------------------------------------- loading
+
+def _display(path: Path) -> str:
+    # Relative to the working directory when possible: "config/world.yaml" reads best.
+    try:
+        return os.path.relpath(path)
+    except ValueError:
+        return str(path)
+
+
+def _merge(base, overrides, path=""):
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge(base[key], value, f"{path}{key}.")
+        else:
+            base[key] = value
+    return base
+
+
+def load_yaml(path, spec, semantic=None, overrides=None) -> dict:
+    """Read `path`, apply `overrides` (nested dict), validate against `spec`; ConfigError on failure."""
+    path = Path(path)
+    shown = _display(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{shown}: cannot read file: {exc.strerror}") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{shown}: malformed YAML{where}: {problem}") from None
+    if raw is None:
+        raw = {}
+    try:
+        if overrides:
+            if not isinstance(raw, dict):
+                raise _FieldError("(top level)", f"must be a mapping, got {raw!r}")
+            raw = _merge(copy.deepcopy(raw), overrides)
+        cfg = _check(spec, raw, "")
+        if semantic:
+            semantic(cfg)
+    except _FieldError as exc:
+        raise ConfigError(f"{shown}: {exc.path}: {exc.message}") from None
+    return cfg
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Both validated config files: `world` (arena etc.) and `robot` (Khepera and timing)."""
+
+    world: dict
+    robot: dict
+    world_path: str
+    robot_path: str
+
+
+def load_config(world_path=None, robot_path=None, robot_overrides=None, world_overrides=None) -> SimConfig:
+    """Load config/world.yaml and config/khepera.yaml (or the given files) into a SimConfig.
+
+    `robot_overrides` / `world_overrides` are nested dicts merged over the file before
+    validation, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict experiment.
+    """
+    world_path = Path(world_path) if world_path else DEFAULT_WORLD
+    robot_path = Path(robot_path) if robot_path else DEFAULT_ROBOT
+    world = load_yaml(world_path, WORLD_SPEC, _check_world, world_overrides)
+    robot = load_yaml(robot_path, ROBOT_SPEC, _check_robot, robot_overrides)
+    return SimConfig(world, robot, str(world_path), str(robot_path))

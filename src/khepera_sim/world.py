@@ -1,0 +1,335 @@
+"""The simulated arena, built data-driven from config: physics, sensors and metabolism.
+
+`World` is plain Python (no ROS): `reset(seed)`, then per tick `sense()` (sensor readings of
+the current tick) and `step(commands)` (advance to the next tick). The ROS node only
+dispatches between this class and topics.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from .camera import CameraModel
+from .config import SimConfig, load_config
+from .ir import IRModel
+from .metabolism import Feeder, Metabolism
+from .noise import NoiseStream
+from .raycast import SegmentSet, cast
+from .robot import Robot
+
+# Wall name -> (start, end) of its inner face as multiples of the half size, and the
+# direction its face looks. Shading keys are the walls' names in world.yaml.
+_WALLS = {
+    "north": ((-1, 1), (1, 1)),
+    "east": ((1, 1), (1, -1)),
+    "south": ((1, -1), (-1, -1)),
+    "west": ((-1, -1), (-1, 1)),
+}
+
+
+def _shading_key(nx: float, ny: float) -> str:
+    """Which wall's light a surface with outward normal n gets.
+
+    The north wall's face looks south (normal -y), so a south-looking obstacle face is lit
+    like the north wall, and so on (nearest of the four directions).
+    """
+    if abs(ny) >= abs(nx):
+        return "north" if ny < 0 else "south"
+    return "east" if nx < 0 else "west"
+
+
+@dataclass
+class Reading:
+    """One robot's sensor readings and state at one tick."""
+
+    ir_value: np.ndarray     # (6,) noisy raw IR values, 0..max_value
+    ir_range: np.ndarray     # (6,) distance recovered from ir_value [m], inf = nothing in range
+    ir_distance: np.ndarray  # (6,) true distance along each IR ray [m] (inf: nothing hit)
+    image: np.ndarray        # (1, W, 3) uint8
+    pose: tuple              # (x, y, yaw)
+    energy: float
+    injury: float
+    strength: float
+    charging: bool           # in feeder contact
+
+
+class World:
+    """The arena with walls, landmark panels, feeder, obstacles and 1-2 robots.
+
+    `robots`: how many of world.yaml's robots take part (the first N), or a list of names.
+    Time: `tick` is absolute (monotonic across resets), `trial_tick` counts from the reset.
+    """
+
+    def __init__(self, config: SimConfig | None = None, robots=1, seed: int = 0, start_tick: int = 0):
+        self.config = config or load_config()
+        self.wcfg, self.rcfg = self.config.world, self.config.robot
+        specs = self.wcfg["robots"]
+        if isinstance(robots, int):
+            if not 1 <= robots <= len(specs):
+                raise ValueError(f"robots must be 1..{len(specs)} (robots in {self.config.world_path}), got {robots}")
+            self.specs = specs[:robots]
+        else:
+            by_name = {s["name"]: s for s in specs}
+            unknown = [n for n in robots if n not in by_name]
+            if unknown or not robots:
+                raise ValueError(f"unknown robot(s) {unknown} (known: {list(by_name)})")
+            self.specs = [by_name[n] for n in robots]
+        self.names = [s["name"] for s in self.specs]
+        self.tick_period = self.rcfg["tick_period"]
+        self.tick_ns = int(round(self.tick_period * 1e9))
+        self.ir = IRModel(self.rcfg["ir"])
+        self.camera = CameraModel(self.rcfg["camera"])
+        self.metabolism = Metabolism(self.rcfg)
+        self._build_segments()
+        self.tick = start_tick - 1
+        self.seed = None
+        self.reset(seed, start_tick)
+
+    # ------------------------------------------------------------ static scene
+
+    def _build_segments(self):
+        """Camera/IR geometry: wall faces split into landmark panels, obstacle box edges."""
+        arena = self.wcfg["arena"]
+        h = arena["size"] / 2.0
+        shading = arena["shading"]
+        wall_colour = np.asarray(arena["wall_colour"], dtype=float)
+        starts, ends, colours = [], [], []
+        # The four wall faces are single segments (fewer segments = cheaper casting); a hit
+        # within `extent` of a landmark corner takes the landmark's colour (see sense()).
+        self._wall_shading = []
+        for name, (p0, p1) in _WALLS.items():
+            starts.append(np.array(p0, dtype=float) * h)
+            ends.append(np.array(p1, dtype=float) * h)
+            colours.append(wall_colour * shading[name])
+            self._wall_shading.append(shading[name])
+        lms = self.wcfg["landmarks"]
+        self._lm_corner = np.array([lm["corner"] for lm in lms], dtype=float).reshape(-1, 2)
+        self._lm_extent2 = np.array([lm["extent"] ** 2 for lm in lms], dtype=float)
+        self._lm_colour = np.array([lm["colour"] for lm in lms], dtype=float).reshape(-1, 3)
+        self._obstacle_polys = []
+        for ob in self.wcfg["obstacles"]:
+            corners = self._box_corners(ob["centre"], ob["size"], ob["yaw"])
+            self._obstacle_polys.append(corners)
+            for i in range(4):
+                p, q = corners[i], corners[(i + 1) % 4]
+                e = q - p
+                normal = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # corners are counter-clockwise
+                starts.append(p)
+                ends.append(q)
+                colours.append(np.asarray(ob["colour"], dtype=float) * shading[_shading_key(*normal)])
+        self.segments = SegmentSet(starts, ends, colours)
+        self._n_seg = len(self.segments)
+        self._ray_bearings = np.concatenate((self.camera.bearings, self.ir.angles))
+
+    @staticmethod
+    def _box_corners(centre, size, yaw):
+        hx, hy = size[0] / 2.0, size[1] / 2.0
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s], [s, c]])
+        return local @ rot.T + np.asarray(centre, dtype=float)
+
+    def _build_space(self):
+        """A fresh pymunk space per trial: bit-identical physics for equal seeds."""
+        rc = self.rcfg
+        space = pymunk.Space()
+        space.iterations = rc["physics_iterations"]
+        space.collision_slop = rc["collision_slop"]
+        static = space.static_body
+        arena = self.wcfg["arena"]
+        h, th = arena["size"] / 2.0, arena["wall_thickness"]
+        walls = [
+            [(-h - th, h), (h + th, h), (h + th, h + th), (-h - th, h + th)],
+            [(-h - th, -h - th), (h + th, -h - th), (h + th, -h), (-h - th, -h)],
+            [(h, -h - th), (h + th, -h - th), (h + th, h + th), (h, h + th)],
+            [(-h - th, -h - th), (-h, -h - th), (-h, h + th), (-h - th, h + th)],
+        ]
+        shapes = [pymunk.Poly(static, w) for w in walls]
+        shapes += [pymunk.Poly(static, [tuple(p) for p in poly]) for poly in self._obstacle_polys]
+        f = self.wcfg["feeder"]
+        shapes.append(pymunk.Circle(static, f["radius"], tuple(f["position"])))
+        for s in shapes:
+            s.friction = 0.0
+            s.elasticity = 0.0
+        space.add(*shapes)
+        return space
+
+    # ------------------------------------------------------------ trials
+
+    def reset(self, seed: int = 0, start_tick: int | None = None):
+        """Start a new trial with `seed` at absolute tick `start_tick` (default: last tick + 1)."""
+        self.seed = int(seed)
+        self.start_tick = self.tick + 1 if start_tick is None else int(start_tick)
+        self.tick = self.start_tick
+        self.trial_tick = 0
+        all_specs = self.wcfg["robots"]
+        # Fixed stream layout per config robot: a robot's noise does not depend on how many
+        # robots take part or on which sensors are read.
+        streams = np.random.SeedSequence(self.seed).spawn(1 + 3 * len(all_specs))
+        start_rng = np.random.default_rng(streams[0])
+        starts = {}
+        for spec in all_specs:
+            j, jy = spec["jitter_xy"], spec["jitter_yaw"]
+            dx, dy, dyaw = start_rng.uniform(-1.0, 1.0, 3)
+            starts[spec["name"]] = (spec["pose"][0] + j * dx, spec["pose"][1] + j * dy, spec["pose"][2] + jy * dyaw)
+        self.space = self._build_space()
+        self.robots = []
+        self._slot = {spec["name"]: i for i, spec in enumerate(self.specs)}
+        self._ir_noise, self._cam_noise = [], []
+        for spec in self.specs:
+            k = [s["name"] for s in all_specs].index(spec["name"])
+            robot = Robot(spec, self.rcfg, starts[spec["name"]], np.random.default_rng(streams[1 + 3 * k]))
+            self.metabolism.start(robot)
+            self.space.add(robot.body, robot.shape)
+            self.robots.append(robot)
+            self._ir_noise.append(NoiseStream(np.random.default_rng(streams[2 + 3 * k]), (len(self.ir.angles),)))
+            self._cam_noise.append(NoiseStream(np.random.default_rng(streams[3 + 3 * k]), (self.camera.pixels, 3)))
+        self.feeder = Feeder(self.wcfg["feeder"], self.tick_period)
+        for r in self.robots:
+            r.in_feeder_contact = self.feeder.touches(r)
+        self._hash = hashlib.sha256()
+        self._record_poses()
+        self._readings = None
+        return self.trial_info()
+
+    def trial_info(self) -> dict:
+        """The trial's identity (the ROS node adds the trial number)."""
+        return {"seed": self.seed, "start_tick": self.start_tick, "robots": list(self.names)}
+
+    def _record_poses(self):
+        for r in self.robots:
+            if r.alive:
+                self._hash.update(struct.pack("<3d", *r.pose))
+
+    # ------------------------------------------------------------ per tick
+
+    @property
+    def time(self) -> float:
+        """Seconds since the trial start."""
+        return self.trial_tick * self.tick_period
+
+    @property
+    def stamp_ns(self) -> int:
+        """Simulated time of the current tick [ns]: tick * tick_period exactly."""
+        return self.tick * self.tick_ns
+
+    def live_robots(self):
+        """Robots still in the world, in world order."""
+        return [r for r in self.robots if r.alive]
+
+    def sense(self) -> dict:
+        """Sensor readings of the current tick for every live robot: {name: Reading}.
+
+        Computed once per tick (cached): noise is drawn exactly once per tick.
+        """
+        if self._readings is not None:
+            return self._readings
+        live = self.live_robots()
+        out = {}
+        if live:
+            n_px = self.camera.pixels
+            poses = [r.pose for r in live]
+            xy = np.array([p[:2] for p in poses])
+            angles = np.array([p[2] for p in poses])[:, None] + self._ray_bearings
+            dx, dy = np.cos(angles), np.sin(angles)
+            f = self.feeder
+            cx = np.concatenate(((f.position[0],), xy[:, 0]))
+            cy = np.concatenate(((f.position[1],), xy[:, 1]))
+            cr = np.array([f.radius] + [r.radius for r in live])
+            t, index = cast(xy[:, 0], xy[:, 1], dx, dy, self.segments, cx, cy, cr)
+            fcol = self.wcfg["feeder"]["colour_full" if f.full else "colour_empty"]
+            table = np.vstack((self.segments.colours, [fcol], [r.colour for r in live], [[0.0, 0.0, 0.0]]))
+            cam_index = index[:, :n_px]
+            colours = table[cam_index]  # index -1 (nothing hit) -> the last row, black
+            self._paint_landmarks(xy, dx[:, :n_px], dy[:, :n_px], t[:, :n_px], cam_index, colours)
+            # IR rays start at the centre; the sensors sit on the rim.
+            ir_dist = t[:, n_px:] - live[0].radius
+            k = [self._slot[r.name] for r in live]
+            ir_noise = np.array([self._ir_noise[i].next() for i in k])
+            cam_noise = np.array([self._cam_noise[i].next() for i in k])
+            ir_value = self.ir.noisy_value(ir_dist, ir_noise)
+            ir_range = self.ir.distance(ir_value)
+            images = self.camera.images(colours, cam_noise)
+            for i, r in enumerate(live):
+                out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
+                                      r.energy, r.injury, r.strength, r.in_feeder_contact)
+        self._readings = out
+        return out
+
+    def _paint_landmarks(self, xy, dx, dy, t, index, colours):
+        """Wall hits within `extent` of a landmark's corner take its colour (x wall shading).
+
+        A point on a wall is within `extent` (<= arena size) of a corner only along a wall
+        that ends at that corner, so the plain distance test is the panel test.
+        """
+        if not len(self._lm_extent2):
+            return
+        on_wall = index < 4
+        hx = xy[:, 0:1] + t * dx
+        hy = xy[:, 1:2] + t * dy
+        ddx = hx[..., None] - self._lm_corner[:, 0]
+        ddy = hy[..., None] - self._lm_corner[:, 1]
+        inside = (ddx * ddx + ddy * ddy <= self._lm_extent2) & on_wall[..., None]
+        hit_any = inside.any(axis=2)
+        if hit_any.any():
+            which = inside.argmax(axis=2)[hit_any]
+            shade = np.asarray(self._wall_shading)[index[hit_any]]
+            colours[hit_any] = self._lm_colour[which] * shade[:, None]
+
+    def step(self, commands: dict | None = None) -> list:
+        """Advance one tick with {name: (linear m/s, angular rad/s)} (missing -> zero).
+
+        Returns the tick's events (feeding, death) as dicts with "tick" and "time" added.
+        Commands must be finite: the node filters bad ones before calling this.
+        """
+        commands = commands or {}
+        live = self.live_robots()
+        for r in live:
+            v, w = commands.get(r.name, (0.0, 0.0))
+            r.command(float(v), float(w))
+        substeps = self.rcfg["physics_substeps"]
+        dt = self.tick_period / substeps
+        for _ in range(substeps):
+            for r in live:
+                r.apply_velocity()
+            self.space.step(dt)
+        self.tick += 1
+        self.trial_tick += 1
+        self._readings = None
+        events = self.metabolism.update(self.robots, self.feeder, self.trial_tick)
+        for ev in events:
+            if ev["type"] == "death":
+                robot = self.robots[self.names.index(ev["robot"])]
+                self.space.remove(robot.body, robot.shape)  # dead robots leave the arena
+            ev["tick"] = self.tick
+            ev["time"] = self.time
+        self._record_poses()
+        return events
+
+    # ------------------------------------------------------------ results
+
+    def trajectory_sha256(self) -> str:
+        """sha256 over the current trial's pose trace: per tick, per live robot, x,y,yaw as <f8."""
+        return self._hash.copy().hexdigest()
+
+    def stats(self) -> dict:
+        """Per-robot results of the current trial."""
+        return {
+            "trial_time": self.time,
+            "tick": self.tick,
+            "start_tick": self.start_tick,
+            "seed": self.seed,
+            "feedings": {r.name: r.feedings for r in self.robots},
+            "alive": {r.name: r.alive for r in self.robots},
+            "death_time": {r.name: (None if r.death_tick is None else r.death_tick * self.tick_period)
+                           for r in self.robots},
+            "death_cause": {r.name: r.death_cause for r in self.robots},
+            "energy": {r.name: r.energy for r in self.robots},
+            "injury": {r.name: r.injury for r in self.robots},
+            "feeder_full": self.feeder.full,
+        }
