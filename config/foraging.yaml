@@ -1,0 +1,47 @@
+# Parameters of the foraging and mapping tree (paper section 5, Figure IV).
+# Speeds in m/s, angles in radians, distances in metres, energy in the simulator's units
+# (1.0 at the start of a trial, 2.0 after feeding).
+
+move:
+  speed: 0.12                 # forward speed of the move competence
+
+avoid_obstacles:
+  near: 0.03                  # an IR range below this is an obstacle
+  turn_rate: 2.5              # turn-away angular speed
+  # The two outermost sensors (+-85 deg) look sideways: a wall alongside is no obstacle
+  # unless it is closer than this.
+  side_near: 0.012
+
+approach_full_feeders:
+  speed: 0.12
+  max_distance: 1.0           # ignore a feeder estimated farther than this
+
+touch_full_feeders:
+  distance: 0.12              # a full feeder estimated closer than this is touched
+  max_bearing: 0.5            # ... when it is roughly ahead
+  speed: 0.08
+
+approach_object:              # the shared approach-object competence
+  gain: 2.5                   # angular speed per radian of bearing
+  max_turn: 2.5
+
+turn_toward:                  # the shared turn-toward-location competence
+  gain: 3.0
+  max_turn: 2.5
+  search_turn: 1.5            # turn rate while the position is unknown
+
+structured_exploration:
+  # The pre-defined landmark sequence: a square along the arena boundary, clockwise,
+  # i.e. a right turn at every corner (paper Figure V, dashed arrow).
+  sequence: [north_west, north_east, south_east, south_west]
+  speed: 0.12
+  reach_distance: 0.38        # a corner counts as reached when the robot is this close
+  reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
+  search_bearing: -1.2        # target not visible: turn right, as at a corner
+
+low_energy:
+  threshold: 1.7              # the low-energy sense fires below this energy
+
+approach_visible_feeder_position:
+  speed: 0.12
+  visible_margin: 0.1         # the remembered position must lie this far inside the field of view

@@ -1,0 +1,53 @@
+#!/usr/bin/env python3
+"""Print a strategy tree (skills, supporting strategies, layers, inhibitions, shared schemas,
+evaluation metric and the paper's figures) and optionally draw it.
+
+    python scripts/tree.py foraging [--draw tree.png] [--graph STRATEGY [--graph-png FILE]]
+"""
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("tree", help="foraging or conflict")
+    parser.add_argument("--draw", metavar="PNG", help="draw the tree to this image")
+    parser.add_argument("--graph", metavar="STRATEGY",
+                        help="also print the composed schema graph of this strategy's controller")
+    parser.add_argument("--graph-png", metavar="PNG", help="draw that schema graph to this image")
+    args = parser.parse_args(argv)
+
+    from strategy_layers import drawing, runconfig
+    from strategy_layers.trees import UnknownTree, tree_module
+    from strategy_layers.tree import TreeError
+
+    try:
+        module = tree_module(args.tree)
+        tree = module.TREE
+        tree.check()
+        print(tree.describe())
+        if args.draw:
+            drawing.draw_tree(tree, args.draw)
+            print(f"\ndrawn to {args.draw}")
+        if args.graph:
+            tree.strategy(args.graph)
+            cfg = runconfig.load(args.tree)
+            graphs = runconfig.build_graphs(args.tree, args.graph, cfg)
+            for graph in graphs:
+                graph.validate()
+                print()
+                print(graph.describe())
+                if args.graph_png:
+                    graph.draw(args.graph_png)
+                    print(f"drawn to {args.graph_png}")
+    except (UnknownTree, TreeError, runconfig.ConfigError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

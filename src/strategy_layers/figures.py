@@ -1,0 +1,103 @@
+"""The experiment figures: performance bars (paper Figures VI and IX), paths in the arena
+(Figure V) and poses over time (Figure VIII)."""
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
+
+
+def performance_bars(summary: dict, path: str, ylabel: str) -> None:
+    """Means with standard-deviation error bars, measured beside the paper's."""
+    entries = summary["strategies"]
+    names = [e["name"].replace("_", "\n") for e in entries]
+    xs = range(len(entries))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.bar([x - 0.2 for x in xs], [e["mean"] for e in entries], 0.4,
+           yerr=[e["std"] for e in entries], capsize=4, label="measured", color="#4c72b0")
+    papers = [e["paper"] for e in entries]
+    if all(papers):
+        ax.bar([x + 0.2 for x in xs], [p["mean"] for p in papers], 0.4,
+               yerr=[p["std"] for p in papers], capsize=4, label="paper", color="#bbbbbb")
+    ax.set_xticks(list(xs))
+    ax.set_xticklabels(names, fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{summary['tree']}: {summary['metric']} (n = {entries[0]['n'] if entries else 0} per strategy)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def draw_arena(ax, world: dict) -> None:
+    """Walls, landmark panels, feeder and obstacles of a world description."""
+    half = world["arena"]["size"] / 2.0
+    ax.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=2, ec="0.4"))
+    for lm in world["landmarks"]:
+        cx, cy = lm["corner"]
+        e = lm["extent"]
+        colour = [c / 255 for c in lm["colour"]]
+        sx, sy = -math.copysign(e, cx), -math.copysign(e, cy)
+        ax.plot([cx + sx, cx, cx], [cy, cy, cy + sy], color=colour, lw=5, solid_capstyle="butt")
+    f = world["feeder"]
+    ax.add_patch(Circle(f["position"], f["radius"], color=[c / 255 for c in f["colour_full"]]))
+    for ob in world["obstacles"]:
+        (x, y), (w, h), yaw = ob["centre"], ob["size"], ob["yaw"]
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
+                   for dx, dy in ((-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2))]
+        ax.add_patch(Polygon(corners, closed=True, color="0.75"))
+    ax.set_xlim(-half - 0.05, half + 0.05)
+    ax.set_ylim(-half - 0.05, half + 0.05)
+    ax.set_aspect("equal")
+
+
+def paths(world: dict, tracks: dict, path: str, title: str) -> None:
+    """One typical path per strategy: tracks = label -> list of (x, y)."""
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    draw_arena(ax, world)
+    styles = [":", "--", "-", "-"]
+    widths = [1.2, 1.2, 1.0, 2.2]
+    for i, (label, xy) in enumerate(tracks.items()):
+        if not xy:
+            continue
+        xs, ys = zip(*xy)
+        ax.plot(xs, ys, styles[i % 4], lw=widths[i % 4], label=label.replace("_", " "))
+        ax.plot(xs[0], ys[0], "o", ms=4, color=ax.lines[-1].get_color())
+    ax.set_xlabel("x [m] (east)")
+    ax.set_ylabel("y [m] (north)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def poses_over_time(traces: dict, path: str, title: str) -> None:
+    """Figure VIII: x, y and heading (0 = north, as in the paper) of each robot over time.
+
+    traces: label -> list of (t, x, y, yaw_rep103).
+    """
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for i, (label, rows) in enumerate(traces.items()):
+        if not rows:
+            continue
+        t, x, y, yaw = zip(*rows)
+        heading = [(math.pi / 2 - a + math.pi) % (2 * math.pi) - math.pi for a in yaw]  # 0 = north, clockwise
+        style = "-" if i == 0 else "--"
+        axes[0].plot(t, x, style, label=label)
+        axes[1].plot(t, y, style, label=label)
+        axes[2].plot(t, heading, style, label=label)
+    axes[0].set_ylabel("x [m]")
+    axes[1].set_ylabel("y [m]")
+    axes[2].set_ylabel("heading [rad]\n(0 = north)")
+    axes[2].set_xlabel("time [s]")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,312 @@
+"""The foraging and mapping strategy tree (paper section 5, Figures IV and V).
+
+Bottom-up: random wandering (four basic layers: move, avoid obstacles, approach full
+feeders, touch full feeders), structured exploration, approach visible feeder position,
+approach general feeder position. Each strategy is a self-contained controller made of
+its own layer plus the layers of the strategies supporting it; shared schemas exist once.
+"""
+from __future__ import annotations
+
+import math
+
+from schema_nodes import Drive, Memory
+from schema_nodes.schema import thaw
+
+from .composition import LayerSpec, compose
+from .shared import (
+    ApproachObject,
+    FeederPositionMemory,
+    FullFeederSense,
+    LowEnergySense,
+    MoveForward,
+    ObstacleSense,
+    PositionSense,
+    TurnAway,
+    TurnToward,
+    bearing_from,
+)
+from .tree import Layer, Strategy, StrategyTree
+
+# --------------------------------------------------------------------------- drives
+# Drives are listed from the highest priority down; each inhibits every drive below it
+# that can reach the wheels (the paper's black dot: "inhibition of all underlying drives").
+
+
+class TouchFullFeedersDrive(Drive):
+    """Touch a full feeder that is close ahead, overriding obstacle avoidance."""
+
+    defaults = {"distance": 0.12, "max_bearing": 0.5, "speed": 0.08}
+
+    def evaluate(self, ctx):
+        feeder = ctx.percept("full_feeder_sense")
+        p = ctx.params
+        if not feeder or feeder["distance"] > p["distance"] or abs(feeder["bearing"]) > p["max_bearing"]:
+            return None
+        return {"bearing": feeder["bearing"], "speed": p["speed"]}
+
+
+class AvoidObstaclesDrive(Drive):
+    """Turn away whenever the obstacle sense fires."""
+
+    def evaluate(self, ctx):
+        obstacle = ctx.percept("obstacle_sense")
+        return None if obstacle is None else thaw(obstacle)
+
+
+class ApproachFullFeedersDrive(Drive):
+    """Head for a full feeder whenever one is visible."""
+
+    defaults = {"speed": 0.12}
+
+    def evaluate(self, ctx):
+        feeder = ctx.percept("full_feeder_sense")
+        if not feeder:
+            return None
+        return {"bearing": feeder["bearing"], "speed": ctx.params["speed"]}
+
+
+class ApproachVisibleFeederPositionDrive(Drive):
+    """With low energy, head for the remembered feeding position when it is in view."""
+
+    defaults = {"speed": 0.12, "visible_margin": 0.1, "camera": None}
+
+    def evaluate(self, ctx):
+        position = ctx.percept("position_sense")
+        feeder = ctx.percept("feeder_position_memory")
+        if not (ctx.percept("low_energy_sense") and feeder and position and position["pose"]):
+            return None
+        bearing = bearing_from(position["pose"], feeder["x"], feeder["y"])
+        half_fov = math.radians(ctx.params["camera"]["fov_deg"]) / 2.0
+        if abs(bearing) > half_fov - ctx.params["visible_margin"]:
+            return None
+        return {"bearing": bearing, "speed": ctx.params["speed"]}
+
+
+class ApproachGeneralFeederPositionDrive(Drive):
+    """With low energy, turn toward the remembered feeding position from anywhere."""
+
+    def evaluate(self, ctx):
+        feeder = ctx.percept("feeder_position_memory")
+        if not (ctx.percept("low_energy_sense") and feeder):
+            return None
+        return {"x": feeder["x"], "y": feeder["y"]}
+
+
+def exploration_target(sequence, reached, landmarks):
+    """The landmark to head for: the one after the last reached, in the sequence.
+
+    Before any corner has been reached, the nearest visible landmark (widest in view).
+    """
+    if reached in sequence:
+        return sequence[(sequence.index(reached) + 1) % len(sequence)]
+    visible = [name for name in sequence if name in landmarks]
+    if not visible:
+        return None
+    return max(visible, key=lambda name: landmarks[name]["width"])
+
+
+def corner_reached(name, position, world, params) -> bool:
+    """Whether the robot is at the corner of landmark `name`."""
+    if position.get("pose"):
+        corner = next(l["corner"] for l in world["landmarks"] if l["name"] == name)
+        pose = position["pose"]
+        if math.hypot(corner[0] - pose["x"], corner[1] - pose["y"]) < params["reach_distance"]:
+            return True
+    seen = position["landmarks"].get(name)
+    return bool(seen) and seen["width"] > params["reach_width"]
+
+
+class ExplorationMemory(Memory):
+    """Remembers the last corner of the exploration sequence the robot reached."""
+
+    defaults = {"sequence": [], "reach_distance": 0.38, "reach_width": 1.2, "world": None}
+
+    def evaluate(self, ctx, state):
+        position = ctx.percept("position_sense")
+        if not position:
+            return state
+        reached = state["reached"] if state else None
+        target = exploration_target(ctx.params["sequence"], reached, position["landmarks"])
+        if target and corner_reached(target, position, ctx.params["world"], ctx.params):
+            return {"reached": target}
+        return None if state is None else thaw(state)
+
+
+class StructuredExplorationDrive(Drive):
+    """Follow the pre-defined landmark sequence with the approach-object competence.
+
+    The next landmark not in view: turn right, as at every corner of the square.
+    """
+
+    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2}
+
+    def evaluate(self, ctx):
+        position = ctx.percept("position_sense")
+        memory = ctx.percept("exploration_memory")
+        landmarks = position["landmarks"] if position else {}
+        target = exploration_target(ctx.params["sequence"], memory and memory["reached"], landmarks)
+        if target in landmarks:
+            return {"bearing": landmarks[target]["bearing"], "speed": ctx.params["speed"], "target": target}
+        return {"bearing": ctx.params["search_bearing"], "speed": ctx.params["speed"], "target": target}
+
+
+class MoveDrive(Drive):
+    """Keep moving: the lowest layer, active whenever the robot is alive."""
+
+    defaults = {"speed": 0.12}
+
+    def evaluate(self, ctx):
+        return {"speed": ctx.params["speed"]}
+
+
+# --------------------------------------------------------------------------- layers
+
+SEARCH_DRIVES = ["approach_general_feeder_position_drive", "structured_exploration_drive", "move_drive"]
+
+LAYERS = {
+    "move": LayerSpec(
+        drive=("move_drive", MoveDrive, "move"),
+        sources=[("energy_sensor", 1.0)],
+        competences=["move_forward"],
+        inhibits=[],
+    ),
+    "avoid_obstacles": LayerSpec(
+        drive=("avoid_obstacles_drive", AvoidObstaclesDrive, None),
+        sources=[("obstacle_sense", 1.0)],
+        competences=["turn_away"],
+        inhibits=["approach_full_feeders_drive", "approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
+    ),
+    "approach_full_feeders": LayerSpec(
+        drive=("approach_full_feeders_drive", ApproachFullFeedersDrive, "approach_full_feeders"),
+        sources=[("full_feeder_sense", 1.0)],
+        competences=["approach_object"],
+        inhibits=["approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
+    ),
+    "touch_full_feeders": LayerSpec(
+        drive=("touch_full_feeders_drive", TouchFullFeedersDrive, "touch_full_feeders"),
+        sources=[("full_feeder_sense", 1.0)],
+        competences=["approach_object"],
+        inhibits=["avoid_obstacles_drive", "approach_full_feeders_drive",
+                  "approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
+    ),
+    "structured_exploration": LayerSpec(
+        drive=("structured_exploration_drive", StructuredExplorationDrive, "structured_exploration"),
+        sources=[("energy_sensor", 1.0), ("position_sense", 0.0), ("exploration_memory", 0.0)],
+        competences=["approach_object"],
+        inhibits=["move_drive"],
+        own=["exploration_memory"],
+    ),
+    "approach_visible_feeder_position": LayerSpec(
+        drive=("approach_visible_feeder_position_drive", ApproachVisibleFeederPositionDrive,
+               "approach_visible_feeder_position"),
+        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0)],
+        threshold=3.0,
+        competences=["approach_object"],
+        inhibits=SEARCH_DRIVES,
+        own=["low_energy_sense", "feeder_position_memory"],
+    ),
+    "approach_general_feeder_position": LayerSpec(
+        drive=("approach_general_feeder_position_drive", ApproachGeneralFeederPositionDrive, None),
+        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0)],
+        threshold=2.0,
+        competences=["turn_toward"],
+        inhibits=["structured_exploration_drive", "move_drive"],
+    ),
+}
+
+# Shared schemas: name -> (class, params section of config/foraging.yaml, activation sources
+# (name, weight), threshold, percept providers it requests from).
+SCHEMAS = {
+    "obstacle_sense": (ObstacleSense, "avoid_obstacles", [("ir_sensor", 1.0)], 1.0, ["ir_sensor"]),
+    "full_feeder_sense": (FullFeederSense, "approach_full_feeders", [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
+    "position_sense": (PositionSense, None, [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
+    "low_energy_sense": (LowEnergySense, "low_energy", [("energy_sensor", 1.0)], 1.0, ["energy_sensor"]),
+    "feeder_position_memory": (FeederPositionMemory, None,
+                               [("energy_sensor", 1.0), ("position_sense", 0.0)], 1.0,
+                               ["energy_sensor", "position_sense"]),
+    "exploration_memory": (ExplorationMemory, "structured_exploration",
+                           [("energy_sensor", 1.0), ("position_sense", 0.0)], 1.0, ["position_sense"]),
+    "move_forward": (MoveForward, "move", [], 1.0, []),
+    "turn_away": (TurnAway, "avoid_obstacles", [], 1.0, ["obstacle_sense"]),
+    "approach_object": (ApproachObject, "approach_object", [], 1.0, []),
+    "turn_toward": (TurnToward, "turn_toward", [], 1.0, ["position_sense"]),
+}
+
+# --------------------------------------------------------------------------- the tree
+
+TREE = StrategyTree(
+    name="foraging",
+    problem="foraging and mapping: find the feeder often enough to stay alive",
+    metric="feeding_rate",
+    unit="feedings per 120 s",
+    strategies=(
+        Strategy(
+            name="random_wandering",
+            description="Go forward until an obstacle, then turn away; approach and touch full feeders on sight.",
+            skills=("obstacle avoidance", "feeder recognition", "approach object", "move"),
+            layers=(
+                Layer("move", "move_drive", tuple(LAYERS["move"].inhibits), ("move_forward",)),
+                Layer("avoid_obstacles", "avoid_obstacles_drive", tuple(LAYERS["avoid_obstacles"].inhibits),
+                      ("obstacle_sense", "turn_away")),
+                Layer("approach_full_feeders", "approach_full_feeders_drive",
+                      tuple(LAYERS["approach_full_feeders"].inhibits), ("full_feeder_sense", "approach_object")),
+                Layer("touch_full_feeders", "touch_full_feeders_drive",
+                      tuple(LAYERS["touch_full_feeders"].inhibits)),
+            ),
+            shared_schemas=("obstacle_sense", "full_feeder_sense", "approach_object"),
+            evaluation="baseline: feeding relies on chance",
+        ),
+        Strategy(
+            name="structured_exploration",
+            description="Localise from the landmarks and follow a square along the boundary, right turn at every corner.",
+            skills=("localisation", "follow a landmark sequence"),
+            layers=(Layer("structured_exploration", "structured_exploration_drive",
+                          tuple(LAYERS["structured_exploration"].inhibits),
+                          ("position_sense", "exploration_memory")),),
+            supporting=("random_wandering",),
+            shared_schemas=("position_sense",),
+            evaluation="a structured search passes the feeder at regular intervals",
+        ),
+        Strategy(
+            name="approach_visible_feeder_position",
+            description="With low energy, head for the remembered feeding position when it is in view.",
+            skills=("sense low energy", "remember feeder positions"),
+            layers=(Layer("approach_visible_feeder_position", "approach_visible_feeder_position_drive",
+                          tuple(LAYERS["approach_visible_feeder_position"].inhibits),
+                          ("low_energy_sense", "feeder_position_memory")),),
+            supporting=("structured_exploration", "random_wandering"),
+            shared_schemas=("low_energy_sense", "feeder_position_memory"),
+            evaluation="returning to a known feeder when energy is low beats exploring on",
+        ),
+        Strategy(
+            name="approach_general_feeder_position",
+            description="With low energy, turn toward the remembered feeding position from anywhere.",
+            skills=("turn toward a location",),
+            layers=(Layer("approach_general_feeder_position", "approach_general_feeder_position_drive",
+                          tuple(LAYERS["approach_general_feeder_position"].inhibits), ("turn_toward",)),),
+            supporting=("approach_visible_feeder_position", "structured_exploration"),
+            evaluation="orienting toward the feeder at once cuts the return path short",
+        ),
+    ),
+    paper={
+        "random_wandering": (1.5, 0.95),
+        "structured_exploration": (2.7, 0.5),
+        "approach_visible_feeder_position": (3.0, 0.5),
+        "approach_general_feeder_position": (3.6, 0.5),
+    },
+)
+
+
+def build_graph(strategy: str, robot: str, params: dict, world: dict, camera: dict):
+    """The schema graph of the self-contained controller for `strategy` on `robot`."""
+    layers = [layer.name for layer in TREE.layers(strategy)]
+    return compose(robot, layers, LAYERS, SCHEMAS, params, world, camera)
+
+
+ROBOTS = 1  # the foraging experiments use the first robot of the world only
+
+
+def build_graphs(strategy: str, cfg: dict) -> list:
+    """The graph of the world's first robot running `strategy`."""
+    world, camera = cfg["world"], cfg["robot"]["camera"]
+    return [build_graph(strategy, r["name"], cfg["params"], world, camera) for r in world["robots"][:ROBOTS]]

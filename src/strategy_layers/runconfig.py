@@ -1,0 +1,110 @@
+"""Configuration of a run: world, robot and tree parameters, loaded and checked in one place.
+
+Every error names the file and the field, so a user can fix a YAML mistake without a
+traceback. The loaded text of every file is kept, so that a recording carries what is
+needed to reproduce its run.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import yaml
+
+from khepera_sim import config as sim_config
+
+from .trees import tree_module
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+CONFIG_DIR = os.path.join(REPO, "config")
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message names file and field."""
+
+
+def default_path(name: str) -> str:
+    return os.path.join(CONFIG_DIR, name)
+
+
+def _read_yaml(path: str):
+    try:
+        with open(path) as handle:
+            text = handle.read()
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err.strerror}") from None
+    try:
+        return yaml.safe_load(text), text
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+
+
+def _sections_of(module) -> dict[str, set[str]]:
+    """Which parameters each section of the tree's YAML may hold: the schemas' defaults."""
+    allowed: dict[str, set[str]] = {}
+    for spec in module.LAYERS.values():
+        cls, section = spec.drive[1], spec.drive[2]
+        if section:
+            allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
+    for cls, section, *_ in module.SCHEMAS.values():
+        if section:
+            allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
+    # The world and camera are given to the schemas by the composition, not by this file.
+    return {section: keys - {"world", "camera"} for section, keys in allowed.items()}
+
+
+def check_tree_params(path: str, data, module, world: dict) -> dict:
+    """Refuse unknown sections/fields, non-finite numbers and unknown landmark names."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
+    allowed = _sections_of(module)
+    landmark_names = {lm["name"] for lm in world.get("landmarks", [])}
+    for section, values in data.items():
+        if section not in allowed:
+            raise ConfigError(f"{path}: {section}: unknown section; valid: {', '.join(sorted(allowed))}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: {section}: expected a mapping of parameters")
+        for key, value in values.items():
+            field = f"{section}.{key}"
+            if key not in allowed[section]:
+                raise ConfigError(f"{path}: {field}: unknown field; valid: {', '.join(sorted(allowed[section]))}")
+            if key == "sequence":
+                if not isinstance(value, list) or not value or not all(v in landmark_names for v in value):
+                    raise ConfigError(
+                        f"{path}: {field}: must be a list of landmark names of the world "
+                        f"({', '.join(sorted(landmark_names))}), got {value!r}"
+                    )
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{path}: {field}: must be a finite number, got {value!r}")
+    return data
+
+
+def load(tree: str, world_file: str | None = None, robot_file: str | None = None,
+         params_file: str | None = None, robot_overrides: dict | None = None) -> dict:
+    """Load and check everything a run of `tree` needs.
+
+    Returns {"world", "robot", "params", "files": {role: {"path", "text"}}}.
+    """
+    module = tree_module(tree)
+    world_file = world_file or default_path("world.yaml")
+    robot_file = robot_file or default_path("khepera.yaml")
+    params_file = params_file or default_path(f"{tree}.yaml")
+    try:
+        sim = sim_config.load_config(world_file, robot_file, robot_overrides=robot_overrides)
+    except sim_config.ConfigError as err:
+        raise ConfigError(str(err)) from None
+    world, robot = sim.world, sim.robot
+    data, text = _read_yaml(params_file)
+    params = check_tree_params(params_file, data, module, world)
+    files = {}
+    for role, path in (("world", world_file), ("robot", robot_file), ("params", params_file)):
+        with open(path) as handle:
+            files[role] = {"path": os.path.relpath(path, REPO), "text": handle.read()}
+    return {"world": world, "robot": robot, "params": params, "files": files}
+
+
+def build_graphs(tree: str, strategy: str, cfg: dict) -> list:
+    """One schema graph per robot of the world, for the given strategy of the tree."""
+    module = tree_module(tree)
+    module.TREE.strategy(strategy)  # refuses unknown names with the list of valid ones
+    return module.build_graphs(strategy, cfg)

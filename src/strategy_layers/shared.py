@@ -1,0 +1,219 @@
+"""The shared schemas of Figure IV: senses, memories and competences used by several layers.
+
+They exist once per robot and are reused by every layer that needs them, as in the
+paper: a layer that needs a percept delegates to the schema that produces it. Sensor and
+actuator schemas are the framework's ready ones (`schema_nodes.schemas`).
+
+Percepts (JSON):
+- obstacle_sense: {"left": proximity, "right": proximity, "min_range": m}
+- full_feeder_sense: {"bearing", "distance"}
+- position_sense: {"pose": {"x", "y", "yaw"} | null, "landmarks": {name: {"bearing", "width"}}}
+- low_energy_sense: {"energy"}
+- feeder_position_memory: {"x", "y"} where the robot last fed
+- competences: wheel commands {"linear", "angular"}
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schema_nodes import Competence, Memory, Sense
+
+from . import localization, vision
+
+
+def image_of(camera_percept) -> np.ndarray | None:
+    """The camera sensor's percept as an H=1 x W x 3 uint8 image."""
+    if not camera_percept:
+        return None
+    pixels = np.asarray(camera_percept["pixels"], dtype=np.uint8)
+    return pixels.reshape(1, -1, 3)
+
+
+def wrap(angle: float) -> float:
+    """An angle folded into [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def clip(value: float, limit: float) -> float:
+    return max(-limit, min(limit, value))
+
+
+def bearing_from(pose: dict, x: float, y: float) -> float:
+    """Bearing of the point (x, y) relative to the robot's heading, counter-clockwise."""
+    return wrap(math.atan2(y - pose["y"], x - pose["x"]) - pose["yaw"])
+
+
+# --------------------------------------------------------------------------- senses
+
+class ObstacleSense(Sense):
+    """Fires when an IR range is short: an obstacle (wall, box, robot, feeder) is near.
+
+    The outermost side sensors look sideways and use a shorter range, so that a wall
+    alongside is not taken for an obstacle ahead.
+    """
+
+    defaults = {"near": 0.03, "side_near": 0.012}
+
+    def evaluate(self, ctx):
+        ir = ctx.percept("ir_sensor")
+        if not ir:
+            return None
+        # Left to right: +85 .. -85 deg; None = nothing within range.
+        ranges = [math.inf if r is None else float(r) for r in ir["ranges"]]
+        near, side = ctx.params["near"], ctx.params["side_near"]
+        limits = [side] + [near] * (len(ranges) - 2) + [side]
+        hits = [r < lim for r, lim in zip(ranges, limits)]
+        if not any(hits):
+            return None
+        proximity = [max(0.0, 1.0 - r / near) if math.isfinite(r) else 0.0 for r in ranges]
+        half = len(ranges) // 2
+        return {
+            "left": round(sum(proximity[:half]), 6),
+            "right": round(sum(proximity[half:]), 6),
+            "min_range": min(ranges),
+        }
+
+
+class FullFeederSense(Sense):
+    """Fires when a full feeder is visible in the camera image; percept = where it is."""
+
+    defaults = {"max_distance": 1.0, "world": None, "camera": None}
+
+    def evaluate(self, ctx):
+        image = image_of(ctx.percept("camera_sensor"))
+        if image is None:
+            return None
+        feeder = vision.find_feeder(image, ctx.params["world"], ctx.params["camera"])
+        if not feeder or not feeder["full"]:
+            return None
+        if feeder["distance_estimate"] > ctx.params["max_distance"]:
+            return None
+        return {"bearing": feeder["bearing"], "distance": feeder["distance_estimate"]}
+
+
+class PositionSense(Sense):
+    """Localisation from the landmarks in the camera image (stateless: one image at a time).
+
+    The percept says where the robot is when at least three known landmark points are
+    visible, and in any case which landmarks are visible and where: as in the paper, a
+    location is defined in terms of the visible landmarks.
+    """
+
+    defaults = {"world": None, "camera": None}
+
+    def evaluate(self, ctx):
+        image = image_of(ctx.percept("camera_sensor"))
+        if image is None:
+            return None
+        world, camera = ctx.params["world"], ctx.params["camera"]
+        landmarks = vision.visible_landmarks(image, world, camera)
+        fix = localization.localize(image, world, camera)
+        if fix is None and not landmarks:
+            return None
+        pose = None if fix is None else {k: fix[k] for k in ("x", "y", "yaw")}
+        return {"pose": pose, "landmarks": landmarks}
+
+
+class LowEnergySense(Sense):
+    """Fires when the energy level is below a threshold: time to head for a feeder."""
+
+    defaults = {"threshold": 1.5}
+
+    def evaluate(self, ctx):
+        energy = ctx.percept("energy_sensor")
+        if not energy or energy["energy"] >= ctx.params["threshold"]:
+            return None
+        return {"energy": energy["energy"]}
+
+
+# --------------------------------------------------------------------------- memories
+
+class FeederPositionMemory(Memory):
+    """Imprints the position where a feeding took place (a deictic variable).
+
+    Feeding is sensed as the energy sensor's charging flag; the position is the position
+    sense's fix of that tick. The last feeding position wins.
+    """
+
+    def evaluate(self, ctx, state):
+        energy = ctx.percept("energy_sensor")
+        position = ctx.percept("position_sense")
+        if energy and energy.get("charging") and position and position.get("pose"):
+            pose = position["pose"]
+            return {"x": pose["x"], "y": pose["y"]}
+        return state
+
+
+# --------------------------------------------------------------------------- competences
+
+def active_command(ctx) -> dict | None:
+    """The percept of the drive that activated this competence (the strongest one)."""
+    best = None
+    for sender, level in sorted(ctx.levels.items()):
+        if level > 0 and (best is None or level > ctx.levels[best]):
+            percept = ctx.percept(sender)
+            if percept is not None:
+                best = sender
+    return None if best is None else ctx.percept(best)
+
+
+class MoveForward(Competence):
+    """Drive straight ahead."""
+
+    defaults = {"speed": 0.12}
+
+    def evaluate(self, ctx):
+        order = active_command(ctx) or {}
+        return {"linear": float(order.get("speed", ctx.params["speed"])), "angular": 0.0}
+
+
+class TurnAway(Competence):
+    """Turn on the spot away from the side where the obstacle sense feels more."""
+
+    defaults = {"turn_rate": 2.5}
+
+    def evaluate(self, ctx):
+        obstacle = ctx.percept("obstacle_sense")
+        if not obstacle:
+            return None
+        # Obstacle on the left -> turn right (negative yaw rate), and vice versa.
+        sign = -1.0 if obstacle["left"] >= obstacle["right"] else 1.0
+        return {"linear": 0.0, "angular": sign * ctx.params["turn_rate"]}
+
+
+class ApproachObject(Competence):
+    """Head for an object at a given bearing: the drive's percept {"bearing", "speed"}."""
+
+    defaults = {"gain": 2.5, "max_turn": 2.5}
+
+    def evaluate(self, ctx):
+        order = active_command(ctx)
+        if not order:
+            return None
+        bearing = float(order["bearing"])
+        angular = clip(ctx.params["gain"] * bearing, ctx.params["max_turn"])
+        linear = float(order.get("speed", 0.1)) * max(0.0, math.cos(bearing)) ** 2
+        return {"linear": linear, "angular": angular}
+
+
+class TurnToward(Competence):
+    """Turn on the spot toward a location: the drive's percept {"x", "y"}.
+
+    Needs the robot's own position; without a fix it keeps turning to bring landmarks
+    into view.
+    """
+
+    defaults = {"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5}
+
+    def evaluate(self, ctx):
+        order = active_command(ctx)
+        if not order:
+            return None
+        position = ctx.percept("position_sense")
+        pose = position.get("pose") if position else None
+        if pose is None:
+            return {"linear": 0.0, "angular": ctx.params["search_turn"]}
+        bearing = bearing_from(pose, order["x"], order["y"])
+        return {"linear": 0.0, "angular": clip(ctx.params["gain"] * bearing, ctx.params["max_turn"])}

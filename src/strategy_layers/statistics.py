@@ -1,0 +1,79 @@
+"""The viability test (paper section 3.2): each strategy against its predecessor.
+
+Mean, standard deviation, a one-sided Welch t-test ("is the new strategy better?") and
+the confidence level reached, next to the paper's own figures.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+
+def welch_one_sided(new, old) -> dict:
+    """One-sided Welch t-test of mean(new) > mean(old).
+
+    Returns {"t", "p_one_sided", "confidence"}; with no variance in either sample the
+    test is undefined and t/p are None (confidence 0).
+    """
+    new, old = np.asarray(new, float), np.asarray(old, float)
+    if len(new) < 2 or len(old) < 2 or (new.std() == 0 and old.std() == 0):
+        better = float(new.mean() > old.mean()) if len(new) and len(old) else 0.0
+        return {"t": None, "p_one_sided": None if not better else 0.0, "confidence": better}
+    result = stats.ttest_ind(new, old, equal_var=False, alternative="greater")
+    t, p = float(result.statistic), float(result.pvalue)
+    return {"t": t, "p_one_sided": p, "confidence": 1.0 - p}
+
+
+def summarize(tree, metric_values: dict, extra: dict | None = None) -> dict:
+    """The summary.json document for a tree: one entry per strategy, bottom-up.
+
+    metric_values: strategy -> list of per-trial values. extra: strategy -> dict merged
+    into that strategy's entry (e.g. censored counts).
+    """
+    entries = []
+    for name in tree.names():
+        if name not in metric_values:
+            continue
+        values = [float(v) for v in metric_values[name]]
+        pred = tree.predecessor(name)
+        paper = tree.paper.get(name)
+        entry = {
+            "name": name,
+            "predecessor": pred,
+            "n": len(values),
+            "mean": float(np.mean(values)) if values else math.nan,
+            # Sample standard deviation, as a paper reporting n = 20 trials would.
+            "std": float(np.std(values, ddof=1)) if len(values) > 1 else 0.0,
+            "values": values,
+            "vs_predecessor": (welch_one_sided(values, metric_values[pred])
+                               if pred in metric_values else None),
+            "paper": {"mean": paper[0], "std": paper[1]} if paper else None,
+        }
+        entry.update((extra or {}).get(name, {}))
+        entries.append(entry)
+    return {"tree": tree.name, "metric": tree.metric, "unit": tree.unit, "strategies": entries}
+
+
+def table_markdown(summary: dict) -> str:
+    """table.md: measured figures beside the paper's, with the test against the predecessor."""
+    unit = summary["unit"]
+    lines = [
+        f"# {summary['tree']}: {summary['metric']} ({unit})",
+        "",
+        "| strategy | n | measured mean +/- std | paper mean +/- std | vs predecessor: t | p (one-sided) | confidence |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for e in summary["strategies"]:
+        paper = e["paper"]
+        vs = e["vs_predecessor"]
+        t = "" if not vs or vs["t"] is None else f"{vs['t']:.2f}"
+        p = "" if not vs or vs["p_one_sided"] is None else f"{vs['p_one_sided']:.4f}"
+        c = "" if not vs else f"{100 * vs['confidence']:.1f}%"
+        extra = f" ({e['censored']} censored)" if e.get("censored") else ""
+        lines.append(
+            f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
+            f"{paper['mean']} +/- {paper['std']} | {t} | {p} | {c} |"
+        )
+    return "\n".join(lines) + "\n"

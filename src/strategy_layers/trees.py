@@ -1,0 +1,20 @@
+"""The registry of strategy trees: name -> module with TREE and build_graph."""
+from __future__ import annotations
+
+import importlib
+
+TREES = {
+    "foraging": "strategy_layers.foraging",
+    "conflict": "strategy_layers.conflict",
+}
+
+
+class UnknownTree(ValueError):
+    """A tree name that is not in the registry."""
+
+
+def tree_module(name: str):
+    """The module implementing tree `name` (TREE, build_graph, ...)."""
+    if name not in TREES:
+        raise UnknownTree(f"unknown strategy tree {name!r}; valid trees: {', '.join(TREES)}")
+    return importlib.import_module(TREES[name])

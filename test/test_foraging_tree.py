@@ -1,0 +1,163 @@
+"""The foraging tree as data and its schemas' decisions, without ROS."""
+import math
+
+import pytest
+
+from schema_nodes.schema import Context
+from strategy_layers import foraging, runconfig
+from strategy_layers.shared import ApproachObject, ObstacleSense, TurnAway, TurnToward
+from strategy_layers.tree import TreeError
+
+TREE = foraging.TREE
+STRATEGIES = ["random_wandering", "structured_exploration",
+              "approach_visible_feeder_position", "approach_general_feeder_position"]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return runconfig.load("foraging")
+
+
+def ctx_for(schema, percepts=None, levels=None, tick=10):
+    return Context(tick=tick, levels=levels or {}, weights={k: 1.0 for k in (levels or {})},
+                   level=sum((levels or {}).values()), params=schema.params, name=schema.name,
+                   percepts=percepts or {})
+
+
+def test_tree_is_consistent_and_bottom_up():
+    TREE.check()
+    assert TREE.names() == STRATEGIES
+    assert TREE.predecessor("random_wandering") is None
+    assert TREE.predecessor("approach_general_feeder_position") == "approach_visible_feeder_position"
+    for name in STRATEGIES:
+        for sup in TREE.strategy(name).supporting:
+            assert sup in TREE.names()
+
+
+def test_random_wandering_has_its_four_basic_layers():
+    layers = [layer.name for layer in TREE.layers("random_wandering")]
+    assert layers == ["move", "avoid_obstacles", "approach_full_feeders", "touch_full_feeders"]
+
+
+def test_inhibitions_follow_section_5_2():
+    def inhibitors_of(drive):
+        return {layer.drive for s in TREE.strategies for layer in s.layers if drive in layer.inhibits}
+
+    general = "approach_general_feeder_position_drive"
+    general_layer = foraging.LAYERS["approach_general_feeder_position"]
+    # General feeder approach inhibits the search strategies...
+    assert {"structured_exploration_drive", "move_drive"} <= set(general_layer.inhibits)
+    # ... and is inhibited by feeder approach, visible-position approach and obstacle avoidance.
+    assert {"approach_full_feeders_drive", "approach_visible_feeder_position_drive",
+            "avoid_obstacles_drive"} <= inhibitors_of(general)
+    assert "structured_exploration_drive" in foraging.LAYERS["approach_visible_feeder_position"].inhibits
+    assert {"approach_full_feeders_drive", "avoid_obstacles_drive"} <= inhibitors_of("structured_exploration_drive")
+
+
+def test_unknown_strategy_is_refused_with_the_valid_names():
+    with pytest.raises(TreeError) as err:
+        TREE.strategy("wander_randomly")
+    assert "random_wandering" in str(err.value) and "approach_general_feeder_position" in str(err.value)
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_every_strategy_composes_into_a_valid_graph(cfg, strategy):
+    (graph,) = runconfig.build_graphs("foraging", strategy, cfg)
+    graph.validate()
+    drives = set(graph.names("drive"))
+    expected = {layer.drive for layer in TREE.layers(strategy)}
+    assert drives == expected
+    # Shared schemas exist once, whichever layers use them.
+    assert graph.names().count("approach_object") == 1
+
+
+def test_lower_strategies_do_not_carry_upper_schemas(cfg):
+    (graph,) = runconfig.build_graphs("foraging", "random_wandering", cfg)
+    names = set(graph.names())
+    assert "position_sense" not in names and "feeder_position_memory" not in names
+    (graph,) = runconfig.build_graphs("foraging", "approach_general_feeder_position", cfg)
+    assert {"position_sense", "feeder_position_memory", "low_energy_sense", "turn_toward"} <= set(graph.names())
+
+
+def test_obstacle_sense_fires_on_short_ranges_and_turn_away_turns_away():
+    sense = ObstacleSense("obstacle_sense", params={"near": 0.03, "side_near": 0.012})
+    clear = {"ir_sensor": {"ranges": [None, 0.05, None, None, 0.045, 0.04], "max_range": 0.05}}
+    assert sense.evaluate(ctx_for(sense, clear, {"ir_sensor": 1.0})) is None
+    left_wall = {"ir_sensor": {"ranges": [0.02, 0.01, 0.02, None, None, None], "max_range": 0.05}}
+    obstacle = sense.evaluate(ctx_for(sense, left_wall, {"ir_sensor": 1.0}))
+    assert obstacle and obstacle["left"] > obstacle["right"]
+    turn = TurnAway("turn_away", params={"turn_rate": 2.0})
+    cmd = turn.evaluate(ctx_for(turn, {"obstacle_sense": obstacle}, {"avoid_obstacles_drive": 1.0}))
+    assert cmd == {"linear": 0.0, "angular": -2.0}  # obstacle on the left: turn right
+
+
+def test_side_sensor_ignores_a_wall_alongside():
+    sense = ObstacleSense("obstacle_sense", params={"near": 0.03, "side_near": 0.012})
+    alongside = {"ir_sensor": {"ranges": [0.02, None, None, None, None, None], "max_range": 0.05}}
+    assert sense.evaluate(ctx_for(sense, alongside, {"ir_sensor": 1.0})) is None
+
+
+def test_approach_object_steers_toward_the_bearing_of_the_active_drive():
+    comp = ApproachObject("approach_object", params={"gain": 2.0, "max_turn": 2.5})
+    percepts = {"approach_full_feeders_drive": {"bearing": 0.3, "speed": 0.1},
+                "structured_exploration_drive": {"bearing": -1.0, "speed": 0.1}}
+    # Only the drive that fired (level > 0) is followed.
+    cmd = comp.evaluate(ctx_for(comp, percepts, {"approach_full_feeders_drive": 1.0,
+                                                 "structured_exploration_drive": 0.0}))
+    assert cmd["angular"] == pytest.approx(0.6)
+    assert 0 < cmd["linear"] < 0.1
+
+
+def test_turn_toward_turns_toward_the_location_or_searches_without_a_fix():
+    comp = TurnToward("turn_toward", params={"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5})
+    order = {"approach_general_feeder_position_drive": {"x": -0.6, "y": 0.6}}
+    levels = {"approach_general_feeder_position_drive": 1.0}
+    # Robot at the south-east facing east: the feeder (north-west) is to its left, behind.
+    fix = {"pose": {"x": 0.5, "y": -0.5, "yaw": 0.0}, "landmarks": {}}
+    cmd = comp.evaluate(ctx_for(comp, {**order, "position_sense": fix}, levels))
+    assert cmd["linear"] == 0.0 and cmd["angular"] == 2.5
+    facing = {"pose": {"x": 0.5, "y": -0.5, "yaw": math.atan2(1.1, -1.1) - 0.1}, "landmarks": {}}
+    cmd = comp.evaluate(ctx_for(comp, {**order, "position_sense": facing}, levels))
+    assert cmd["angular"] == pytest.approx(0.3, abs=1e-6)
+    cmd = comp.evaluate(ctx_for(comp, order, levels))
+    assert cmd["angular"] == 1.5
+
+
+def test_exploration_targets_follow_the_square_clockwise():
+    seq = ["north_west", "north_east", "south_east", "south_west"]
+    assert foraging.exploration_target(seq, "north_west", {}) == "north_east"
+    assert foraging.exploration_target(seq, "south_west", {}) == "north_west"
+    # Before any corner is reached: the nearest visible landmark.
+    seen = {"south_east": {"bearing": 0.1, "width": 0.2}, "south_west": {"bearing": 0.5, "width": 0.6}}
+    assert foraging.exploration_target(seq, None, seen) == "south_west"
+    assert foraging.exploration_target(seq, None, {}) is None
+
+
+def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
+    drive = foraging.ApproachVisibleFeederPositionDrive(
+        "approach_visible_feeder_position_drive", threshold=3.0,
+        params={"speed": 0.1, "visible_margin": 0.1, "camera": cfg["robot"]["camera"]})
+    levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
+    memory = {"x": -0.55, "y": 0.55}
+    ahead = {"pose": {"x": 0.0, "y": 0.0, "yaw": math.atan2(0.55, -0.55)}, "landmarks": {}}
+    behind = {"pose": {"x": 0.0, "y": 0.0, "yaw": math.atan2(-0.55, 0.55)}, "landmarks": {}}
+    base = {"low_energy_sense": {"energy": 1.0}, "feeder_position_memory": memory}
+    fired = drive.evaluate(ctx_for(drive, {**base, "position_sense": ahead}, levels))
+    assert fired and abs(fired["bearing"]) < 1e-9
+    assert drive.evaluate(ctx_for(drive, {**base, "position_sense": behind}, levels)) is None
+
+
+def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):
+    bad = tmp_path / "foraging.yaml"
+    bad.write_text("move:\n  speed: .nan\n")
+    with pytest.raises(runconfig.ConfigError, match=r"foraging.yaml: move.speed: must be a finite number"):
+        runconfig.load("foraging", params_file=str(bad))
+    bad.write_text("move:\n  sped: 0.1\n")
+    with pytest.raises(runconfig.ConfigError, match=r"move.sped: unknown field"):
+        runconfig.load("foraging", params_file=str(bad))
+    bad.write_text("structured_exploration:\n  sequence: [north_west, nowhere]\n")
+    with pytest.raises(runconfig.ConfigError, match=r"structured_exploration.sequence"):
+        runconfig.load("foraging", params_file=str(bad))
+    bad.write_text("move: [1, 2\n")
+    with pytest.raises(runconfig.ConfigError, match=r"not valid YAML"):
+        runconfig.load("foraging", params_file=str(bad))
