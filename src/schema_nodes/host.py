@@ -1,0 +1,70 @@
+"""Child-process entry point: ``python -m schema_nodes.host --graph FILE.json --only robot/a,robot/b``.
+
+FILE holds a list of :meth:`Graph.to_dict` graphs (or one). The process hosts the named
+schemas in one EventsExecutor until SIGTERM / SIGINT or until its parent dies.
+"""
+import argparse
+import json
+import os
+import signal
+import sys
+
+import rclpy
+
+from .graph import Graph
+from .hosting import default_executor
+from .node import SchemaNode
+
+
+def main(argv=None) -> int:
+    """Parse arguments, host the selected schemas, spin."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--graph", required=True, help="JSON file from Graph.to_dict() (a list or one graph)")
+    parser.add_argument("--only", default="", help="comma-separated robot/schema (or schema) names; default all")
+    parser.add_argument("--silent-timeout", type=float, default=1.0)
+    parser.add_argument("--percept-timeout", type=float, default=1.0)
+    args = parser.parse_args(argv)
+    with open(args.graph) as handle:
+        data = json.load(handle)
+    graphs = [Graph.from_dict(d) for d in (data if isinstance(data, list) else [data])]
+    wanted = {w for w in args.only.split(",") if w}
+    parent = os.getppid()
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    executor = default_executor(context)
+    nodes = []
+    for graph in graphs:
+        graph.validate()
+        for name in graph.schemas:
+            if not wanted or name in wanted or f"{graph.robot}/{name}" in wanted:
+                node = SchemaNode(graph, name, context=context, silent_timeout=args.silent_timeout,
+                                  percept_timeout=args.percept_timeout)
+                nodes.append(node)
+                executor.add_node(node)
+    if not nodes:
+        print(f"schema_nodes.host: nothing selected by --only {args.only!r}", file=sys.stderr)
+        return 2
+    try:
+        while not stop["flag"] and context.ok():
+            executor.spin_once(timeout_sec=0.2)
+            if os.getppid() != parent:          # orphaned: the parent died without stopping us
+                break
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""Running schema nodes: all in one process and executor, one process per node, or per layer.
+
+:class:`Host` builds the nodes of one or more robots' graphs. ``mode="single"`` adds
+every schema node plus caller-supplied extra nodes (e.g. the simulator) to ONE executor
+in this process; ``"per-node"`` / ``"per-layer"`` start child processes
+(``python -m schema_nodes.host``) under a :class:`Supervisor` and keep only the extra
+nodes here. The caller drives the executor: :meth:`Host.spin_until`, :meth:`Host.spin`.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Callable, Dict, Iterable, List, Optional, Sequence
+
+import rclpy
+
+from .graph import Graph
+from .node import SchemaNode
+
+MODES = ("single", "per-layer", "per-node")
+
+
+def default_executor(context=None):
+    """EventsExecutor (measured ~25x cheaper per topic hop here than SingleThreaded)."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def ros_env(env: Optional[dict] = None) -> dict:
+    """Environment for a child: LOCALHOST discovery and this process's ROS_DOMAIN_ID."""
+    env = dict(os.environ if env is None else env)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_DOMAIN_ID", os.environ.get("ROS_DOMAIN_ID", "0"))
+    src = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _die_with_parent():
+    """preexec_fn: own process group, and SIGTERM when the parent dies (Linux), so no orphans."""
+    os.setpgid(0, 0)
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)          # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort off Linux; the supervisor still stops us
+        pass
+
+
+class Supervisor:
+    """Starts child processes, each in its own process group, and stops all of them together.
+
+    ``stop_all`` sends SIGTERM to every child's process group, waits, then SIGKILLs.
+    ``install_signal_handlers`` makes Ctrl-C / SIGTERM stop the children first.
+    ``check()`` returns the children that died; the caller (Host) then stops the rest.
+    """
+
+    def __init__(self, env: Optional[dict] = None):
+        self.env = ros_env(env)
+        self.children: Dict[str, subprocess.Popen] = {}
+        self.failures: List[str] = []
+        self._stopping = False
+        self._old_handlers = {}
+
+    def start(self, name: str, argv: Sequence[str], log=None) -> subprocess.Popen:
+        """Start ``argv`` as child ``name``."""
+        proc = subprocess.Popen(list(argv), env=self.env, preexec_fn=_die_with_parent,
+                                stdout=log, stderr=subprocess.STDOUT if log is not None else None)
+        self.children[name] = proc
+        return proc
+
+    def pids(self) -> List[int]:
+        """PIDs of all children ever started."""
+        return [p.pid for p in self.children.values()]
+
+    def check(self) -> List[str]:
+        """Names of children that exited (recorded as failures unless we are stopping them)."""
+        dead = []
+        for name, proc in self.children.items():
+            if proc.poll() is not None and not self._stopping:
+                msg = f"child {name} (pid {proc.pid}) exited with status {proc.returncode}"
+                if msg not in self.failures:
+                    self.failures.append(msg)
+                    dead.append(name)
+        return dead
+
+    def stop_all(self, timeout: float = 5.0) -> None:
+        """SIGTERM every child's process group, wait up to ``timeout``, then SIGKILL the rest."""
+        self._stopping = True
+        for proc in self.children.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for proc in self.children.values():
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for proc in self.children.values():
+            for target in (lambda: os.killpg(proc.pid, signal.SIGKILL), proc.kill):
+                if proc.poll() is None:
+                    try:
+                        target()
+                    except (ProcessLookupError, PermissionError):
+                        pass
+            try:
+                proc.wait(2.0)
+            except subprocess.TimeoutExpired:
+                pass
+
+    @property
+    def returncode(self) -> int:
+        """0 if no child failed, else 1."""
+        return 1 if self.failures else 0
+
+    def install_signal_handlers(self) -> None:
+        """On SIGINT / SIGTERM: stop every child, then raise KeyboardInterrupt (main thread only)."""
+        def handler(signum, frame):
+            self.stop_all()
+            raise KeyboardInterrupt(f"signal {signum}")
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old_handlers[sig] = signal.signal(sig, handler)
+
+    def restore_signal_handlers(self) -> None:
+        """Undo :meth:`install_signal_handlers`."""
+        for sig, old in self._old_handlers.items():
+            signal.signal(sig, old)
+        self._old_handlers.clear()
+
+
+class ChildFailed(RuntimeError):
+    """A supervised child process died; every other child was stopped."""
+
+
+def groups(graphs: Iterable[Graph], mode: str) -> Dict[str, List[str]]:
+    """Process name -> ["robot/schema", ...] for a multi-process mode."""
+    out: Dict[str, List[str]] = {}
+    for graph in graphs:
+        for name in graph.schemas:
+            if mode == "per-node":
+                key = f"{graph.robot}.{name}"
+            else:
+                key = f"{graph.robot}.{graph.owner(name) or 'shared'}"
+            out.setdefault(key, []).append(f"{graph.robot}/{name}")
+    return out
+
+
+class Host:
+    """Hosts the schema nodes of ``graphs`` plus ``extra_nodes`` (factories ``f(context) -> Node``).
+
+    ``executor``: a factory ``f(context=...)`` (default EventsExecutor). Timeouts go to
+    every SchemaNode. Use as a context manager or call :meth:`shutdown`.
+    """
+
+    def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
+                 context=None, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
+                 child_log=None, install_signal_handlers: bool = False):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        self.graphs = [graphs] if isinstance(graphs, Graph) else list(graphs)
+        for graph in self.graphs:
+            graph.validate()
+        self.mode = mode
+        self._own_context = context is None
+        self.context = context if context is not None else rclpy.Context()
+        if not self.context.ok():
+            rclpy.init(context=self.context)
+        self.executor = (executor or default_executor)(context=self.context)
+        self.nodes = []
+        self.supervisor: Optional[Supervisor] = None
+        self._graph_file = None
+        try:
+            if mode == "single":
+                for graph in self.graphs:
+                    for name in graph.schemas:
+                        self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
+                                             percept_timeout=percept_timeout))
+            else:
+                self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
+            for factory in extra_nodes:
+                self._add(factory(self.context))
+        except BaseException:
+            self.shutdown()
+            raise
+
+    def _add(self, node) -> None:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+
+    def _start_children(self, mode, silent_timeout, percept_timeout, child_log, install_handlers) -> None:
+        fd, self._graph_file = tempfile.mkstemp(prefix="schema_graphs_", suffix=".json")
+        with os.fdopen(fd, "w") as handle:
+            json.dump([g.to_dict() for g in self.graphs], handle)
+        self.supervisor = Supervisor()
+        if install_handlers:
+            self.supervisor.install_signal_handlers()
+        for name, members in groups(self.graphs, mode).items():
+            argv = [sys.executable, "-m", "schema_nodes.host", "--graph", self._graph_file,
+                    "--only", ",".join(members), "--silent-timeout", str(silent_timeout),
+                    "--percept-timeout", str(percept_timeout)]
+            self.supervisor.start(name, argv, log=child_log)
+
+    # ------------------------------------------------------------------ counts
+    def schema_count(self) -> int:
+        """Schema nodes across all graphs (= trial acks to expect per trial)."""
+        return sum(g.schema_count() for g in self.graphs)
+
+    def pids(self) -> List[int]:
+        """PIDs of the child processes (empty in single mode)."""
+        return self.supervisor.pids() if self.supervisor else []
+
+    # ------------------------------------------------------------------ spinning
+    def check_children(self) -> None:
+        """Raise :class:`ChildFailed` (after stopping all children) if any child died."""
+        if self.supervisor is not None:
+            dead = self.supervisor.check()
+            if dead:
+                self.supervisor.stop_all()
+                raise ChildFailed("; ".join(self.supervisor.failures))
+
+    def spin_once(self, timeout: float = 0.05) -> None:
+        """Handle pending callbacks for up to ``timeout`` seconds."""
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float, step: float = 0.02) -> bool:
+        """Spin until ``predicate()`` is true (True) or ``timeout`` wall seconds passed (False)."""
+        deadline = time.monotonic() + timeout
+        next_check = 0.0
+        while not predicate():
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            if now >= next_check:
+                self.check_children()
+                next_check = now + 0.2
+            self.executor.spin_once(timeout_sec=min(step, max(0.0, deadline - now)))
+        return True
+
+    def spin(self) -> int:
+        """Spin until shutdown or a child failure; returns the exit status."""
+        try:
+            while self.context.ok():
+                self.spin_until(lambda: False, 1.0)
+        except ChildFailed as err:
+            print(f"schema host: {err}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            pass
+        return self.supervisor.returncode if self.supervisor else 0
+
+    # ------------------------------------------------------------------ teardown
+    def shutdown(self) -> int:
+        """Stop children, destroy nodes, shut the context down; returns the exit status."""
+        status = 0
+        if self.supervisor is not None:
+            self.supervisor.check()
+            self.supervisor.stop_all()
+            self.supervisor.restore_signal_handlers()
+            status = self.supervisor.returncode
+        for node in self.nodes:
+            try:
+                self.executor.remove_node(node)
+            except Exception:  # noqa: BLE001 - tearing down anyway
+                pass
+            node.destroy_node()
+        self.nodes = []
+        if self._graph_file and os.path.exists(self._graph_file):
+            os.unlink(self._graph_file)
+            self._graph_file = None
+        if self._own_context and self.context.ok():
+            try:
+                self.executor.shutdown()
+            except Exception:  # noqa: BLE001
+                pass
+            rclpy.shutdown(context=self.context)
+        return status
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.shutdown()
+        return False

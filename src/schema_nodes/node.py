@@ -1,0 +1,285 @@
+"""SchemaNode: the rclpy wrapper that turns one schema of a graph into node ``/<robot>/<schema>``.
+
+It owns the ROS plumbing only - activation/percept/suppression topics, the percept
+service, percept clients, the trial protocol - and dispatches every callback to the
+plain-Python :class:`~schema_nodes.tick.TickProtocol`. Callbacks never block: percepts
+are fetched with ``call_async`` and a done-callback that continues the tick.
+"""
+import json
+import time
+from functools import partial
+from typing import Optional
+
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from . import codec
+from .qos import LOCKSTEP_QOS
+from .schema import Context, Memory, kind_of
+from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
+
+
+def activation_topic(robot: str, schema: str) -> str:
+    """``/<robot>/<schema>/activation``."""
+    return f"/{robot}/{schema}/activation"
+
+
+def percept_topic(robot: str, schema: str) -> str:
+    """``/<robot>/<schema>/percept``."""
+    return f"/{robot}/{schema}/percept"
+
+
+def percept_service(robot: str, schema: str) -> str:
+    """``/<robot>/<schema>/get_percept``."""
+    return f"/{robot}/{schema}/get_percept"
+
+
+class SchemaNode(Node):
+    """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
+
+    ``silent_timeout``: wall seconds a source may stay silent on a tick others reported
+    before it counts as level 0; ``percept_timeout``: wall seconds a percept request may
+    take before it counts as "did not fire".
+    """
+
+    def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
+                 percept_timeout: float = 1.0, enable_rosout: bool = False):
+        super().__init__(name, namespace="/" + graph.robot, context=context,
+                         start_parameter_services=False, enable_rosout=enable_rosout)
+        self.graph = graph
+        self.schema = graph.schemas[name]
+        self.kind = kind_of(self.schema)
+        self.robot = graph.robot
+        self._log = codec.LogLimiter(self.get_logger())
+        inputs = self.schema.input_topics() if self.kind == "sensor" else {}
+        self.spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs)
+        self.protocol = TickProtocol(self.spec)
+        self._subs = []
+        self._futures = {}
+        self._trial = None
+        self._ack_pending = None
+        self._init_state(None)
+
+        # Outputs.
+        self._act_pub = self.create_publisher(String, activation_topic(self.robot, name), LOCKSTEP_QOS)
+        self._percept_pub = self.create_publisher(String, percept_topic(self.robot, name), LOCKSTEP_QOS)
+        self._service = self.create_service(Trigger, percept_service(self.robot, name), self._on_get_percept)
+        self._supp_pub = None
+        if self.kind == "drive":
+            self._supp_pub = self.create_publisher(String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
+            self._suppresses = graph.suppresses(name)
+        self._out_pubs = {}
+        if self.kind == "actuator":
+            for topic, mtype in self.schema.outputs().items():
+                self._out_pubs[topic] = self.create_publisher(mtype, f"/{self.robot}/{topic}", LOCKSTEP_QOS)
+            self._dic_pub = self.create_publisher(String, f"/{self.robot}/drive_in_control", LOCKSTEP_QOS)
+            self._reach = {d: graph.suppression_reach(d) for d in graph.names("drive")}
+            self._drives_of = {c: sorted(d for d in graph.ancestors(c) if graph.kind(d) == "drive")
+                               for c in graph.sources(name)}
+
+        # Inputs.
+        for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
+            self._subs.append(self.create_subscription(
+                String, activation_topic(self.robot, src), partial(self._on_activation, src), LOCKSTEP_QOS))
+        if self.spec.suppressors:
+            self._subs.append(self.create_subscription(
+                String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
+        for key, (topic, mtype) in inputs.items():
+            self._subs.append(self.create_subscription(
+                mtype, f"/{self.robot}/{topic}", partial(self._on_input, key), LOCKSTEP_QOS))
+        self._percept_clients = {p: self.create_client(Trigger, percept_service(self.robot, p))
+                         for p in self.spec.providers}
+
+        # Trial protocol.
+        self._ack_pub = self.create_publisher(String, "/sim/trial_ack", LOCKSTEP_QOS)
+        self.create_subscription(String, "/sim/trial", self._on_trial, LOCKSTEP_QOS)
+        self._listeners = len(graph.receivers(name)) + sum(
+            1 for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits)
+        period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
+        self._timer = self.create_timer(period, self._on_timer)
+
+    # ------------------------------------------------------------------ state
+    def _init_state(self, start_tick: Optional[int]) -> None:
+        """Reset the percept answer (and memory state) for a new trial."""
+        before = -1 if start_tick is None else start_tick - 1
+        self._state = None                       # memory only: state at the end of _settled
+        self._settled = before
+        self._fired = False
+        previous = (before - 1, None) if self.kind == "memory" else None
+        self._answer = codec.encode_percept(max(before, 0), self.schema.name, False, None, previous)
+
+    @property
+    def trial(self):
+        """The current trial id (None before the first /sim/trial)."""
+        return self._trial
+
+    # ------------------------------------------------------------------ callbacks (dispatch only)
+    def _on_activation(self, source: str, msg: String) -> None:
+        try:
+            act = codec.decode_activation(msg.data)
+        except codec.CodecError as err:
+            self._log.warn(("bad", source), f"{self.schema.name}: ignoring malformed message on "
+                                            f"{activation_topic(self.robot, source)}: {err}")
+            return
+        if act.sender != source:
+            self._log.warn(("sender", source), f"{self.schema.name}: ignoring activation from '{act.sender}' "
+                                               f"on the topic of '{source}'")
+            return
+        self._run(self.protocol.on_activation(source, act.tick, act.level, time.monotonic()))
+
+    def _on_suppression(self, msg: String) -> None:
+        try:
+            sup = codec.decode_suppression(msg.data)
+        except codec.CodecError as err:
+            self._log.warn("bad-suppression", f"{self.schema.name}: ignoring malformed suppression message: {err}")
+            return
+        self._run(self.protocol.on_suppression(sup.sender, sup.tick, sup.active, sup.suppresses, time.monotonic()))
+
+    def _on_input(self, key: str, msg) -> None:
+        try:
+            tick = codec.tick_of(msg.header.stamp)
+        except (codec.CodecError, AttributeError) as err:
+            self._log.warn(("bad-input", key), f"{self.schema.name}: ignoring input {key} with a bad stamp: {err}")
+            return
+        self._run(self.protocol.on_input(key, tick, msg, time.monotonic()))
+
+    def _on_answer(self, provider: str, tick: int, future) -> None:
+        answer = None
+        try:
+            if future.cancelled() or future.exception() is not None:
+                raise codec.CodecError(f"call failed: {future.exception()!r}")
+            answer = codec.decode_percept(future.result().message)
+            if answer.sender != provider:
+                raise codec.CodecError(f"answer names sender '{answer.sender}'")
+        except codec.CodecError as err:
+            self._log.warn(("bad-percept", provider), f"{self.schema.name}: ignoring percept of {provider}: {err}")
+            answer = None
+        self._futures.pop((tick, provider), None)
+        self._run(self.protocol.on_percept(provider, tick, answer, time.monotonic()))
+
+    def _on_get_percept(self, request, response):
+        # Answer from the last settled tick only: deterministic, never waits.
+        response.success = self._fired
+        response.message = self._answer
+        return response
+
+    def _on_trial(self, msg: String) -> None:
+        try:
+            trial = codec.decode_trial(msg.data)
+        except codec.CodecError as err:
+            self._log.warn("bad-trial", f"{self.schema.name}: ignoring malformed /sim/trial: {err}")
+            return
+        if trial["trial"] == self._trial and trial["start_tick"] == self.protocol.start_tick:
+            return                                   # the same trial again (transient local)
+        self._trial = trial["trial"]
+        self.protocol.reset(trial["start_tick"])
+        self._init_state(trial["start_tick"])
+        for (tick, prov), future in list(self._futures.items()):
+            self._percept_clients[prov].remove_pending_request(future)
+        self._futures.clear()
+        self._ack_pending = trial["trial"]
+        self._try_ack()
+
+    def _on_timer(self) -> None:
+        if self._ack_pending is not None:
+            self._try_ack()
+        self._run(self.protocol.poll(time.monotonic()))
+
+    # ------------------------------------------------------------------ trial ack
+    def matched(self) -> bool:
+        """True once every subscription, percept client and publisher of this node is matched."""
+        if any(sub.get_publisher_count() < 1 for sub in self._subs):
+            return False
+        if not all(client.service_is_ready() for client in self._percept_clients.values()):
+            return False
+        if self._act_pub.get_subscription_count() < self._listeners:
+            return False
+        return all(pub.get_subscription_count() >= 1 for pub in self._out_pubs.values())
+
+    def _try_ack(self) -> None:
+        if self.matched():
+            out = String()
+            out.data = codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}")
+            self._ack_pub.publish(out)
+            self._ack_pending = None
+
+    # ------------------------------------------------------------------ actions
+    def _run(self, actions) -> None:
+        for action in actions:
+            if isinstance(action, Evaluate):
+                self._evaluate(action)
+            elif isinstance(action, Request):
+                self._request(action)
+            elif isinstance(action, Log):
+                self._log.warn(action.key, action.message)
+
+    def _request(self, action: Request) -> None:
+        req = Trigger.Request()
+        for prov in action.providers:
+            future = self._percept_clients[prov].call_async(req)
+            self._futures[(action.tick, prov)] = future
+            future.add_done_callback(partial(self._on_answer, prov, action.tick))
+
+    def _evaluate(self, ev: Evaluate) -> None:
+        name = self.schema.name
+        for key in [k for k in self._futures if k[0] <= ev.tick]:     # timed-out requests
+            self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
+        result = None
+        if ev.run:
+            ctx = Context(tick=ev.tick, start_tick=self.protocol.start_tick or 0, level=ev.level,
+                          levels=ev.levels, weights=self.spec.sources, params=self.schema.params,
+                          robot=self.robot, name=name, percepts=ev.percepts, inputs=ev.inputs,
+                          warn=partial(self._log.warn, ("schema", name)))
+            try:
+                if self.kind == "memory":
+                    result = self.schema.evaluate(ctx, self._state)
+                else:
+                    result = self.schema.evaluate(ctx)
+            except Exception as err:  # noqa: BLE001 - user code must not stop the tick
+                self._log.warn(("raised", name), f"{name}: evaluate() raised {type(err).__name__}: {err}; "
+                                                 "treating as not firing")
+                result = None
+        fired = result is not None
+        if self.kind == "actuator":
+            # An actuator "fires" when a competence is in control (a zero command is not firing).
+            fired = isinstance(result, dict) and result.get("competence") is not None
+        try:
+            if self.kind == "memory":
+                previous = (ev.tick - 1, self._state)
+                if result is None:
+                    fired = False
+                elif isinstance(result, str) and result == Memory.FORGET:
+                    self._state, fired = None, False
+                else:
+                    self._state = json.loads(json.dumps(result, allow_nan=False))   # own copy, JSON-able
+                answer = codec.encode_percept(ev.tick, name, fired, self._state, previous)
+            else:
+                answer = codec.encode_percept(ev.tick, name, fired, result if fired or self.kind == "actuator" else None)
+        except (codec.CodecError, TypeError, ValueError) as err:
+            self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
+            fired = False
+            answer = codec.encode_percept(ev.tick, name, False, None,
+                                          (ev.tick - 1, self._state) if self.kind == "memory" else None)
+        self._answer, self._fired, self._settled = answer, fired, ev.tick
+        if fired:
+            self._percept_pub.publish(String(data=answer))
+        if self._supp_pub is not None:
+            self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
+        if self.kind == "actuator":
+            self._actuate(ev, result)
+        self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, self.schema.weight if fired else 0.0)))
+
+    def _actuate(self, ev: Evaluate, command) -> None:
+        competence = command.get("competence") if isinstance(command, dict) else None
+        drive = None
+        if competence is not None:
+            active = [d for d in self._drives_of.get(competence, ()) if ev.reports.get(d, (False,))[0]]
+            # The drive in control is the active one no other active candidate suppresses.
+            for d in active:
+                if not any(d in self._reach[o] for o in active if o != d):
+                    drive = d
+                    break
+        for topic, msg in self.schema.messages(command, ev.tick).items():
+            self._out_pubs[topic].publish(msg)
+        self._dic_pub.publish(String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))

@@ -1,0 +1,277 @@
+"""The schema base class and its six kinds (paper section 4).
+
+A schema receives activation; when the summed weighted activation reaches its threshold
+it requests the percepts it needs and decides, in :meth:`Schema.evaluate`, whether it
+*fires* (returns a JSON-able percept) or not (returns None).
+
+Only :class:`Memory` keeps state between ticks, and it does so through the framework
+(``evaluate(ctx, state) -> new_state``), never on the instance: every schema instance is
+frozen once constructed (``setattr`` raises) and ``evaluate`` gets a fresh read-only
+context each tick, so no other kind can carry anything from one tick to the next.
+"""
+import importlib
+import json
+import math
+from types import MappingProxyType
+from typing import Any, Mapping, Optional
+
+from . import codec
+
+KINDS = ("sensor", "sense", "memory", "drive", "competence", "actuator")
+
+
+class SchemaStateError(AttributeError):
+    """Raised when code tries to store something on a (frozen) schema instance."""
+
+
+def freeze(value):
+    """Deep read-only copy of JSON-like data (dict -> mapping proxy, list -> tuple)."""
+    if isinstance(value, Mapping):
+        return MappingProxyType({k: freeze(v) for k, v in value.items()})
+    if isinstance(value, (list, tuple)):
+        return tuple(freeze(v) for v in value)
+    return value
+
+
+def thaw(value):
+    """Inverse of :func:`freeze`: plain dicts and lists again (JSON-able)."""
+    if isinstance(value, Mapping):
+        return {k: thaw(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return [thaw(v) for v in value]
+    return value
+
+
+class _Frozen(type):
+    """Metaclass: freezes every instance after the *whole* constructor chain has run.
+
+    Why a metaclass: subclasses may set attributes in their own ``__init__`` (after
+    ``super().__init__``); freezing in the base ``__init__`` would forbid that.
+    """
+
+    def __call__(cls, *args, **kwargs):
+        instance = super().__call__(*args, **kwargs)
+        object.__setattr__(instance, "_frozen", True)
+        return instance
+
+
+class Context:
+    """Read-only view of one tick, handed to :meth:`Schema.evaluate`.
+
+    Attributes: ``tick``, ``time`` (s since trial start), ``stamp`` (s of simulated
+    time), ``level`` (summed weighted activation), ``levels`` (sender -> raw level),
+    ``weights`` (sender -> edge weight), ``params``, ``robot``, ``name``, ``inputs``
+    (sensors: key -> ROS message of this tick). :meth:`percept` returns a source's
+    percept (None if it did not fire or did not answer).
+    """
+
+    __slots__ = ("tick", "time", "stamp", "level", "levels", "weights", "params", "robot",
+                 "name", "inputs", "warn", "_percepts", "_sealed")
+
+    def __init__(self, *, tick: int, start_tick: int = 0, level: float = 0.0, levels=None, weights=None,
+                 params=None, robot: str = "", name: str = "", percepts=None, inputs=None, warn=None):
+        setter = object.__setattr__
+        setter(self, "tick", int(tick))
+        setter(self, "stamp", codec.stamp_s(tick))
+        setter(self, "time", (int(tick) - int(start_tick)) * codec.TICK_S)
+        setter(self, "level", float(level))
+        setter(self, "levels", MappingProxyType(dict(levels or {})))
+        setter(self, "weights", MappingProxyType(dict(weights or {})))
+        setter(self, "params", params if isinstance(params, MappingProxyType) else freeze(params or {}))
+        setter(self, "robot", robot)
+        setter(self, "name", name)
+        setter(self, "inputs", MappingProxyType(dict(inputs or {})))
+        # warn(message): rate-limited warning in the node's log (print outside ROS).
+        setter(self, "warn", warn or (lambda message: print("warning:", message)))
+        setter(self, "_percepts", MappingProxyType({k: freeze(v) for k, v in (percepts or {}).items()}))
+        setter(self, "_sealed", True)
+
+    def __setattr__(self, key, value):
+        raise SchemaStateError(f"the tick context is read-only (tried to set {key!r})")
+
+    def percept(self, name: str, default=None):
+        """Percept of schema ``name`` this tick (read-only), ``default`` if none."""
+        value = self._percepts.get(name)
+        return default if value is None else value
+
+    def weighted(self, name: str) -> float:
+        """Weighted activation received from ``name`` this tick (0 if silent)."""
+        return self.levels.get(name, 0.0) * self.weights.get(name, 0.0)
+
+    def __repr__(self):
+        return f"Context(tick={self.tick}, level={self.level}, levels={dict(self.levels)})"
+
+
+class Schema(metaclass=_Frozen):
+    """Base of every schema: a name, a threshold, an output level and parameters.
+
+    ``defaults`` (class attribute) holds the parameters and their default values;
+    ``params`` passed to the constructor override them per instance. ``weight`` is the
+    level this schema sends to its receivers when it fires (the receivers' edge weights
+    multiply it).
+    """
+
+    kind = "schema"
+    default_threshold = 1.0
+    defaults: Mapping[str, Any] = {}
+
+    def __init__(self, name: str, threshold: Optional[float] = None, weight: float = 1.0,
+                 params: Optional[Mapping[str, Any]] = None):
+        if not isinstance(name, str) or not name.isidentifier():
+            # Names become ROS node and topic names: letters, digits, underscores.
+            raise ValueError(f"schema name {name!r} must be a non-empty identifier (letters, digits, _)")
+        threshold = self.default_threshold if threshold is None else float(threshold)
+        if not math.isfinite(threshold) or not math.isfinite(float(weight)):
+            raise ValueError(f"schema {name}: threshold and weight must be finite")
+        unknown = set(params or {}) - set(self.defaults)
+        if unknown and self.defaults is not None and not getattr(self, "open_params", False):
+            raise ValueError(f"schema {name}: unknown parameters {sorted(unknown)} "
+                             f"(known: {sorted(self.defaults)})")
+        merged = dict(self.defaults)
+        merged.update(params or {})
+        json.dumps(merged)  # parameters must be data, so a child process can rebuild us
+        set_ = object.__setattr__
+        set_(self, "name", name)
+        set_(self, "threshold", threshold)
+        set_(self, "weight", float(weight))
+        set_(self, "params", freeze(merged))
+
+    def __setattr__(self, key, value):
+        if getattr(self, "_frozen", False):
+            raise SchemaStateError(
+                f"schema {self.name!r} ({type(self).__name__}) cannot store {key!r}: only memory "
+                "schemas keep state between ticks, and they return it from evaluate()")
+        object.__setattr__(self, key, value)
+
+    def __delattr__(self, key):
+        raise SchemaStateError(f"schema {self.name!r} is frozen")
+
+    # ------------------------------------------------------------------ behaviour
+    def evaluate(self, ctx: Context):
+        """Return a JSON-able percept to fire, or None not to fire. Default: fire with {}."""
+        return {}
+
+    # ------------------------------------------------------------------ data form
+    def to_dict(self) -> dict:
+        """This schema as data: class dotted path, name, threshold, weight, params."""
+        cls = type(self)
+        return {"class": f"{cls.__module__}.{cls.__qualname__}", "name": self.name,
+                "threshold": self.threshold, "weight": self.weight, "params": thaw(self.params)}
+
+    @staticmethod
+    def from_dict(data: Mapping) -> "Schema":
+        """Rebuild a schema from :meth:`to_dict` output (imports its class)."""
+        module_name, _, class_name = data["class"].rpartition(".")
+        cls = importlib.import_module(module_name)
+        for part in class_name.split("."):
+            cls = getattr(cls, part)
+        if not (isinstance(cls, type) and issubclass(cls, Schema)):
+            raise TypeError(f"{data['class']} is not a Schema class")
+        return cls(data["name"], threshold=data.get("threshold"), weight=data.get("weight", 1.0),
+                   params=data.get("params"))
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.name!r}, threshold={self.threshold})"
+
+
+class Sensor(Schema):
+    """Wraps simulator topics of one robot; triggered by them, not by activation.
+
+    ``inputs`` maps a key to ``(relative topic, message type)``; the sensor settles tick k
+    once every input of tick k arrived, and ``ctx.inputs[key]`` holds those messages.
+    The topic name may use ``{param}`` placeholders filled from ``params``.
+    """
+
+    kind = "sensor"
+    default_threshold = 0.0
+    inputs: Mapping[str, tuple] = {}
+
+    def input_topics(self) -> dict:
+        """key -> (topic, type) with parameter placeholders filled in."""
+        return {key: (topic.format(**self.params), mtype) for key, (topic, mtype) in self.inputs.items()}
+
+    def evaluate(self, ctx: Context):
+        """Default: fire with nothing; subclasses convert ``ctx.inputs`` into a percept."""
+        return {}
+
+
+class Sense(Schema):
+    """Abstracts sensor data (obstacle ahead, feeder visible, position). Stateless."""
+
+    kind = "sense"
+
+
+class Memory(Schema):
+    """The only kind that keeps state between ticks (a deictic variable).
+
+    ``evaluate(ctx, state)`` gets the JSON-able state as of the end of the previous tick
+    (None initially and after a trial reset) and returns the new state: the memory fires
+    iff it is not None, and its percept is the new state. Returning None keeps the old
+    state (not firing); return :attr:`FORGET` to clear it.
+
+    Double-buffered: a requester that this memory precedes in the activation graph sees the
+    state as of the end of this tick; any other requester sees the state as of the end of
+    the previous tick (the ``previous`` field), so no answer depends on timing.
+    """
+
+    kind = "memory"
+    FORGET = "__schema_nodes_forget__"
+
+    def evaluate(self, ctx: Context, state):  # noqa: D102 - documented on the class
+        return None
+
+
+class Drive(Schema):
+    """The unique, unsharable representative of one layer; may suppress other drives.
+
+    It evaluates only when not suppressed and above threshold; firing = active this tick.
+    A drive with threshold 0 evaluates every tick it is reached.
+    """
+
+    kind = "drive"
+
+
+class Competence(Schema):
+    """A high-level action; its percept is a wheel command ``{"linear", "angular"}``."""
+
+    kind = "competence"
+
+
+class Actuator(Schema):
+    """Wraps a command topic; evaluated every tick (threshold 0) once its sources settled.
+
+    :meth:`evaluate` returns the command as JSON-able data (its percept);
+    :meth:`outputs` declares the ROS topics and :meth:`messages` converts a command into
+    messages for them. Its activation sources are competences; the framework fetches
+    the percepts of those that fired.
+    """
+
+    kind = "actuator"
+    default_threshold = 0.0
+
+    def outputs(self) -> dict:
+        """topic -> message type published every tick."""
+        return {}
+
+    def messages(self, command, tick: int) -> dict:
+        """topic -> message for ``command`` at ``tick``."""
+        return {}
+
+    def winner(self, ctx: Context) -> Optional[str]:
+        """The competence in control: firing, highest weighted activation (ties: name)."""
+        best = None
+        for name in sorted(ctx.levels):
+            value = ctx.weighted(name)
+            if value > 0 and ctx.percept(name) is not None and (best is None or value > best[0]):
+                best = (value, name)
+        return None if best is None else best[1]
+
+
+KIND_CLASSES = {cls.kind: cls for cls in (Sensor, Sense, Memory, Drive, Competence, Actuator)}
+
+
+def kind_of(schema: Schema) -> str:
+    """The kind name of a schema instance ("sensor", ..., "actuator")."""
+    if schema.kind not in KIND_CLASSES:
+        raise TypeError(f"{schema!r} derives from none of the six kinds {KINDS}")
+    return schema.kind

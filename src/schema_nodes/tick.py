@@ -1,0 +1,293 @@
+"""The per-schema tick protocol as a plain state machine (no ROS; unit-testable).
+
+For every tick ``k`` a schema collects one report from each of its *sources*
+(activation levels), each *waited-for* schema (actuators wait for every sink of the
+graph), each *suppressor* (drives: the drives that can suppress it) and, for sensors,
+each simulator *input*. Once complete - or once a silent source timed out while others
+reported - it decides: below threshold or suppressed -> evaluate as "not firing";
+otherwise request the percepts it needs and evaluate once they answered or timed out.
+
+The machine never does I/O; it returns *actions* that the ROS wrapper (node.py) carries
+out, and it is fed the answers back. Ticks are evaluated strictly in order.
+"""
+from typing import Dict, Iterable, List, NamedTuple, Optional
+
+from . import codec
+
+# How a requester reads a provider's answer (see Memory in schema.py).
+PRECEDING = "preceding"             # provider settled this tick before us: its percept of tick k
+MEMORY_CURRENT = "memory_current"   # memory preceding us: its state at the end of tick k
+MEMORY_PREVIOUS = "memory_previous"  # memory not preceding us: its state at the end of tick k-1
+
+
+class Request(NamedTuple):
+    """Ask ``providers`` for their percepts for ``tick``."""
+    tick: int
+    providers: tuple
+
+
+class Evaluate(NamedTuple):
+    """Tick ``tick`` is settled: run the schema (``run``) or report not firing."""
+    tick: int
+    run: bool
+    level: float
+    levels: dict
+    percepts: dict
+    inputs: dict
+    suppressed: bool
+    reports: dict            # drive -> (active, suppresses) for this tick
+
+
+class Log(NamedTuple):
+    """A warning for the wrapper to print (already de-duplicated)."""
+    key: object
+    message: str
+
+
+class ProtocolSpec(NamedTuple):
+    """Static description of one schema's role in the tick protocol."""
+    name: str
+    kind: str
+    threshold: float
+    sources: Dict[str, float]                 # activation source -> weight
+    waits: tuple = ()                         # activation reports waited for, not summed
+    suppressors: tuple = ()                   # drives whose suppression report we wait for
+    providers: Dict[str, str] = {}            # provider -> PRECEDING | MEMORY_*
+    inputs: tuple = ()                        # sensor input keys
+    silent_timeout: float = 1.0
+    percept_timeout: float = 1.0
+
+    @classmethod
+    def from_graph(cls, graph, name: str, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
+                   inputs: Iterable[str] = ()) -> "ProtocolSpec":
+        """Derive the spec of schema ``name`` from a (validated) graph."""
+        schema = graph.schemas[name]
+        kind = graph.kind(name)
+        waits, suppressors = (), ()
+        if kind == "actuator":
+            # Every sink reports k before the wheels move: nothing of this robot is still
+            # working on k when the simulator advances (so percept answers are deterministic).
+            waits = tuple(s for s in graph.sinks() if graph.kind(s) != "actuator" and s not in graph.sources(name))
+            suppressors = tuple(d for d in graph.names("drive") if name in graph.descendants(d))
+        elif kind == "drive":
+            suppressors = tuple(graph.suppressors(name))
+        providers = {}
+        ancestors = graph.ancestors(name)
+        for prov in graph.providers(name):
+            if graph.kind(prov) == "memory":
+                providers[prov] = MEMORY_CURRENT if prov in ancestors else MEMORY_PREVIOUS
+            else:
+                providers[prov] = PRECEDING
+        return cls(name, kind, schema.threshold, dict(graph.sources(name)), waits, suppressors, providers,
+                   tuple(inputs), silent_timeout, percept_timeout)
+
+
+class _TickBuffer:
+    """Everything received for one tick."""
+
+    __slots__ = ("tick", "first_seen", "levels", "waits", "reports", "inputs", "requesting",
+                 "request_time", "pending", "percepts", "decision")
+
+    def __init__(self, tick: int, now: float):
+        self.tick = tick
+        self.first_seen = now
+        self.levels: Dict[str, float] = {}
+        self.waits: Dict[str, float] = {}
+        self.reports: Dict[str, tuple] = {}
+        self.inputs: Dict[str, object] = {}
+        self.requesting = False
+        self.request_time = 0.0
+        self.pending: set = set()
+        self.percepts: Dict[str, object] = {}
+        self.decision = None
+
+
+class TickProtocol:
+    """State machine of one schema: feed it messages, carry out the actions it returns."""
+
+    def __init__(self, spec: ProtocolSpec):
+        self.spec = spec
+        self._sources = set(spec.sources)
+        self._waits = set(spec.waits) - self._sources
+        self._suppressors = set(spec.suppressors)
+        self._inputs = set(spec.inputs)
+        self.reset(None)
+
+    # ------------------------------------------------------------------ trial
+    def reset(self, start_tick: Optional[int]) -> None:
+        """New trial: clear every buffer; drop ticks below ``start_tick`` (None: accept all)."""
+        self.start_tick = start_tick
+        self.last_done: Optional[int] = None if start_tick is None else start_tick - 1
+        self._buffers: Dict[int, _TickBuffer] = {}
+        self._silent: set = set()       # sources currently logged as silent (log once)
+        self._mute: set = set()         # providers currently logged as not answering
+
+    # ------------------------------------------------------------------ feeding
+    def _buffer(self, tick: int, now: float) -> Optional[_TickBuffer]:
+        if self.last_done is not None and tick <= self.last_done:
+            return None                  # stale: an old trial or a tick we already settled
+        if self.start_tick is not None and tick < self.start_tick:
+            return None
+        buf = self._buffers.get(tick)
+        if buf is None:
+            buf = self._buffers[tick] = _TickBuffer(tick, now)
+        return buf
+
+    def _heard(self, source: str, out: List) -> None:
+        self._silent.discard(source)
+
+    def on_activation(self, sender: str, tick: int, level: float, now: float) -> List:
+        """An activation report; returns actions."""
+        out: List = []
+        if sender not in self._sources and sender not in self._waits:
+            return out
+        buf = self._buffer(tick, now)
+        if buf is None:
+            return out
+        self._heard(sender, out)
+        if sender in self._sources:
+            buf.levels.setdefault(sender, float(level))
+        else:
+            buf.waits.setdefault(sender, float(level))
+        return self._advance(now, out)
+
+    def on_suppression(self, sender: str, tick: int, active: bool, suppresses, now: float) -> List:
+        """A drive's suppression report; returns actions."""
+        out: List = []
+        if sender not in self._suppressors:
+            return out
+        buf = self._buffer(tick, now)
+        if buf is None:
+            return out
+        self._heard("suppression:" + sender, out)
+        buf.reports.setdefault(sender, (bool(active), tuple(suppresses)))
+        return self._advance(now, out)
+
+    def on_input(self, key: str, tick: int, message, now: float) -> List:
+        """A sensor's simulator message of ``tick``; returns actions."""
+        out: List = []
+        if key not in self._inputs:
+            return out
+        buf = self._buffer(tick, now)
+        if buf is None:
+            return out
+        self._heard("input:" + key, out)
+        buf.inputs[key] = message        # latest wins: a sensor keeps only its latest reading
+        return self._advance(now, out)
+
+    def on_percept(self, provider: str, tick: int, answer: Optional[codec.Percept], now: float) -> List:
+        """The answer (or None: failed) to a percept request made for ``tick``."""
+        out: List = []
+        buf = self._buffers.get(tick)
+        if buf is None or not buf.requesting or provider not in buf.pending:
+            return out                   # late answer after a timeout: ignored
+        buf.pending.discard(provider)
+        self._mute.discard(provider)
+        buf.percepts[provider] = self._read(provider, tick, answer, out)
+        return self._advance(now, out)
+
+    def _read(self, provider: str, tick: int, answer, out: List):
+        """The percept a requester at ``tick`` uses from ``answer`` (double-buffering rules)."""
+        if answer is None:
+            return None
+        mode = self.spec.providers.get(provider, PRECEDING)
+        if mode == MEMORY_PREVIOUS:
+            if answer.tick < tick:
+                return answer.percept            # the memory has not started tick k yet
+            if answer.tick == tick and answer.previous is not None and answer.previous[0] == tick - 1:
+                return answer.previous[1]
+            if answer.tick == tick and answer.previous is None:
+                return None
+        elif answer.tick == tick:
+            if mode == MEMORY_CURRENT:
+                return answer.percept            # memory state at the end of k, fired or not
+            return answer.percept if answer.fired else None
+        out.append(Log(("tick", provider), f"percept of {provider} is for tick {answer.tick}, "
+                                             f"expected {tick}; treating as not fired"))
+        return None
+
+    # ------------------------------------------------------------------ timeouts
+    def poll(self, now: float) -> List:
+        """Apply timeouts (silent sources, unanswered percept requests); returns actions."""
+        out: List = []
+        buf = self._lowest()
+        if buf is None:
+            return out
+        spec = self.spec
+        if buf.decision is None and now - buf.first_seen >= spec.silent_timeout:
+            missing = self._missing(buf)
+            for name in sorted(missing):
+                label = name.split(":", 1)[-1]
+                if name not in self._silent:
+                    self._silent.add(name)
+                    out.append(Log(("silent", name), f"{spec.name}: source {label} silent for tick {buf.tick} "
+                                                      f"(>{spec.silent_timeout:g} s), treating as not firing"))
+                if name.startswith("suppression:"):
+                    buf.reports[label] = (False, ())
+                elif name.startswith("input:"):
+                    buf.inputs.setdefault(label, None)
+                elif name in self._sources:
+                    buf.levels[name] = 0.0
+                else:
+                    buf.waits[name] = 0.0
+        if buf.requesting and now - buf.request_time >= spec.percept_timeout:
+            for prov in sorted(buf.pending):
+                if prov not in self._mute:
+                    self._mute.add(prov)
+                    out.append(Log(("mute", prov), f"{spec.name}: percept service of {prov} did not answer "
+                                                    f"within {spec.percept_timeout:g} s, treating as not fired"))
+                buf.percepts[prov] = None
+            buf.pending.clear()
+        return self._advance(now, out)
+
+    def _missing(self, buf: _TickBuffer) -> set:
+        missing = (self._sources - set(buf.levels)) | (self._waits - set(buf.waits))
+        missing |= {"suppression:" + d for d in self._suppressors - set(buf.reports)}
+        missing |= {"input:" + k for k in self._inputs - set(buf.inputs)}
+        return missing
+
+    def _lowest(self) -> Optional[_TickBuffer]:
+        return self._buffers[min(self._buffers)] if self._buffers else None
+
+    # ------------------------------------------------------------------ deciding
+    def _advance(self, now: float, out: List) -> List:
+        """Settle as many ticks, in order, as the received reports allow."""
+        spec = self.spec
+        while True:
+            buf = self._lowest()
+            if buf is None:
+                return out
+            if not buf.requesting:
+                if self._missing(buf):
+                    return out
+                level = sum(spec.sources[s] * buf.levels.get(s, 0.0) for s in spec.sources)
+                suppressed = spec.kind == "drive" and any(
+                    active and spec.name in targets for active, targets in buf.reports.values())
+                if spec.kind == "sensor":
+                    run = all(buf.inputs.get(k) is not None for k in spec.inputs)
+                    level = 1.0 if run else 0.0
+                else:
+                    run = not suppressed and level >= spec.threshold
+                buf.decision = (run, level, suppressed)
+                wanted = []
+                if run:
+                    for prov, mode in spec.providers.items():
+                        # Skip requests to direct sources that reported level 0: they did
+                        # not fire, so their percept is None anyway (saves a round trip).
+                        if mode == PRECEDING and prov in buf.levels and buf.levels[prov] == 0.0:
+                            buf.percepts[prov] = None
+                        else:
+                            wanted.append(prov)
+                if wanted:
+                    buf.requesting = True
+                    buf.request_time = now
+                    buf.pending = set(wanted)
+                    out.append(Request(buf.tick, tuple(wanted)))
+                    continue
+            elif buf.pending:
+                return out
+            run, level, suppressed = buf.decision
+            del self._buffers[buf.tick]
+            self.last_done = buf.tick
+            out.append(Evaluate(buf.tick, run, level, dict(buf.levels), dict(buf.percepts), dict(buf.inputs),
+                                suppressed, dict(buf.reports)))
