@@ -1,0 +1,68 @@
+"""visualization_msgs markers of the arena for RViz (/sim/markers)."""
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import Point
+from visualization_msgs.msg import Marker, MarkerArray
+
+_HEIGHT = 0.05  # [m] drawn height of walls and objects (display only)
+
+
+def _colour(marker, rgb, alpha=1.0):
+    marker.color.r, marker.color.g, marker.color.b = (c / 255.0 for c in rgb)
+    marker.color.a = alpha
+
+
+def _marker(ns, ident, kind, x, y, yaw, sx, sy, rgb, stamp):
+    m = Marker()
+    m.header.frame_id = "arena"
+    m.header.stamp = stamp
+    m.ns, m.id, m.type, m.action = ns, ident, kind, Marker.ADD
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), _HEIGHT / 2
+    m.pose.orientation.z, m.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    m.scale.x, m.scale.y, m.scale.z = float(sx), float(sy), _HEIGHT
+    _colour(m, rgb)
+    return m
+
+
+def build_markers(world, stamp) -> MarkerArray:
+    """Markers for walls, landmark panels, feeder (full/empty colour), obstacles and live robots."""
+    wc = world.wcfg
+    out = MarkerArray()
+    h, th = wc["arena"]["size"] / 2, wc["arena"]["wall_thickness"]
+    walls = [(0, h + th / 2, 2 * h + 2 * th, th), (0, -h - th / 2, 2 * h + 2 * th, th),
+             (h + th / 2, 0, th, 2 * h), (-h - th / 2, 0, th, 2 * h)]
+    for i, (x, y, sx, sy) in enumerate(walls):
+        out.markers.append(_marker("arena", i, Marker.CUBE, x, y, 0.0, sx, sy, wc["arena"]["wall_colour"], stamp))
+    for i, lm in enumerate(wc["landmarks"]):
+        cx, cy = lm["corner"]
+        e = lm["extent"]
+        sxn, syn = math.copysign(1, cx), math.copysign(1, cy)
+        # One panel along each of the two walls meeting at the corner, just inside the face.
+        out.markers.append(_marker("landmarks", 2 * i, Marker.CUBE, cx - sxn * e / 2, cy - syn * 0.002, 0.0,
+                                   e, 0.004, lm["colour"], stamp))
+        out.markers.append(_marker("landmarks", 2 * i + 1, Marker.CUBE, cx - sxn * 0.002, cy - syn * e / 2, 0.0,
+                                   0.004, e, lm["colour"], stamp))
+    f = wc["feeder"]
+    out.markers.append(_marker("feeder", 0, Marker.CYLINDER, *f["position"], 0.0, 2 * f["radius"], 2 * f["radius"],
+                               f["colour_full"] if world.feeder.full else f["colour_empty"], stamp))
+    for i, ob in enumerate(wc["obstacles"]):
+        out.markers.append(_marker("obstacles", i, Marker.CUBE, *ob["centre"], ob["yaw"], *ob["size"], ob["colour"], stamp))
+    for i, name in enumerate(world.names):
+        robot = world.robots[i]
+        m = _marker("robots", i, Marker.CYLINDER, *robot.pose, 2 * robot.radius, 2 * robot.radius,
+                    [int(c) for c in robot.colour], stamp)
+        if not robot.alive:
+            m.action = Marker.DELETE
+        out.markers.append(m)
+        arrow = _marker("robot_heading", i, Marker.ARROW, 0, 0, 0, 0.01, 0.01, [0, 0, 0], stamp)
+        x, y, yaw = robot.pose
+        arrow.pose.orientation.z, arrow.pose.orientation.w = 0.0, 1.0
+        arrow.points = [Point(x=x, y=y, z=_HEIGHT), Point(x=x + 1.5 * robot.radius * math.cos(yaw),
+                                                          y=y + 1.5 * robot.radius * math.sin(yaw), z=_HEIGHT)]
+        arrow.pose.position.z = 0.0
+        if not robot.alive:
+            arrow.action = Marker.DELETE
+        out.markers.append(arrow)
+    return out

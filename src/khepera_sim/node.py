@@ -1,0 +1,364 @@
+"""The simulator node `/khepera_sim`: dispatches between a `World` and ROS topics.
+
+Protocol (docs/interfaces.md): publish every sensor topic of tick k for every live robot,
+then /clock, then wait for each live robot's cmd_vel stamped t_k (or command_timeout wall
+seconds), then step the world. The node never spins itself: it is driven by subscription
+callbacks and timers, so it can share any executor (EventsExecutor intended) with other
+nodes in one process.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, Image, Range
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from .config import load_config
+from .markers import build_markers
+from .qos import LOCKSTEP_QOS
+from .world import World
+
+
+def parse_rate(rate) -> float | None:
+    """'max' -> None (as fast as controllers answer); a number > 0 -> multiple of real time."""
+    if rate is None or (isinstance(rate, str) and rate.strip().lower() == "max"):
+        return None
+    value = float(rate)
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"rate must be 'max' or a number > 0, got {rate!r}")
+    return value
+
+
+class KheperaSimNode(Node):
+    """ROS 2 node of the Khepera simulator (one World, 1-2 robots, lockstep ticks).
+
+    Options (also ROS parameters of the same name): seed, rate ('max' or float),
+    duration (sim s per trial, 0 = unlimited), expected_acks, robots (count), world and
+    robot_config (YAML paths, '' = config/). `robot_overrides` (nested dict) is merged
+    over khepera.yaml, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict domain.
+    Raises config.ConfigError for bad config files.
+
+    Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
+    finished, on_trial_end (list of callables(stats dict)), on_tick (callables(world)).
+    """
+
+    def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
+                 robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
+                 node_name: str = "khepera_sim", **node_kwargs):
+        super().__init__(node_name, **node_kwargs)
+        p = self.declare_parameter
+        self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
+        rate_s = p("rate", str(rate), ParameterDescriptor(description="'max' or multiple of real time")).value
+        duration = p("duration", float(duration or 0.0)).value
+        expected = p("expected_acks", int(expected_acks)).value
+        n_robots = p("robots", int(robots)).value
+        world_file = p("world", str(world or "")).value
+        robot_file = p("robot_config", str(robot_config or "")).value
+        self.rate = parse_rate(rate_s)
+        self.duration = float(duration) if duration and duration > 0 else None
+        self.expected_acks = int(expected)
+        self.config = load_config(world_file or None, robot_file or None, robot_overrides)
+        rc = self.config.robot
+        self.command_timeout = rc["command_timeout"]
+        self.start_timeout = rc["start_timeout"]
+        self._markers_every = rc["node"]["markers_every_ticks"]
+        self._throttle = rc["node"]["warn_throttle"]
+        self.world = World(self.config, robots=n_robots, seed=int(self._seed_param.value), start_tick=0)
+        self.trial = 0
+        self.finished = False
+        self.on_trial_end = []
+        self.on_tick = []
+        self.timeouts = 0          # command timeouts so far (all trials)
+        self.bad_commands = 0      # NaN/inf or unknown-robot commands so far
+        self._state = "idle"       # idle -> acks -> wait_cmd <-> pace ... -> finished
+        self._pending = set()
+        self._cmds = {}
+        self._acks = set()
+        self._tick_wall = 0.0
+        self._ack_deadline = 0.0
+        self._pace_t0 = 0.0
+        self._pace_k0 = 0
+        self._build_ros_interfaces()
+        self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
+        self._pacer = None
+        if self.rate is not None:
+            self._pacer = self.create_timer(self.world.tick_period / self.rate / 4.0, self._on_pacer)
+        self._start_trial()
+
+    # ------------------------------------------------------------ ROS plumbing
+
+    def _build_ros_interfaces(self):
+        q = LOCKSTEP_QOS
+        ir = self.world.ir
+        self._pub = {}
+        self._msgs = {}
+        for name in self.world.names:
+            # docs/interfaces.md says ir/<i>, but ROS 2 refuses name tokens starting with a
+            # digit; ir_<i> is what schema_nodes' RangeRingSensor subscribes to.
+            pubs = {
+                "ir": [self.create_publisher(Range, f"/{name}/ir_{i}", q) for i in range(len(ir.angles))],
+                "camera": self.create_publisher(Image, f"/{name}/camera/image_raw", q),
+                "pose": self.create_publisher(PoseStamped, f"/{name}/pose", q),
+                "energy": self.create_publisher(BatteryState, f"/{name}/energy", q),
+                "injury": self.create_publisher(Vector3Stamped, f"/{name}/injury", q),
+            }
+            self._pub[name] = pubs
+            # Messages are reused tick after tick (publish serialises at once); static fields once.
+            ranges = []
+            for i in range(len(ir.angles)):
+                m = Range()
+                m.header.frame_id = f"{name}/ir_{i}"
+                m.radiation_type = Range.INFRARED
+                m.field_of_view = 0.0  # single ray
+                m.min_range = float(ir.min_range)
+                m.max_range = float(ir.max_range)
+                ranges.append(m)
+            img = Image()
+            img.header.frame_id = f"{name}/camera"
+            img.height, img.width, img.encoding = 1, self.world.camera.pixels, "rgb8"
+            img.is_bigendian, img.step = 0, 3 * self.world.camera.pixels
+            pose = PoseStamped()
+            pose.header.frame_id = "arena"
+            bat = BatteryState()
+            bat.header.frame_id = name
+            bat.capacity = bat.design_capacity = float(self.world.metabolism.max)
+            bat.voltage = bat.current = bat.temperature = float("nan")
+            bat.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_UNKNOWN
+            inj = Vector3Stamped()
+            inj.header.frame_id = name
+            self._msgs[name] = {"ir": ranges, "camera": img, "pose": pose, "energy": bat, "injury": inj}
+        # Subscribe every robot of world.yaml: commands for a robot not in this run are
+        # reported, not silently lost.
+        for spec in self.config.world["robots"]:
+            n = spec["name"]
+            self.create_subscription(TwistStamped, f"/{n}/cmd_vel", lambda msg, n=n: self._on_cmd(n, msg), q)
+        self._clock_pub = self.create_publisher(Clock, "/clock", q)
+        self._events_pub = self.create_publisher(String, "/sim/events", q)
+        self._trial_pub = self.create_publisher(String, "/sim/trial", q)
+        self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
+        self.create_subscription(String, "/sim/trial_ack", self._on_ack, q)
+        self.create_service(Trigger, "~/reset", self._on_reset_srv)
+
+    def _stamp(self) -> Time:
+        ns = self.world.stamp_ns
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _event(self, kind: str, **fields):
+        ev = {"type": kind, "tick": self.world.tick, "time": self.world.time, "trial": self.trial}
+        ev.update(fields)
+        self._events_pub.publish(String(data=json.dumps(ev)))
+
+    # ------------------------------------------------------------ trial protocol
+
+    def _start_trial(self):
+        self.finished = False
+        self._trial_pub.publish(String(data=json.dumps(self.trial_info())))
+        self._markers_pub.publish(build_markers(self.world, self._stamp()))
+        self._acks = set()
+        if self.expected_acks > 0:
+            self._state = "acks"
+            self._ack_deadline = time.monotonic() + self.start_timeout
+        else:
+            self._begin()
+
+    def trial_info(self) -> dict:
+        """The /sim/trial JSON of the current trial."""
+        info = {"trial": self.trial}
+        info.update(self.world.trial_info())
+        return info
+
+    def _begin(self):
+        self._event("trial_start", seed=self.world.seed, start_tick=self.world.start_tick,
+                    robots=list(self.world.names), acks=sorted(self._acks))
+        self._pace_t0 = time.monotonic()
+        self._pace_k0 = self.world.tick
+        self._publish_tick()
+
+    def _end_trial(self, reason: str):
+        self._state = "finished"
+        self.finished = True
+        stats = self.stats()
+        self._event("trial_end", reason=reason, feedings=stats["feedings"], alive=stats["alive"],
+                    death_time=stats["death_time"], trajectory_sha256=stats["trajectory_sha256"])
+        self._markers_pub.publish(build_markers(self.world, self._stamp()))
+        for hook in list(self.on_trial_end):
+            hook(stats)
+
+    def reset(self, seed: int | None = None) -> dict:
+        """Start a new trial (seed: given, else parameter `seed`) at last tick + 1; trial dict."""
+        if seed is None:
+            seed = int(self.get_parameter("seed").value)
+        if self._state not in ("finished", "idle"):
+            self._end_trial("reset")
+        self.world.reset(int(seed))
+        self.trial += 1
+        self._pending, self._cmds = set(), {}
+        self._start_trial()
+        return self.trial_info()
+
+    def _on_reset_srv(self, request, response):
+        info = self.reset()
+        response.success = True
+        response.message = json.dumps(info)
+        return response
+
+    def _on_ack(self, msg: String):
+        try:
+            ack = json.loads(msg.data)
+            trial, node = int(ack["trial"]), str(ack["node"])
+        except (ValueError, KeyError, TypeError):
+            self.get_logger().warning(f"malformed /sim/trial_ack ignored: {msg.data!r}",
+                                      throttle_duration_sec=self._throttle)
+            return
+        if trial != self.trial:
+            return  # stale ack of an earlier trial
+        self._acks.add(node)
+        if self._state == "acks" and len(self._acks) >= self.expected_acks:
+            self._begin()
+
+    # ------------------------------------------------------------ ticks
+
+    def _publish_tick(self):
+        world = self.world
+        readings = world.sense()
+        stamp = self._stamp()
+        for name, r in readings.items():
+            pubs, msgs = self._pub[name], self._msgs[name]
+            for i, m in enumerate(msgs["ir"]):
+                m.header.stamp = stamp
+                m.range = float(r.ir_range[i])
+                pubs["ir"][i].publish(m)
+            img = msgs["camera"]
+            img.header.stamp = stamp
+            img.data = r.image.tobytes()
+            pubs["camera"].publish(img)
+            self._fill_pose(msgs["pose"], r.pose, stamp)
+            pubs["pose"].publish(msgs["pose"])
+            self._publish_energy(name, r.energy, True, r.charging, stamp)
+            inj = msgs["injury"]
+            inj.header.stamp = stamp
+            inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.strength, world.metabolism.threshold
+            pubs["injury"].publish(inj)
+        self._clock_pub.publish(Clock(clock=stamp))
+        if world.trial_tick % self._markers_every == 0:
+            self._markers_pub.publish(build_markers(world, stamp))
+        for hook in list(self.on_tick):
+            hook(world)
+        self._pending = set(readings)
+        self._cmds = {}
+        self._tick_wall = time.monotonic()
+        self._state = "wait_cmd"
+
+    @staticmethod
+    def _fill_pose(msg, pose, stamp):
+        msg.header.stamp = stamp
+        msg.pose.position.x, msg.pose.position.y = pose[0], pose[1]
+        msg.pose.orientation.z, msg.pose.orientation.w = math.sin(pose[2] / 2), math.cos(pose[2] / 2)
+
+    def _publish_energy(self, name, energy, alive, charging, stamp):
+        bat = self._msgs[name]["energy"]
+        bat.header.stamp = stamp
+        bat.charge = float(energy)
+        bat.percentage = float(energy) / bat.capacity
+        bat.present = alive
+        bat.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
+                                   else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
+        self._pub[name]["energy"].publish(bat)
+
+    def _on_cmd(self, name: str, msg: TwistStamped):
+        tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / self.world.tick_ns)
+        log = self.get_logger()
+        if name not in self.world.names or not self.world.robots[self.world.names.index(name)].alive:
+            self.bad_commands += 1
+            what = "not in this trial" if name not in self.world.names else "dead"
+            log.warning(f"cmd_vel for robot {name!r} ignored: robot {what}", throttle_duration_sec=self._throttle)
+            return
+        if self._state != "wait_cmd" or tick != self.world.tick:
+            log.debug(f"cmd_vel of {name} for tick {tick} ignored (current tick {self.world.tick}, {self._state})")
+            return
+        if name not in self._pending:
+            log.debug(f"duplicate cmd_vel of {name} for tick {tick} ignored")
+            return
+        v, w = msg.twist.linear.x, msg.twist.angular.z
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self.bad_commands += 1
+            log.warning(f"cmd_vel of {name} for tick {tick} not finite (linear {v}, angular {w}): zero command",
+                        throttle_duration_sec=self._throttle)
+            self._event("bad_command", robot=name, linear=str(v), angular=str(w))
+            v = w = 0.0
+        self._cmds[name] = (v, w)
+        self._pending.discard(name)
+        if not self._pending:
+            self._advance()
+
+    def _advance(self):
+        world = self.world
+        for ev in world.step(self._cmds):
+            kind = ev.pop("type")
+            self._event(kind, **ev)
+            if kind == "death":
+                # Last energy message: present = False (the robot left the arena).
+                robot = world.robots[world.names.index(ev["robot"])]
+                self._publish_energy(robot.name, robot.energy, False, False, self._stamp())
+        if self.duration is not None and world.time >= self.duration - 1e-9:
+            self._end_trial("duration")
+        elif not world.live_robots():
+            self._end_trial("all_dead")
+        elif self.rate is None:
+            # No recursion: publishing only queues messages; the next cmd_vel arrives
+            # through the executor after this callback has returned.
+            self._publish_tick()
+        else:
+            self._state = "pace"
+            self._on_pacer()
+
+    def _on_pacer(self):
+        if self._state != "pace":
+            return
+        due = self._pace_t0 + (self.world.tick - self._pace_k0) * self.world.tick_period / self.rate
+        if time.monotonic() >= due:
+            self._publish_tick()
+
+    def _on_watchdog(self):
+        now = time.monotonic()
+        if self._state == "wait_cmd" and now - self._tick_wall > self.command_timeout:
+            for name in sorted(self._pending):
+                self.timeouts += 1
+                self.get_logger().warning(
+                    f"no cmd_vel from {name} for tick {self.world.tick} within {self.command_timeout:g} s: zero command",
+                    throttle_duration_sec=self._throttle)
+                self._event("command_timeout", robot=name)
+                self._cmds[name] = (0.0, 0.0)
+            self._pending = set()
+            self._advance()
+        elif self._state == "acks" and now > self._ack_deadline:
+            self.get_logger().warning(
+                f"trial {self.trial}: {len(self._acks)}/{self.expected_acks} acks after {self.start_timeout:g} s: starting")
+            self._begin()
+
+    # ------------------------------------------------------------ results
+
+    @property
+    def trial_time(self) -> float:
+        """Seconds of simulated time since the current trial started."""
+        return self.world.time
+
+    def trajectory_sha256(self) -> str:
+        """sha256 of the current trial's pose trace (see World.trajectory_sha256)."""
+        return self.world.trajectory_sha256()
+
+    def stats(self) -> dict:
+        """World.stats() plus trial number, hash and counters."""
+        s = self.world.stats()
+        s.update(trial=self.trial, trajectory_sha256=self.trajectory_sha256(), finished=self.finished,
+                 command_timeouts=self.timeouts, bad_commands=self.bad_commands)
+        return s
