@@ -1,0 +1,607 @@
+"""A rosbag2 recorder node: raw subscriptions, rosbags writer, crash-safe flushing.
+
+Usage, standalone (what ``scripts/record.py`` does)::
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    rec = Recorder("runs/r1", all=True, run_info=run_info(seed=3, ...))
+    ... spin ...; rec.close()
+
+Embedded in a process that runs other nodes (one executor, e.g. EventsExecutor)::
+
+    rec = Recorder(out_dir, topics=[...], run_info=info)
+    executor.add_node(rec)           # next to the simulator / schema nodes
+    try:
+        executor.spin()
+    finally:
+        rec.close()                  # idempotent; also registered with atexit
+
+Design (see also docs in scripts/record.py --help):
+
+- Subscriptions are ``raw=True``: the callback gets the CDR bytes and writes them as they
+  are, nothing is deserialized. The write happens in the callback (an MCAP write is a few
+  microseconds: appending to an in-memory chunk); there is no writer thread, so no queue
+  can grow and nothing depends on GIL scheduling.
+- QoS: RELIABLE + TRANSIENT_LOCAL + KEEP_LAST(``depth``, default 1000) for topics whose
+  publishers are all reliable/transient-local (the project's LOCKSTEP_QOS publishers);
+  a topic with a volatile or best-effort publisher is subscribed volatile/best-effort so
+  that it still matches. The deep reader history means a recorder that falls behind for
+  a while loses nothing: samples wait in the DDS reader cache (it acknowledges them on
+  arrival, so the publisher's depth-100 history is not what limits us).
+- Log time (``clock="sim"``, the default): the sim time of the newest stamp the recorder
+  has seen, from ``/clock`` or from the ``header.stamp`` of a stamped message (read from
+  the first 12 bytes of the CDR, no deserialization). The simulator publishes the sensor
+  messages of tick k (stamped t_k) before anything else of tick k, so every message of
+  tick k - sensors, activations, cmd_vel, events - is logged at t_k, and log times never
+  decrease, i.e. the bag's time order is the receive order. Messages received before any
+  stamp get log time 0. ``clock="wall"``: the system time at reception (what
+  ``ros2 bag record`` does without ``--use-sim-time``). The analysis never relies on log
+  times: it uses the stamps and ticks inside the messages.
+- Durability: every ``flush_period`` wall seconds the pending MCAP chunk is closed and the
+  file flushed (sqlite3: the transaction is committed), and ``metadata.yaml`` is written
+  at open and rewritten whenever a topic is added, so a recorder killed with SIGKILL
+  leaves a bag whose flushed part is readable with a streaming MCAP reader and can be
+  repaired into a complete bag with ``python scripts/record.py --reindex DIR``
+  (:func:`recording.repair.reindex`). ``close()`` writes the MCAP summary and footer and
+  the final ``metadata.yaml``.
+"""
+from __future__ import annotations
+
+import atexit
+import importlib
+import json
+import os
+import platform
+import re
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+import weakref
+from io import StringIO
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+
+RUN_CONFIG_TOPIC = "/run/config"
+STORAGES = ("mcap", "sqlite3")
+BAG_VERSION = 9                      # rosbag2 metadata version written by Jazzy
+DEFAULT_EXCLUDE = (r"^/parameter_events$",)
+_MSG_HEADER = struct.Struct("<BQHIQQ").pack    # MCAP Message: opcode, length, channel, seq, times
+_CHUNK_SIZE = 2 ** 20                            # as rosbags: close a chunk past 1 MiB
+_FAST_VERSION = "0.11.9"                         # the rosbags whose McapWriter we inline
+
+
+def _rosbags_version():
+    from importlib.metadata import version
+    return version("rosbags")
+
+_TYPESTORE = None
+_TYPEINFO = {}
+
+
+def typestore():
+    """The rosbags typestore of ROS 2 Jazzy (message definitions and RIHS01 hashes)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def type_info(msgtype):
+    """(msgdef, rihs01, stamped) of ``pkg/msg/Name`` from the Jazzy typestore.
+
+    ``stamped``: the message starts with a ``std_msgs/Header`` or a
+    ``builtin_interfaces/Time``, so its CDR bytes 4..12 are the stamp (sec, nanosec).
+    Raises KeyError for a type the typestore does not know.
+    """
+    info = _TYPEINFO.get(msgtype)
+    if info is None:
+        store = typestore()
+        if msgtype not in store.fielddefs:
+            raise KeyError(msgtype)
+        msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
+        fields = store.fielddefs[msgtype][1]
+        stamped = bool(fields) and fields[0][1][0].name == "NAME" and fields[0][1][1] in (
+            "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+        info = _TYPEINFO[msgtype] = (msgdef, store.hash_rihs01(msgtype), stamped)
+    return info
+
+
+def stamp_ns(data):
+    """Header stamp [ns] of a stamped message's CDR bytes (see :func:`type_info`)."""
+    fmt = "<iI" if data[1] & 1 else ">iI"
+    sec, nsec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def message_class(msgtype):
+    """The rclpy message class of ``pkg/msg/Name`` (None if it cannot be imported)."""
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        return None
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
+    except (ImportError, AttributeError):
+        return None
+
+
+def run_info(config_files=(), **fields):
+    """Run metadata for :class:`Recorder`: what is needed to reproduce a run.
+
+    ``config_files``: paths of the configuration files used (world, robot, tree
+    parameters, experiment); their *contents* are stored. Keyword fields are stored as
+    given (e.g. ``seed=3, tree="foraging", strategy="random_wandering",
+    hosting="one_process"``). ``command_line`` defaults to ``sys.argv``; ``cwd``, host,
+    Python version, time and the git commit (if any) are added.
+    """
+    info = {
+        "command_line": list(sys.argv),
+        "cwd": os.getcwd(),
+        "host": socket.gethostname(),
+        "python": platform.python_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "ros_domain_id": os.environ.get("ROS_DOMAIN_ID"),
+    }
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=5, cwd=os.path.dirname(os.path.abspath(__file__)))
+        if commit.returncode == 0:
+            info["git_commit"] = commit.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    files = {}
+    for path in config_files:
+        files[str(path)] = Path(path).read_text()
+    info["config_files"] = files
+    info.update(fields)
+    return info
+
+
+def _duration(d):
+    ns = d.nanoseconds
+    if ns <= 0 or ns >= 2_147_483_647 * 1_000_000_000:
+        return (2_147_483_647, 4_294_967_295) if ns > 0 else (0, 0)
+    return (ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def _rosbags_qos(profile):
+    """rclpy QoSProfile -> rosbags Qos (for offered_qos_profiles)."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+
+    def enum(cls, value):
+        try:
+            return cls[value.name]
+        except KeyError:
+            return cls.UNKNOWN
+    return Qos(
+        history=enum(QosHistory, profile.history), depth=int(profile.depth),
+        reliability=enum(QosReliability, profile.reliability),
+        durability=enum(QosDurability, profile.durability),
+        deadline=QosTime(*_duration(profile.deadline)),
+        lifespan=QosTime(*_duration(profile.lifespan)),
+        liveliness=enum(QosLiveliness, profile.liveliness),
+        liveliness_lease_duration=QosTime(*_duration(profile.liveliness_lease_duration)),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+PROJECT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST, depth=100)
+
+_OPEN = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all():
+    for rec in list(_OPEN):
+        try:
+            rec.close()
+        except Exception:  # noqa: BLE001 - best effort at interpreter exit
+            pass
+
+
+class RecorderError(RuntimeError):
+    """Bad recorder arguments (existing output directory, unknown storage, ...)."""
+
+
+class Recorder(Node):
+    """Record topics into a rosbag2 directory ``out_dir`` (see the module docstring).
+
+    Args:
+        out_dir: bag directory to create (must not exist).
+        topics: topic names to record; a dict ``{name: "pkg/msg/Type"}`` subscribes at
+            once, a plain name as soon as a publisher of it appears in the graph.
+        all: record every topic that appears (polls the graph every
+            ``discovery_period`` s); ``exclude`` regexes are skipped
+            (default: ``/parameter_events``).
+        storage: "mcap" (default) or "sqlite3".
+        run_info: dict of run metadata (see :func:`run_info`); stored as JSON in the bag's
+            ``custom_data["run_config"]`` (plus flat string keys) and published latched
+            on ``/run/config`` (std_msgs/String), which is recorded in the bag.
+        clock: "sim" (log time = newest sim stamp seen) or "wall".
+        depth: reader history depth (KEEP_LAST).
+        flush_period: wall seconds between chunk flushes (crash safety).
+    """
+
+    def __init__(self, out_dir, topics=None, all=False, storage="mcap", run_info=None, *,
+                 node_name="recorder", namespace=None, clock="sim", depth=1000,
+                 flush_period=0.5, discovery_period=0.25, exclude=DEFAULT_EXCLUDE,
+                 context=None, compression=None):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2.errors import WriterError
+
+        if storage not in STORAGES:
+            raise RecorderError(f"unknown storage {storage!r}; valid: {', '.join(STORAGES)}")
+        if clock not in ("sim", "wall"):
+            raise RecorderError(f"unknown clock {clock!r}; valid: sim, wall")
+        if not topics and not all:
+            raise RecorderError("nothing to record: give topics or all=True")
+        out_dir = Path(out_dir)
+        if out_dir.exists():
+            raise RecorderError(f"output directory {out_dir} exists already; not overwriting")
+        kwargs = {"context": context} if context is not None else {}
+        if namespace:
+            kwargs["namespace"] = namespace
+        super().__init__(node_name, **kwargs)
+
+        self.out_dir = out_dir
+        self.storage_id = storage
+        self.all_topics = bool(all)
+        self.clock_mode = clock
+        self.depth = int(depth)
+        self._exclude = [re.compile(p) for p in (exclude or ())]
+        self._lock = threading.Lock()
+        self._close_requested = False
+        self.closed = False
+        self._sim_now = 0
+        self.counts = {}                   # topic -> messages written
+        self._conns = {}                   # topic -> rosbags Connection
+        self._subs = {}                    # topic -> Subscription
+        self._wanted = {}                  # explicit topic -> type or None
+        self._warned = set()
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self.run_info = dict(run_info) if run_info else None
+
+        self._writer = Writer(out_dir, version=BAG_VERSION,
+                              storage_plugin=StoragePlugin[storage.upper()])
+        if compression:
+            from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+            self._writer.set_compression(CompressionMode[compression.upper()],
+                                         CompressionFormat.ZSTD)
+        if self.run_info is not None:
+            self._writer.set_custom_data("run_config", json.dumps(self.run_info, sort_keys=True))
+            for key, value in self.run_info.items():
+                if key != "config_files" and isinstance(value, (str, int, float, bool)):
+                    self._writer.set_custom_data(str(key), str(value))
+        self._writer.set_custom_data("recorder_clock", clock)
+        try:
+            self._writer.open()
+        except WriterError as err:
+            raise RecorderError(str(err)) from None
+        _OPEN.add(self)
+        self._fast = None
+        self._tmin, self._tmax = 2 ** 63 - 1, 0
+        st = self._writer.storage
+        if (storage == "mcap" and not compression and _rosbags_version() == _FAST_VERSION
+                and hasattr(st, "chunk") and hasattr(st, "channel_stats")):
+            self._fast = st
+        self._write_metadata_snapshot()
+
+        if self.run_info is not None:
+            self._config_pub = self.create_publisher(
+                String, RUN_CONFIG_TOPIC,
+                QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                           history=HistoryPolicy.KEEP_LAST, depth=1))
+            msg = String(data=json.dumps(self.run_info, sort_keys=True))
+            conn = self._add_connection(RUN_CONFIG_TOPIC, "std_msgs/msg/String", PROJECT_QOS)
+            self._write(RUN_CONFIG_TOPIC, conn, False, serialize_message(msg))
+            self._config_pub.publish(msg)
+
+        if isinstance(topics, dict):
+            self._wanted.update(topics)
+        else:
+            for name in topics or ():
+                self._wanted[name] = None
+        for name, msgtype in list(self._wanted.items()):
+            if msgtype:
+                self._subscribe(name, msgtype, None)
+        self._discover()
+        self._discovery_timer = self.create_timer(discovery_period, self._discover)
+        self._flush_timer = self.create_timer(flush_period, self.flush)
+
+    # ----------------------------------------------------------------- subscriptions
+    @property
+    def subscribed_topics(self):
+        """Names of the topics the recorder is subscribed to (or writes itself)."""
+        return sorted(set(self._subs) | set(self._conns))
+
+    def wait_for_topics(self, names, executor, timeout=10.0):
+        """Spin ``executor`` until every topic in ``names`` is subscribed and matched."""
+        deadline = time.monotonic() + timeout
+        names = list(names)
+        while time.monotonic() < deadline:
+            if all(n in self._subs and self._subs[n].get_publisher_count() > 0
+                   or n in self._conns and n not in self._subs for n in names):
+                return True
+            executor.spin_once(timeout_sec=0.05)
+        return False
+
+    def _want(self, name):
+        if name in self._wanted:
+            return True
+        if not self.all_topics:
+            return False
+        if name == RUN_CONFIG_TOPIC and self.run_info is not None:
+            return False           # our own /run/config is written directly
+        return not any(p.search(name) for p in self._exclude)
+
+    def _discover(self):
+        if self.closed:
+            return
+        try:
+            graph = self.get_topic_names_and_types()
+        except Exception:  # noqa: BLE001 - context shutting down
+            return
+        for name, types in graph:
+            if name in self._subs or not self._want(name):
+                continue
+            if len(types) != 1:
+                self._warn_once(name, f"topic {name} has several types {types}: not recorded")
+                continue
+            pubs = self.get_publishers_info_by_topic(name)
+            if not pubs:
+                continue           # subscriber-only topic: wait for a publisher
+            self._subscribe(name, types[0], pubs)
+
+    def _warn_once(self, key, text):
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(text)
+
+    def _subscribe(self, name, msgtype, pubs):
+        cls = message_class(msgtype)
+        if cls is None:
+            self._warn_once(name, f"cannot import {msgtype}: {name} not recorded")
+            return
+        try:
+            _, rihs01, stamped = type_info(msgtype)
+        except KeyError:
+            self._warn_once(name, f"{msgtype} unknown to the Jazzy typestore: {name} not recorded")
+            return
+        if pubs:
+            reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+            latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                          for p in pubs)
+            offered = pubs[0].qos_profile
+            for p in pubs:
+                graph_hash = getattr(p, "topic_type_hash", None)
+                if graph_hash is not None and str(graph_hash) not in (rihs01, "") \
+                        and str(graph_hash).startswith("RIHS01_"):
+                    self._warn_once(name + "#hash", f"{name}: publisher type hash {graph_hash}"
+                                    f" differs from Jazzy's {rihs01}")
+        else:
+            reliable = latched = True
+            offered = PROJECT_QOS
+        qos = QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+            history=HistoryPolicy.KEEP_LAST, depth=self.depth)
+        with self._lock:
+            if self.closed:
+                return
+            conn = self._conns.get(name) or self._add_connection(name, msgtype, offered)
+        write = self._write
+
+        def callback(data, _topic=name, _conn=conn, _stamped=stamped):
+            write(_topic, _conn, _stamped, data)
+        self._subs[name] = self.create_subscription(cls, name, callback, qos, raw=True)
+
+    def _add_connection(self, name, msgtype, offered):
+        msgdef, rihs01, _ = type_info(msgtype)
+        conn = self._writer.add_connection(name, msgtype, msgdef=msgdef, rihs01=rihs01,
+                                           offered_qos_profiles=[_rosbags_qos(offered)])
+        self._conns[name] = conn
+        self.counts[name] = 0
+        self._dirty = True
+        return conn
+
+    # ------------------------------------------------------------------------ writing
+    def _write(self, topic, conn, stamped, data):
+        if self.closed:
+            return
+        self._lock.acquire()
+        try:
+            if self.closed:
+                return
+            if self.clock_mode == "sim":
+                if stamped:
+                    t = stamp_ns(data)
+                    if t > self._sim_now:
+                        self._sim_now = t
+                t = self._sim_now
+            else:
+                t = time.time_ns()
+            if self._fast is not None:
+                # rosbags McapWriter.write, inlined: one struct.pack instead of a BytesIO
+                # and five small writes per message (about 3x cheaper); the summary
+                # counters are brought up to date in _sync() before any close_chunk/close.
+                chunk = self._fast.chunk
+                bio = chunk.bio
+                cid = conn.id
+                chunk.msgs[cid].append((t, bio.tell()))
+                bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
+                bio.write(data)
+                if t < chunk.message_start_time:
+                    chunk.message_start_time = t
+                if t > chunk.message_end_time:
+                    chunk.message_end_time = t
+                if t < self._tmin:
+                    self._tmin = t
+                if t > self._tmax:
+                    self._tmax = t
+                self.counts[topic] += 1
+                if bio.tell() > _CHUNK_SIZE:
+                    self._fast.close_chunk()
+            else:
+                self._writer.write(conn, t, data)
+                self.counts[topic] += 1
+        finally:
+            self._lock.release()
+            if self._close_requested:
+                self.close()
+
+    def _sync(self):
+        """Copy the fast path's counters into the rosbags writer (under the lock)."""
+        if self._fast is None:
+            return
+        w, st = self._writer, self._fast
+        for topic, conn in self._conns.items():
+            w.counts[conn.id] = st.channel_stats[conn.id] = self.counts[topic]
+        if self._tmax >= self._tmin:
+            w.min_timestamp = st.message_start_time = min(w.min_timestamp, self._tmin)
+            w.max_timestamp = st.message_end_time = max(w.max_timestamp, self._tmax)
+
+    def flush(self):
+        """Make everything written so far durable (chunk closed, file flushed/committed)."""
+        if self.closed:
+            return
+        if not self._lock.acquire(blocking=False):
+            return                      # a write is in progress; the next flush does it
+        try:
+            if self.closed:
+                return
+            storage = self._writer.storage
+            self._sync()
+            if self.storage_id == "mcap":
+                if storage.chunk.bio.tell():
+                    storage.close_chunk()
+                storage.bio.flush()
+            else:
+                storage.conn.commit()
+            if self._dirty:
+                self._dirty = False
+                self._write_metadata_snapshot()
+            self._last_flush = time.monotonic()
+        finally:
+            self._lock.release()
+            if self._close_requested:
+                self.close()
+
+    def _write_metadata_snapshot(self):
+        """metadata.yaml as rosbags writes it at close, with the counts so far.
+
+        Written at open and whenever a topic is added, so that a bag whose recorder was
+        killed still names its storage file, topics, types, hashes and run metadata.
+        """
+        from rosbags.rosbag2.metadata import dump_qos_v9
+        from ruamel.yaml import YAML
+
+        w = self._writer
+        fname = w.storage.path.name
+        start = w.min_timestamp if w.counts and sum(w.counts.values()) else 0
+        duration = max(0, w.max_timestamp - w.min_timestamp) if start else 0
+        count = sum(w.counts.values())
+        info = {
+            "version": w.version,
+            "storage_identifier": self.storage_id,
+            "relative_file_paths": [fname],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": c.topic, "type": c.msgtype,
+                                    "serialization_format": c.ext.serialization_format,
+                                    "offered_qos_profiles": dump_qos_v9(c.ext.offered_qos_profiles),
+                                    "type_description_hash": c.digest},
+                 "message_count": w.counts[c.id]}
+                for c in w.connections],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [{"path": fname, "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration}, "message_count": count}],
+            "custom_data": dict(w.custom_data) or None,
+            "ros_distro": "rosbags",
+        }
+        yaml = YAML(typ="safe")
+        yaml.default_flow_style = False
+        stream = StringIO()
+        yaml.dump({"rosbag2_bagfile_information": info}, stream)
+        tmp = w.metapath.with_suffix(".yaml.tmp")
+        tmp.write_text(stream.getvalue(), "utf8")
+        tmp.replace(w.metapath)
+
+    # ---------------------------------------------------------------------- shutdown
+    def close(self):
+        """Finish the bag (MCAP summary + footer, metadata.yaml). Idempotent.
+
+        Safe to call from a signal handler: if a write is in progress (in this thread,
+        interrupted by the signal, or in another thread), the close happens right after
+        that write. Returns True once the bag is closed.
+        """
+        if self.closed:
+            return True
+        if not self._lock.acquire(blocking=False):
+            self._close_requested = True
+            return False
+        try:
+            if self.closed:
+                return True
+            self.closed = True
+            self._sync()
+            self._writer.close()
+            _OPEN.discard(self)
+        finally:
+            self._lock.release()
+        return True
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def close_on_signals(recorders, signals=None):
+    """Install SIGINT/SIGTERM handlers that close ``recorders`` and then call the previous
+    handler (default SIGINT: KeyboardInterrupt; default SIGTERM: SystemExit(143)).
+
+    For a process whose own shutdown path does not reach ``Recorder.close()``. Note that
+    rclpy (with its default signal handling) catches SIGINT/SIGTERM at the C level and
+    makes ``spin()`` raise ``ExternalShutdownException``; closing in ``finally`` is then
+    enough and this function is not needed.
+    """
+    import signal as _signal
+    signals = signals or (_signal.SIGINT, _signal.SIGTERM)
+    recs = list(recorders)
+
+    for sig in signals:
+        previous = _signal.getsignal(sig)
+
+        def handler(signum, frame, _previous=previous):
+            for rec in recs:
+                rec.close()
+            if callable(_previous):
+                return _previous(signum, frame)
+            if signum == _signal.SIGINT:
+                raise KeyboardInterrupt
+            raise SystemExit(128 + signum)
+        _signal.signal(sig, handler)
+
+
+__all__ = ["Recorder", "RecorderError", "run_info", "close_on_signals", "type_info",
+           "stamp_ns", "RUN_CONFIG_TOPIC", "STORAGES"]
