@@ -1,0 +1,345 @@
+"""Position sense: robot pose (x, y, yaw) from one 1-D camera image of the landmark panels.
+
+Known points. Each landmark is a coloured panel running `extent` metres along both walls of
+its arena corner; every wall has its own shading factor. So a panel yields up to three
+image features with known world positions:
+  - its two ends: panel colour <-> wall grey, `extent` from the corner along each wall;
+  - the corner: the brightness step inside the panel between its two differently shaded
+    walls.
+A transition is used only when it is a genuine panel/wall boundary: the pixel on the other
+side must be wall grey at the shading of the *same* wall (an occluding obstacle, feeder or
+robot cuts the panel at its own silhouette, which is not a known point), resp. the other
+half of the same panel for the corner. Unmarked corners (no landmark) give the grey/grey
+shading step between their two walls as a known point too.
+
+Resection. From >= 3 bearings to known points: a closed-form linear initial guess (the
+bearing constraints are linear in (cos yaw, sin yaw, and the position rotated into the robot
+frame)), then Gauss-Newton on the angular residuals. The fix is rejected (None) when it lies
+outside the arena, when the residuals exceed the pixel quantisation, or when the geometry is
+ill-conditioned (e.g. the robot on the circle through three points of one panel).
+
+Pure numpy; ~0.2-0.5 ms per call for a 60-pixel image.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from strategy_layers.vision import (WALL, Palette, bearing_of_u, camera_params, edge_u,
+                                    landmark_label, palette)
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(a):
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+def _pose_xyyaw(pose):
+    if isinstance(pose, dict):
+        return float(pose["x"]), float(pose["y"]), float(pose["yaw"])
+    return float(pose[0]), float(pose[1]), float(pose[2])
+
+
+def bearing_to(pose, point) -> float:
+    """Bearing [rad, CCW positive, in (-pi, pi]] of world `point` (x, y) seen from `pose`
+    ({"x","y","yaw"} or (x, y, yaw))."""
+    x, y, yaw = _pose_xyyaw(pose)
+    return _wrap(math.atan2(point[1] - y, point[0] - x) - yaw)
+
+
+def in_field_of_view(pose, point, fov: float, margin: float = 0.0) -> bool:
+    """True if `point` lies within the camera's field of view `fov` [rad] seen from `pose`,
+    at least `margin` [rad] inside its borders."""
+    return abs(bearing_to(pose, point)) <= fov / 2.0 - margin
+
+
+# ---------------------------------------------------------------- world geometry
+
+class LandmarkGeometry:
+    """Known points of one world: per landmark its walls (left/right as seen from inside),
+    the world positions of both panel ends and the corner; plus the unmarked corners."""
+
+    def __init__(self, world: dict):
+        arena = world["arena"]
+        half = float(arena["size"]) / 2.0
+        self.half = half
+        shading = arena.get("shading") or {}
+        self.shading = {w: float(shading.get(w, 1.0)) for w in ("north", "east", "south", "west")}
+        self.landmarks = []
+        marked = set()
+        for lm in world.get("landmarks", []):
+            cx, cy = float(lm["corner"][0]), float(lm["corner"][1])
+            sx, sy = (1.0 if cx > 0 else -1.0), (1.0 if cy > 0 else -1.0)
+            marked.add((sx, sy))
+            ext = float(lm["extent"])
+            h_wall = "north" if sy > 0 else "south"
+            v_wall = "east" if sx > 0 else "west"
+            h_end = (cx - sx * ext, cy)   # end of the panel along the horizontal wall
+            v_end = (cx, cy - sy * ext)   # ... along the vertical wall
+            # Seen from inside the square, the wall that follows the corner in the
+            # counter-clockwise boundary order appears on the left (larger bearing): the
+            # horizontal wall at NE and SW, the vertical wall at SE and NW.
+            if sx * sy > 0:
+                left, right, left_end, right_end = h_wall, v_wall, h_end, v_end
+            else:
+                left, right, left_end, right_end = v_wall, h_wall, v_end, h_end
+            self.landmarks.append({
+                "name": lm["name"], "label": landmark_label(lm["name"]), "corner": (cx, cy),
+                "left": left, "right": right, "left_end": left_end, "right_end": right_end,
+                "s_left": self.shading[left], "s_right": self.shading[right],
+            })
+        self.plain_corners = []
+        for sx, sy in ((1, 1), (1, -1), (-1, -1), (-1, 1)):
+            if (sx, sy) in marked:
+                continue
+            h_wall = "north" if sy > 0 else "south"
+            v_wall = "east" if sx > 0 else "west"
+            left, right = (h_wall, v_wall) if sx * sy > 0 else (v_wall, h_wall)
+            self.plain_corners.append({"corner": (sx * half, sy * half), "left": left, "right": right,
+                                       "s_left": self.shading[left], "s_right": self.shading[right]})
+
+
+_GEOMS: dict = {}
+
+
+def _geometry(world):
+    key = (repr(world.get("arena")), repr(world.get("landmarks")))
+    g = _GEOMS.get(key)
+    if g is None:
+        if len(_GEOMS) > 32:
+            _GEOMS.clear()
+        g = _GEOMS[key] = LandmarkGeometry(world)
+    return g
+
+
+# ---------------------------------------------------------------- feature extraction
+
+def _best_split(side):
+    """Index m (0..n) minimising disagreements with 'first m pixels left (0), rest right (1)'.
+
+    Robust to single noisy pixels; returns (m, errors)."""
+    n = len(side)
+    # errors(m) = #right among [0, m) + #left among [m, n)
+    right_before = np.concatenate(([0], np.cumsum(side)))
+    left_after = (n - np.arange(n + 1)) - (right_before[-1] - right_before)
+    err = right_before + left_after
+    m = int(np.argmin(err))
+    return m, int(err[m])
+
+
+def _grey_neighbour(cls, kwall, wall_idx, j, step, expected, tol, n):
+    """Index of the wall-grey pixel at `expected` shading next to a run end (pixel j,
+    direction step = -1 left / +1 right), allowing one mixed/unknown pixel between; None if
+    the neighbour is anything else (occluder, other wall, image border)."""
+    for d in (1, 2):
+        i = j + step * d
+        if i < 0 or i >= n:
+            return None
+        if cls[i] == wall_idx:
+            return i if abs(kwall[i] - expected) <= tol else None
+        if cls[i] >= 0:
+            return None          # a classified non-grey pixel: occluder
+    return None
+
+
+def find_features(image, world: dict, camera):
+    """Known world points visible in `image`: list of (u, (x, y), kind, landmark name).
+
+    u is the sub-pixel column coordinate of the feature (bearing = fov/2 - u * fov/W),
+    kind is "left_end", "corner", "right_end" (panel features) or "plain_corner".
+    """
+    width, fov, noise = camera_params(camera, image)
+    pal = palette(world, noise)
+    cls, _, K, px = pal.classify(image)
+    return _features(cls, K, px, pal, _geometry(world), width)
+
+
+def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
+    feats = []
+    wall_idx = pal.index[WALL]
+    kwall = K[:, wall_idx]
+    wall_grey = pal.colours[wall_idx]
+    tol = float(pal.level_tol[wall_idx])
+    starts = np.flatnonzero(np.diff(cls) != 0) + 1
+    bounds = np.concatenate(([0], starts, [n]))
+    for lm in geo.landmarks:
+        j = pal.index.get(lm["label"])
+        if j is None:
+            continue
+        k_lm = K[:, j]
+        col = pal.colours[j]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if cls[a] != j:
+                continue
+            s, e = int(a), int(b) - 1
+            kr = k_lm[s:e + 1]
+            distinct = abs(lm["s_left"] - lm["s_right"]) > 0.03
+            if distinct:
+                # Which wall each panel pixel lies on: the nearer of the two shading levels.
+                side = (np.abs(kr - lm["s_right"]) < np.abs(kr - lm["s_left"])).astype(int)
+                m, err = _best_split(side)
+                if err > max(1, (e - s + 1) // 5):
+                    continue        # no clean left|right pattern: not a panel we understand
+                has_left, has_right = m > 0, m < (e - s + 1)
+            else:
+                # Equal shading on both walls: no visible corner; assume both halves.
+                m, has_left, has_right = None, True, True
+            if has_left:
+                i = _grey_neighbour(cls, kwall, wall_idx, s, -1, lm["s_left"], tol, n)
+                if i is not None:
+                    u = edge_u(px, i, s, wall_grey * lm["s_left"], col * lm["s_left"])
+                    feats.append((u, lm["left_end"], "left_end", lm["name"]))
+            if has_right:
+                i = _grey_neighbour(cls, kwall, wall_idx, e, +1, lm["s_right"], tol, n)
+                if i is not None:
+                    u = edge_u(px, e, i, col * lm["s_right"], wall_grey * lm["s_right"])
+                    feats.append((u, lm["right_end"], "right_end", lm["name"]))
+            if distinct and has_left and has_right:
+                c = s + m
+                u = edge_u(px, c - 1, c, col * lm["s_left"], col * lm["s_right"])
+                feats.append((u, lm["corner"], "corner", lm["name"]))
+    if geo.plain_corners:
+        feats.extend(_plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n))
+    feats.sort(key=lambda f: f[0])
+    return feats
+
+
+def _plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n, need=2):
+    # An unmarked corner is a brightness step inside grey wall: `need` pixels on each side
+    # at the two walls' shading levels (noise on one pixel must not fake a corner).
+    out = []
+    for pc in geo.plain_corners:
+        if abs(pc["s_left"] - pc["s_right"]) < 2 * tol:
+            continue
+        on_l = (cls == wall_idx) & (np.abs(kwall - pc["s_left"]) <= tol)
+        on_r = (cls == wall_idx) & (np.abs(kwall - pc["s_right"]) <= tol)
+        for c in range(need, n - need + 1):
+            if on_l[c - need:c].all() and on_r[c:c + need].all():
+                u = edge_u(px, c - 1, c, wall_grey * pc["s_left"], wall_grey * pc["s_right"])
+                out.append((u, pc["corner"], "plain_corner", None))
+    return out
+
+
+# ---------------------------------------------------------------- resection
+
+def _linear_guess(beta, P):
+    """Closed-form pose from bearings beta (N,) to points P (N, 2), N >= 3.
+
+    With c = cos yaw, s = sin yaw and (m, n) = R(-yaw) t the robot position in its own
+    frame, the point's robot-frame coordinates q = R(-yaw) P - (m, n) must be parallel to
+    (cos beta, sin beta): q_x sin beta - q_y cos beta = 0, linear and homogeneous in
+    (c, s, m, n). The smallest right singular vector solves it up to scale and sign.
+    """
+    sb, cb = np.sin(beta), np.cos(beta)
+    px, py = P[:, 0], P[:, 1]
+    A = np.stack((px * sb - py * cb, py * sb + px * cb, -sb, cb), axis=1)
+    v = np.linalg.svd(A)[2][-1]
+    v = v / math.hypot(v[0], v[1])
+    c, s, m, nn = v
+    # Sign: the points must lie in front of the rays, not behind.
+    qx = c * px + s * py - m
+    qy = -s * px + c * py - nn
+    if np.sum(qx * cb + qy * sb) < 0:
+        c, s, m, nn = -c, -s, -m, -nn
+    return np.array([c * m - s * nn, s * m + c * nn, math.atan2(s, c)])
+
+
+def _residuals(pose, beta, P):
+    d = P - pose[:2]
+    return (np.arctan2(d[:, 1], d[:, 0]) - pose[2] - beta + math.pi) % _TWO_PI - math.pi, d
+
+
+def resect(beta, P, iterations: int = 8):
+    """Least-squares pose (x, y, yaw) from bearings `beta` (N,) to world points `P` (N, 2).
+
+    Returns (pose (3,), residuals (N,), JtJ (3, 3)) or None if degenerate. Gauss-Newton on
+    the wrapped angular residuals, started from the linear closed-form solution.
+    """
+    beta = np.asarray(beta, dtype=float)
+    P = np.asarray(P, dtype=float)
+    try:
+        pose = _linear_guess(beta, P)
+    except np.linalg.LinAlgError:
+        return None
+    JtJ = None
+    for _ in range(iterations):
+        r, d = _residuals(pose, beta, P)
+        rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
+        # d/dx atan2(dy, dx) with dx = Px - x: +dy/rho^2; d/dy: -dx/rho^2; d/dyaw: -1.
+        J = np.stack((d[:, 1] / rho2, -d[:, 0] / rho2, -np.ones(len(r))), axis=1)
+        JtJ = J.T @ J
+        try:
+            step = np.linalg.solve(JtJ + 1e-12 * np.eye(3), -J.T @ r)
+        except np.linalg.LinAlgError:
+            return None
+        pose = pose + step
+        if abs(step[0]) + abs(step[1]) < 1e-7 and abs(step[2]) < 1e-7:
+            break
+    r, d = _residuals(pose, beta, P)
+    rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
+    J = np.stack((d[:, 1] / rho2, -d[:, 0] / rho2, -np.ones(len(r))), axis=1)
+    pose[2] = _wrap(pose[2])
+    return pose, r, J.T @ J
+
+
+def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: float = 0.05,
+             margin: float = 0.01):
+    """Robot pose from one camera image, or None when it cannot be localized.
+
+    Returns {"x", "y", "yaw" (REP-103, arena frame), "points": number of known points used,
+    "residual": RMS angular residual [rad], "std_xy": predicted position std [m],
+    "std_yaw": predicted heading std [rad], "landmarks": names of the panels used}.
+
+    None when fewer than 3 known points are visible, the solution lies outside the arena
+    (by more than `margin`), any residual exceeds `max_residual_px` pixels (after trying to
+    drop one outlier when >= 5 points remain redundant), or the predicted position std
+    (pixel quantisation noise propagated through the geometry) exceeds `max_std` metres.
+    """
+    width, fov, noise = camera_params(camera, image)
+    pal = palette(world, noise)
+    cls, _, K, px = pal.classify(image)
+    geo = _geometry(world)
+    feats = _features(cls, K, px, pal, geo, width)
+    if len(feats) < 3:
+        return None
+    u = np.array([f[0] for f in feats])
+    beta = bearing_of_u(u, width, fov)
+    P = np.array([f[1] for f in feats], dtype=float)
+    pix = fov / width
+    limit = max_residual_px * pix
+    sol = resect(beta, P)
+    used = np.ones(len(feats), dtype=bool)
+    if sol is not None and np.max(np.abs(sol[1])) > limit and len(feats) >= 5:
+        # One bad feature (e.g. an occluder edge that passed the grey test): drop the
+        # worst-fitting one if the rest still over-determine the pose.
+        best = None
+        for drop in range(len(feats)):
+            keep = np.arange(len(feats)) != drop
+            s2 = resect(beta[keep], P[keep])
+            if s2 is not None and (best is None or np.max(np.abs(s2[1])) < np.max(np.abs(best[0][1]))):
+                best = (s2, keep)
+        if best is not None:
+            sol, used = best
+    if sol is None:
+        return None
+    pose, r, JtJ = sol
+    if np.max(np.abs(r)) > limit:
+        return None
+    half = geo.half
+    if abs(pose[0]) > half + margin or abs(pose[1]) > half + margin:
+        return None
+    # Quantisation noise of a point-sampled edge: uniform over one pixel, std pix / sqrt(12).
+    try:
+        cov = np.linalg.inv(JtJ) * (pix * pix / 12.0)
+    except np.linalg.LinAlgError:
+        return None
+    std_xy = math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0))
+    if not math.isfinite(std_xy) or std_xy > max_std:
+        return None
+    names = sorted({feats[i][3] for i in range(len(feats)) if used[i] and feats[i][3]})
+    return {"x": float(pose[0]), "y": float(pose[1]), "yaw": float(pose[2]),
+            "points": int(used.sum()), "residual": float(math.sqrt(np.mean(r * r))),
+            "std_xy": std_xy, "std_yaw": float(math.sqrt(max(cov[2, 2], 0.0))),
+            "landmarks": names}

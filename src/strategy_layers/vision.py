@@ -1,0 +1,399 @@
+"""Colour vision for the 1-D camera: pixel bearings, colour classes, runs and object finders.
+
+Pure numpy. The camera image is a row of rgb8 pixels (H=1 x W x 3); column i looks along
+bearing b_i = +fov/2 - (i + 0.5) * fov/W relative to the heading (REP-103: counter-clockwise
+positive, radians). The simulator shades every surface by a brightness factor (per wall, per
+obstacle face) and adds Gaussian pixel noise, so a colour is recognised by its *direction*
+in rgb space (chromaticity) plus a plausible brightness range, never by exact values.
+
+Everything the classifier knows comes from the world description (the parsed
+config/world.yaml dict): landmark colours, feeder full/empty, robots, wall and obstacles.
+Nothing assumes the default world.
+
+Continuous column coordinate: u in [0, W), pixel i covers [i, i+1), its centre u = i + 0.5.
+Edges between runs are given in u (sub-pixel where a boundary pixel is a colour mixture).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Khepera I body radius (config/khepera.yaml body.diameter = 0.055): the default size of
+# another robot when its distance is estimated from its angular width.
+DEFAULT_ROBOT_RADIUS = 0.0275
+DEFAULT_NOISE_SD = 3.0
+
+WALLS = ("north", "east", "south", "west")
+
+UNKNOWN = "unknown"
+WALL = "wall"
+FEEDER_FULL = "feeder_full"
+FEEDER_EMPTY = "feeder_empty"
+OBSTACLE = "obstacle"
+
+
+def landmark_label(name: str) -> str:
+    """Class label of the landmark panel `name`."""
+    return "landmark:" + name
+
+
+def robot_label(name: str) -> str:
+    """Class label of the robot `name`."""
+    return "robot:" + name
+
+
+# ---------------------------------------------------------------- camera geometry
+
+def camera_params(camera, image=None):
+    """(width, fov [rad], noise_sd) from a camera description.
+
+    Accepts the `camera` section of config/khepera.yaml ({"pixels", "fov_deg", "noise_sd"}),
+    the whole khepera.yaml dict, a dict with "width"/"fov" (radians), a (width, fov) tuple,
+    or an object with such attributes (e.g. khepera_sim.camera.CameraModel). If `image` is
+    given its width wins (the image is what was actually seen).
+    """
+    width = fov = None
+    noise = DEFAULT_NOISE_SD
+    if isinstance(camera, dict):
+        if "camera" in camera and isinstance(camera["camera"], dict):
+            camera = camera["camera"]
+        width = camera.get("pixels", camera.get("width"))
+        if "fov_deg" in camera:
+            fov = math.radians(camera["fov_deg"])
+        else:
+            fov = camera.get("fov")
+        noise = camera.get("noise_sd", camera.get("noise_std", noise))
+    elif isinstance(camera, (tuple, list)):
+        width, fov = camera[0], camera[1]
+        if len(camera) > 2:
+            noise = camera[2]
+    elif camera is not None:
+        width = getattr(camera, "pixels", getattr(camera, "width", None))
+        fov = getattr(camera, "fov", None)
+        noise = getattr(camera, "noise_sd", noise)
+    if image is not None:
+        width = np.asarray(image).reshape(-1, 3).shape[0]
+    if width is None or fov is None:
+        raise ValueError(f"camera description needs a width and a field of view, got {camera!r}")
+    return int(width), float(fov), float(noise)
+
+
+def column_bearings(width: int, fov: float) -> np.ndarray:
+    """Bearing [rad] of each pixel column's centre: +fov/2 - (i + 0.5) * fov/width."""
+    i = np.arange(int(width))
+    return fov / 2.0 - (i + 0.5) * fov / width
+
+
+def bearing_of_u(u, width: int, fov: float):
+    """Bearing [rad] of the continuous column coordinate u (u = i + 0.5 is pixel i's centre)."""
+    if np.ndim(u):
+        return fov / 2.0 - np.asarray(u, dtype=float) * fov / width
+    return fov / 2.0 - float(u) * fov / width
+
+
+# ---------------------------------------------------------------- the palette
+
+class Palette:
+    """The colour classes of one world and a vectorised pixel classifier.
+
+    Each class is a base colour C with a set of admissible brightness factors k (the pixel
+    is modelled as k * C + noise): the per-wall shading levels for the wall, a continuous
+    range for the landmark panels (also per-wall shaded) and for shaded solids (feeder,
+    obstacles, robots). A pixel p takes the class with the smallest residual
+    |p - k* C| (k* = p.C / C.C, the best brightness) among the classes whose k* is
+    admissible, if that residual is below a noise-derived threshold; else "unknown".
+    """
+
+    def __init__(self, world: dict, noise_sd: float = DEFAULT_NOISE_SD, extra_colours=None):
+        arena = world["arena"]
+        shading = arena.get("shading") or {w: 1.0 for w in WALLS}
+        self.shading = {w: float(shading.get(w, 1.0)) for w in WALLS}
+        levels = np.array(sorted(set(self.shading.values())))
+        self.noise_sd = float(noise_sd)
+        labels, colours, kmin, kmax, discrete, priority = [], [], [], [], [], []
+
+        def add(label, colour, lo, hi, levels_=None, prio=0.0):
+            labels.append(label)
+            colours.append([float(c) for c in colour])
+            kmin.append(lo)
+            kmax.append(hi)
+            discrete.append(levels_)
+            priority.append(prio)
+
+        # Wall grey: only at the discrete shading levels, so a grey obstacle face of another
+        # brightness is not taken for a wall (and vice versa).
+        add(WALL, arena["wall_colour"], levels.min() - 0.08, levels.max() + 0.08, levels)
+        for lm in world.get("landmarks", []):
+            add(landmark_label(lm["name"]), lm["colour"], levels.min() - 0.12, levels.max() + 0.12)
+        feeder = world.get("feeder")
+        if feeder:
+            add(FEEDER_FULL, feeder["colour_full"], 0.3, 1.25)
+            add(FEEDER_EMPTY, feeder["colour_empty"], 0.3, 1.25)
+        for rb in world.get("robots", []):
+            if "colour" in rb:
+                add(robot_label(rb["name"]), rb["colour"], 0.3, 1.25)
+        for name, col in (extra_colours or {}).items():
+            add(name, col, 0.3, 1.25)
+        # Obstacles last and with a small penalty: a grey box and the grey wall have the same
+        # chromaticity, the wall wins where its shading level fits.
+        for ob in world.get("obstacles", []):
+            add(OBSTACLE, ob["colour"], 0.3, 1.25, None, 1e-6)
+
+        self.labels = labels
+        self.colours = np.array(colours, dtype=float).reshape(-1, 3)
+        self.cc = np.maximum((self.colours ** 2).sum(axis=1), 1e-9)
+        self.kmin = np.array(kmin)
+        self.kmax = np.array(kmax)
+        self.priority = np.array(priority)
+        # Discrete levels as a padded (K, L) array; continuous classes have none.
+        nl = max(len(levels), 1)
+        self.levels = np.full((len(labels), nl), np.nan)
+        for j, lv in enumerate(discrete):
+            if lv is not None:
+                self.levels[j, : len(lv)] = lv
+        self.is_discrete = np.array([lv is not None for lv in discrete])
+        # Half-width of a discrete level window in k: 4.5 noise sigmas of k* (k* noise is
+        # noise_sd / |C|), at least 0.03 and at most half the closest level gap.
+        norm = np.sqrt(self.cc)
+        gap = np.min(np.diff(levels)) if len(levels) > 1 else 1.0
+        self.level_tol = np.clip(4.5 * self.noise_sd / norm, 0.03, max(gap / 2.0, 0.03))
+        self.index = {lab: j for j, lab in enumerate(labels)}
+
+    def classify(self, image):
+        """Per-pixel class index (-1 = unknown) and brightness factor k* of that class.
+
+        Returns (cls (W,) int, k (W,) float, K (W, n_classes) all k*, pixels (W, 3) float).
+        """
+        p = np.asarray(image, dtype=float).reshape(-1, 3)
+        dot = p @ self.colours.T                      # (W, K)
+        k = dot / self.cc
+        pp = (p * p).sum(axis=1)[:, None]
+        # Orthogonal residual |p - k* C|^2 = |p|^2 - (p.C)^2 / |C|^2.
+        r2 = np.maximum(pp - dot * k, 0.0)
+        ok = (k >= self.kmin) & (k <= self.kmax)
+        if self.is_discrete.any():
+            dk = np.abs(k[:, :, None] - self.levels[None, :, :])
+            near = np.nanmin(np.where(np.isnan(dk), np.inf, dk), axis=2) <= self.level_tol
+            ok &= near | ~self.is_discrete
+        # Threshold: noise of the 2-D orthogonal residual (sigma * sqrt(2)) times 4, plus 6%
+        # of the brightness for renderer colour quirks (clipping at 255, mixed pixels).
+        thr = 4.0 * self.noise_sd * 1.4143 + 0.06 * np.sqrt(pp)
+        ok &= r2 <= thr * thr
+        cost = np.where(ok, r2 + self.priority, np.inf)
+        cls = np.argmin(cost, axis=1)
+        w = np.arange(len(cls))
+        kk = k[w, cls]
+        cls = np.where(np.isfinite(cost[w, cls]), cls, -1)
+        return cls, kk, k, p
+
+
+_PALETTES: dict = {}
+
+
+def _world_key(world: dict, noise_sd: float):
+    # Cheap fingerprint of everything the palette depends on: a user may load another world
+    # (moved landmarks, new colours) into the same process.
+    return (repr(world.get("arena")), repr(world.get("landmarks")), repr(world.get("feeder")),
+            repr(world.get("obstacles")), repr([r.get("colour") for r in world.get("robots", [])]),
+            round(noise_sd, 3))
+
+
+def palette(world: dict, noise_sd: float = DEFAULT_NOISE_SD) -> Palette:
+    """The (cached) Palette of `world`."""
+    key = _world_key(world, noise_sd)
+    pal = _PALETTES.get(key)
+    if pal is None:
+        if len(_PALETTES) > 32:
+            _PALETTES.clear()
+        pal = _PALETTES[key] = Palette(world, noise_sd)
+    return pal
+
+
+def classify(image, world: dict, camera=None):
+    """Class label of every pixel ("wall", "landmark:<name>", "feeder_full", "feeder_empty",
+    "robot:<name>", "obstacle" or "unknown")."""
+    noise = camera_params(camera, image)[2] if camera is not None else DEFAULT_NOISE_SD
+    pal = palette(world, noise)
+    cls = pal.classify(image)[0]
+    return [pal.labels[c] if c >= 0 else UNKNOWN for c in cls]
+
+
+# ---------------------------------------------------------------- runs and edges
+
+def _mix_fraction(p, a, b):
+    """Fraction t of colour b in pixel p modelled as (1 - t) a + t b, clipped to [0, 1]."""
+    d = b - a
+    dd = float(d @ d)
+    if dd < 1e-9:
+        return 0.5
+    t = float((p - a) @ d) / dd
+    # Snap near-pure pixels: with point-sampled rays every pixel is pure and the edge is the
+    # pixel border; the snap keeps noise from shifting such edges.
+    if t < 0.3:
+        return 0.0
+    if t > 0.7:
+        return 1.0
+    return t
+
+
+def edge_u(pixels, last_left: int, first_right: int, colour_left, colour_right) -> float:
+    """Sub-pixel position u of the boundary between a run ending at `last_left` and one
+    starting at `first_right` (first_right - last_left - 1 unclassified pixels between).
+
+    u = last_left + sum over pixels j in [last_left, first_right] of (1 - t_j), t_j the
+    mixture fraction of the right colour: pure pixels put the edge on the pixel border,
+    a mixed (area-sampled) pixel moves it inside that pixel by its mixture fraction.
+    """
+    u = float(last_left)
+    for j in range(last_left, first_right + 1):
+        u += 1.0 - _mix_fraction(pixels[j], colour_left, colour_right)
+    return min(max(u, last_left + 0.0), first_right + 1.0)
+
+
+def _segments(cls, key=None):
+    """Maximal runs of equal cls (and key, if given): list of [start, end] inclusive."""
+    n = len(cls)
+    if n == 0:
+        return []
+    lab = cls if key is None else cls * 16 + key
+    change = np.flatnonzero(lab[1:] != lab[:-1]) + 1
+    starts = np.concatenate(([0], change))
+    ends = np.concatenate((change - 1, [n - 1]))
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def colour_runs(image, world: dict, camera, min_pixels: int = 1, max_gap: int = 1):
+    """Runs of equal colour class across the image, left to right.
+
+    Each run: {"label", "start", "end" (inclusive pixel columns), "start_u", "end_u"
+    (sub-pixel edges in column units), "bearing" (of the run's centre), "width" (angular
+    width [rad]), "clipped_left", "clipped_right" (the run touches the image border),
+    "brightness" (median brightness factor k), "colour" (mean rgb)}. Unknown pixels form no
+    run; a single unknown pixel between two runs is treated as a mixed boundary pixel
+    (`max_gap`), which is where sub-pixel edges come from.
+    """
+    width, fov, noise = camera_params(camera, image)
+    pal = palette(world, noise)
+    cls, k, _, px = pal.classify(image)
+    return _runs_from(cls, k, px, pal, width, fov, min_pixels, max_gap)
+
+
+def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
+    raw = [(s, e) for s, e in _segments(cls) if cls[s] >= 0]
+    runs = []
+    for s, e in raw:
+        runs.append({"label": pal.labels[cls[s]], "start": s, "end": e,
+                     "colour": px[s:e + 1].mean(axis=0), "brightness": float(np.median(k[s:e + 1])),
+                     "start_u": float(s), "end_u": float(e + 1)})
+    # Sub-pixel edges between neighbouring runs (adjacent or one mixed pixel apart).
+    for a, b in zip(runs, runs[1:]):
+        gap = b["start"] - a["end"] - 1
+        if gap <= max_gap:
+            u = edge_u(px, a["end"], b["start"], _edge_colour(px, a, False), _edge_colour(px, b, True))
+            a["end_u"] = u
+            b["start_u"] = u
+    out = []
+    for r in runs:
+        if r["end"] - r["start"] + 1 < min_pixels:
+            continue
+        r["clipped_left"] = r["start"] == 0
+        r["clipped_right"] = r["end"] == width - 1
+        r["bearing"] = float(bearing_of_u(0.5 * (r["start_u"] + r["end_u"]), width, fov))
+        r["width"] = float((r["end_u"] - r["start_u"]) * fov / width)
+        out.append(r)
+    return out
+
+
+def _edge_colour(px, run, at_start: bool):
+    # Reference colour of a run next to an edge: mean of up to 2 pixels at that end.
+    if at_start:
+        return px[run["start"]:min(run["start"] + 2, run["end"] + 1)].mean(axis=0)
+    return px[max(run["end"] - 1, run["start"]):run["end"] + 1].mean(axis=0)
+
+
+# ---------------------------------------------------------------- object finders
+
+def _distance_from_width(radius: float, width: float):
+    # A cylinder of radius R at centre distance d subtends 2 asin(R/d).
+    half = 0.5 * width
+    if half <= 1e-6:
+        return math.inf
+    return radius / math.sin(min(half, math.pi / 2 - 1e-6))
+
+
+def find_feeder(image, world: dict, camera):
+    """The feeder in view: {"bearing", "width", "distance_estimate", "full": bool,
+    "clipped": bool} or None.
+
+    The widest feeder-coloured run (full or empty) wins. The distance follows from the
+    angular width and the feeder radius; it is an over-estimate when the feeder is cut by
+    the image border ("clipped") or partly occluded.
+    """
+    runs = [r for r in colour_runs(image, world, camera) if r["label"] in (FEEDER_FULL, FEEDER_EMPTY)]
+    if not runs:
+        return None
+    r = max(runs, key=lambda r: r["width"])
+    return {"bearing": r["bearing"], "width": r["width"],
+            "distance_estimate": _distance_from_width(float(world["feeder"]["radius"]), r["width"]),
+            "full": r["label"] == FEEDER_FULL,
+            "clipped": bool(r["clipped_left"] or r["clipped_right"])}
+
+
+def _robot_entry(world, colour):
+    for rb in world.get("robots", []):
+        if isinstance(colour, str) and rb.get("name") == colour:
+            return rb
+        if not isinstance(colour, str) and list(rb.get("colour", [])) == [int(c) for c in colour]:
+            return rb
+    return None
+
+
+def find_robot(image, world: dict, camera, colour, radius: float | None = None):
+    """Another robot in view: {"bearing", "width", "distance_estimate", "clipped"} or None.
+
+    `colour` is the robot's rgb8 colour (world robots[].colour) or its name. The distance
+    uses `radius`, else the robot entry's "radius", else the Khepera I body radius.
+    """
+    width, fov, noise = camera_params(camera, image)
+    entry = _robot_entry(world, colour)
+    if entry is not None:
+        label = robot_label(entry["name"])
+        pal = palette(world, noise)
+    else:
+        if isinstance(colour, str):
+            raise ValueError(f"no robot named {colour!r} in the world")
+        # A colour that is not in the world file: classify with it as an extra class.
+        label = "robot:?"
+        pal = Palette(world, noise, extra_colours={label: list(colour)})
+    if radius is None:
+        radius = float((entry or {}).get("radius", DEFAULT_ROBOT_RADIUS))
+    cls, k, _, px = pal.classify(image)
+    runs = [r for r in _runs_from(cls, k, px, pal, width, fov) if r["label"] == label]
+    if not runs:
+        return None
+    r = max(runs, key=lambda r: r["width"])
+    return {"bearing": r["bearing"], "width": r["width"],
+            "distance_estimate": _distance_from_width(radius, r["width"]),
+            "clipped": bool(r["clipped_left"] or r["clipped_right"])}
+
+
+def visible_landmarks(image, world: dict, camera):
+    """Landmark panels in view: {name: {"bearing", "width", "clipped"}}.
+
+    A panel split by an occluder is reported as the span from its first to its last run
+    (the panel lies behind the occluder), bearing = centre of that span.
+    """
+    width, fov, _ = camera_params(camera, image)
+    spans: dict = {}
+    for r in colour_runs(image, world, camera):
+        if not r["label"].startswith("landmark:"):
+            continue
+        name = r["label"][len("landmark:"):]
+        s = spans.setdefault(name, [r["start_u"], r["end_u"], False])
+        s[0] = min(s[0], r["start_u"])
+        s[1] = max(s[1], r["end_u"])
+        s[2] = s[2] or r["clipped_left"] or r["clipped_right"]
+    return {name: {"bearing": float(bearing_of_u(0.5 * (a + b), width, fov)),
+                   "width": float((b - a) * fov / width), "clipped": bool(c)}
+            for name, (a, b, c) in spans.items()}
