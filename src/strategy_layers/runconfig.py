@@ -49,8 +49,9 @@ def _sections_of(module) -> dict[str, set[str]]:
     for cls, section, *_ in module.SCHEMAS.values():
         if section:
             allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
-    # The world and camera are given to the schemas by the composition, not by this file.
-    return {section: keys - {"world", "camera"} for section, keys in allowed.items()}
+    # These are given to the schemas by the composition (from the world and robot files).
+    injected = {"world", "camera", "injury_rate"}
+    return {section: keys - injected for section, keys in allowed.items()}
 
 
 def check_tree_params(path: str, data, module, world: dict) -> dict:
@@ -88,19 +89,27 @@ def load(tree: str, world_file: str | None = None, robot_file: str | None = None
     module = tree_module(tree)
     world_file = world_file or default_path("world.yaml")
     robot_file = robot_file or default_path("khepera.yaml")
-    params_file = params_file or default_path(f"{tree}.yaml")
+    # A tree's parameters: those of the trees it is built on, then its own file.
+    param_files = [default_path(f"{base}.yaml") for base in getattr(module, "BUILT_ON", ())]
+    param_files.append(params_file or default_path(f"{tree}.yaml"))
+    overrides = {**getattr(module, "ROBOT_OVERRIDES", {}), **(robot_overrides or {})}
     try:
-        sim = sim_config.load_config(world_file, robot_file, robot_overrides=robot_overrides)
+        sim = sim_config.load_config(world_file, robot_file, robot_overrides=overrides or None)
     except sim_config.ConfigError as err:
         raise ConfigError(str(err)) from None
     world, robot = sim.world, sim.robot
-    data, text = _read_yaml(params_file)
-    params = check_tree_params(params_file, data, module, world)
-    files = {}
-    for role, path in (("world", world_file), ("robot", robot_file), ("params", params_file)):
+    params: dict = {}
+    files = {"world": world_file, "robot": robot_file}
+    for i, path in enumerate(param_files):
+        data, _ = _read_yaml(path)
+        params.update(check_tree_params(path, data, module, world))
+        files[f"params{i}" if i < len(param_files) - 1 else "params"] = path
+    texts = {}
+    for role, path in files.items():
         with open(path) as handle:
-            files[role] = {"path": os.path.relpath(path, REPO), "text": handle.read()}
-    return {"world": world, "robot": robot, "params": params, "files": files}
+            texts[role] = {"path": os.path.relpath(path, REPO), "text": handle.read()}
+    return {"tree": tree, "world": world, "robot": robot, "params": params, "files": texts,
+            "robot_overrides": overrides}
 
 
 def build_graphs(tree: str, strategy: str, cfg: dict) -> list:
@@ -108,3 +117,8 @@ def build_graphs(tree: str, strategy: str, cfg: dict) -> list:
     module = tree_module(tree)
     module.TREE.strategy(strategy)  # refuses unknown names with the list of valid ones
     return module.build_graphs(strategy, cfg)
+
+
+def abs_path(path: str) -> str:
+    """A path from the config's `files` (relative to the repository) as an absolute path."""
+    return path if os.path.isabs(path) else os.path.join(REPO, path)

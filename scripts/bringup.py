@@ -1,0 +1,183 @@
+#!/usr/bin/env python3
+"""Start the Khepera simulator and a strategy's controller, every schema a ROS 2 node.
+
+    python scripts/bringup.py foraging                      # top strategy, real time, 120 s
+    python scripts/bringup.py foraging --strategy random_wandering --rate max --summary run.json
+    python scripts/bringup.py conflict --strategy reactive_yielding --hosting per-node
+
+While it runs, a status line shows simulated time, energy, feedings and the drive in
+control; Ctrl-C or SIGTERM stops every process it started and prints the summary.
+Watch percepts from another shell with `ros2 topic echo /khepera1/position_sense/percept`
+(same ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+"""
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from strategy_layers.trees import TREES, tree_module  # noqa: E402
+
+HOSTING = ("single", "per-layer", "per-node")
+
+
+def strategies_help() -> str:
+    lines = ["strategies (bottom-up; default: the top one):"]
+    for name in TREES:
+        lines.append(f"  {name}: {', '.join(tree_module(name).TREE.names())}")
+    return "\n".join(lines)
+
+
+def parse_rate(text: str):
+    if text == "max":
+        return "max"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--rate must be 'max' or a positive number, not {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--rate must be 'max' or a positive number, not {text!r}")
+    return value
+
+
+def positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, epilog=strategies_help(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("tree", choices=list(TREES), help="which strategy tree")
+    parser.add_argument("--strategy", help="strategy to run (default: the tree's top strategy)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the trial (start pose, noise); default 0")
+    parser.add_argument("--rate", type=parse_rate, default=1.0,
+                        help="1.0 = real time (default), 2.0 = twice as fast, 'max' = as fast as possible")
+    parser.add_argument("--duration", type=positive,
+                        help="simulated seconds (default: the tree's trial length, see config/experiments.yaml)")
+    parser.add_argument("--hosting", choices=HOSTING, default="single",
+                        help="all schema nodes in this process (default), one process per layer, or per node")
+    parser.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
+    parser.add_argument("--summary", metavar="FILE", help="write the run's summary JSON here at exit")
+    parser.add_argument("--quiet", action="store_true", help="no live status line")
+    return parser
+
+
+class Stop(Exception):
+    """Raised from a signal handler to leave the spin loop."""
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+
+    from strategy_layers import experiments, runconfig
+    from strategy_layers.monitor import ControlMonitor
+    from strategy_layers.session import Session, TrialTimeout
+    from strategy_layers.tree import TreeError
+
+    module = tree_module(args.tree)
+    try:
+        strategy = module.TREE.strategy(args.strategy).name if args.strategy else module.TREE.root.name
+        cfg = runconfig.load(args.tree, world_file=args.world)
+        duration = args.duration or experiments.load()[args.tree]["duration"]
+    except (TreeError, runconfig.ConfigError) as err:
+        print(f"bringup: {err}", file=sys.stderr)
+        return 2
+
+    robots = [r["name"] for r in cfg["world"]["robots"][:module.ROBOTS]]
+    monitor = {}
+
+    def make_monitor(context):
+        monitor["node"] = ControlMonitor(robots, context=context)
+        return monitor["node"]
+
+    def on_signal(signum, frame):
+        raise Stop(signal.Signals(signum).name)
+
+    status = 0
+    session = None
+    reason = "finished"
+    try:
+        session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
+                          seed=args.seed, extra_nodes=[make_monitor], record_poses=False)
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        print(f"bringup: {args.tree}/{strategy}, seed {args.seed}, rate {args.rate}, {duration:g} s, "
+              f"hosting {args.hosting}, {sum(g.schema_count() for g in session.graphs)} schema nodes, "
+              f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}", flush=True)
+        show = None if args.quiet else (lambda s: print_status(s, monitor["node"]))
+        summary = session.run_trial(on_progress=show)
+    except Stop as stop:
+        reason = f"stopped by {stop}"
+    except TrialTimeout as err:
+        print(f"\nbringup: {err}", file=sys.stderr)
+        reason, status = "timeout", 1
+    except Exception as err:  # noqa: BLE001 - a child died or a node failed: report, clean up, fail
+        from schema_nodes.hosting import ChildFailed
+        if not isinstance(err, ChildFailed):
+            raise
+        print(f"\nbringup: {err}", file=sys.stderr)
+        reason, status = "child failed", 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        summary = None
+        if session is not None and session.sim is not None:
+            summary = session.summary()
+            summary["end"] = reason
+            summary["drive_ticks"] = {r: dict(c) for r, c in monitor["node"].ticks.items()} if monitor else {}
+            status = session.close() or status
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if summary is not None:
+        if not args.quiet:
+            print()
+        print_summary(summary)
+        if args.summary:
+            with open(args.summary, "w") as handle:
+                json.dump(summary, handle, indent=2)
+    return status
+
+
+def print_status(session, monitor) -> None:
+    stats = session.sim.stats()
+    parts = [f"t={stats['trial_time']:6.1f}s"]
+    for robot in stats["energy"]:
+        drive = monitor.latest.get(robot) or "-"
+        alive = "" if stats["alive"][robot] else " DEAD"
+        parts.append(f"{robot}: energy {stats['energy'][robot]:.2f} feedings {stats['feedings'][robot]}"
+                     f" injury {stats['injury'][robot]:.2f} [{drive}]{alive}")
+    line = "  ".join(parts)
+    print("\r" + line[:200].ljust(120), end="", flush=True)
+
+
+def print_summary(summary: dict) -> None:
+    print(f"{summary['tree']}/{summary['strategy']} seed {summary['seed']} ({summary['end']}): "
+          f"{summary['sim_time']:.1f} s simulated in {summary['wall_time']:.1f} s (rtf {summary['rtf']:.1f})")
+    for robot, r in summary["robots"].items():
+        death = "alive" if r["alive"] else f"dead at {r['death_time']:.1f} s"
+        print(f"  {robot}: feedings {r['feedings']}, energy {r['energy']:.2f}, injury {r['injury']:.2f}, {death}")
+    if "survival_time" in summary:
+        censored = " (censored: alive at the end)" if summary["censored"] else ""
+        print(f"  survival time of the weak robot {summary['weak_robot']}: {summary['survival_time']:.1f} s{censored}")
+    for robot, ticks in summary.get("drive_ticks", {}).items():
+        total = sum(ticks.values()) or 1
+        top = ", ".join(f"{d} {100 * n / total:.0f}%" for d, n in sorted(ticks.items(), key=lambda kv: -kv[1]))
+        print(f"  {robot} drives in control: {top}")
+    print(f"  trajectory sha256 {summary['trajectory_sha256']}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

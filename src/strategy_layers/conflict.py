@@ -1,0 +1,323 @@
+"""The conflict resolution strategy tree (paper section 6, Figure VII).
+
+Two robots of different, fixed strength share the arena. Bottom-up: uncritical
+fighting, reactive yielding, pecking order adherence, stylized hierarchy formation. The
+conflict layers are added on top of the approach-general-feeder-position controller of
+the foraging tree, whose layers (and shared schemas) are reused as they are.
+"""
+from __future__ import annotations
+
+import math
+
+from schema_nodes import Competence, Drive, Memory, Sense
+from schema_nodes.schema import thaw
+
+from . import foraging, vision
+from .composition import LayerSpec, compose
+from .shared import image_of, wrap
+from .tree import Layer, Strategy, StrategyTree
+
+# ------------------------------------------------------------------- senses and memories
+
+
+class KheperaSense(Sense):
+    """Recognises the other Khepera in the camera image by its colour; percept = where it is."""
+
+    defaults = {"max_distance": 1.5, "world": None, "camera": None}
+
+    def evaluate(self, ctx):
+        image = image_of(ctx.percept("camera_sensor"))
+        if image is None:
+            return None
+        world = ctx.params["world"]
+        best = None
+        for other in world["robots"]:
+            if other["name"] == ctx.robot:
+                continue
+            seen = vision.find_robot(image, world, ctx.params["camera"], other["colour"])
+            if seen and seen["distance_estimate"] <= ctx.params["max_distance"] and (
+                    best is None or seen["distance_estimate"] < best["distance"]):
+                best = {"robot": other["name"], "bearing": seen["bearing"], "distance": seen["distance_estimate"]}
+        return best
+
+
+class WeakSense(Sense):
+    """Senses directly, during a fight, that the opponent is stronger.
+
+    Injury received in one tick is proportional to the opponent's strength (paper 6.1);
+    comparing it with what an opponent of one's own strength would inflict tells who is
+    stronger without any memory.
+    """
+
+    defaults = {"margin": 0.05, "injury_rate": 0.0}
+
+    def evaluate(self, ctx):
+        injury = ctx.percept("injury_sensor")
+        rate = ctx.params["injury_rate"]
+        if not injury or rate <= 0 or injury["received"] <= 0:
+            return None
+        opponent = injury["received"] / rate
+        if opponent <= injury["strength"] * (1.0 + ctx.params["margin"]):
+            return None
+        return {"opponent_strength": opponent, "own_strength": injury["strength"]}
+
+
+def display_duration(strength: float, params) -> float:
+    """How long a robot of this strength displays (remains motionless): proportional to strength."""
+    return params["seconds_per_strength"] * strength
+
+
+def displaying(state, now: float, strength: float, params) -> bool:
+    """Whether a robot with this opponent memory is still in its display."""
+    return bool(state) and state.get("resolved") is None and now - state["first_seen"] < display_duration(strength, params)
+
+
+class OpponentMemory(Memory):
+    """Memories of the Khepera percept over time: when the opponent was first seen, where,
+    and how the mutual display was resolved.
+
+    While this robot displays it stands still, so a change of the opponent's bearing or
+    distance (or losing sight of it) means the opponent moved: it ended its display
+    first and is the weaker. If this robot's own display ends while the opponent is
+    still motionless, the opponent is the stronger.
+    """
+
+    defaults = {"seconds_per_strength": 12.0, "bearing_tolerance": 0.08, "distance_tolerance": 0.04}
+
+    def evaluate(self, ctx, state):
+        seen = ctx.percept("khepera_sense")
+        injury = ctx.percept("injury_sensor")
+        p = ctx.params
+        state = None if state is None else thaw(state)
+        if state is None:
+            if not seen:
+                return None
+            return {"first_seen": ctx.time, "bearing": seen["bearing"], "distance": seen["distance"],
+                    "resolved": None}
+        if state["resolved"] is not None or not injury:
+            return state
+        strength = injury["strength"]
+        moved = (not seen or abs(wrap(seen["bearing"] - state["bearing"])) > p["bearing_tolerance"]
+                 or abs(seen["distance"] - state["distance"]) > p["distance_tolerance"])
+        if moved:
+            state["resolved"] = "stronger"  # the opponent gave up its display first
+        elif ctx.time - state["first_seen"] >= display_duration(strength, p):
+            state["resolved"] = "weaker"  # our display is over and the opponent still displays
+        return state
+
+
+class WeakMemory(Memory):
+    """Remembers being the weaker robot: imprinted by the weak sense (a fight) or by the
+    interpretation of a display (no fight). One-shot learning: it is never forgotten."""
+
+    def evaluate(self, ctx, state):
+        if state:
+            return thaw(state)
+        if ctx.percept("weak_sense"):
+            return {"weaker": True, "learnt_by": "fight", "time": ctx.time}
+        opponent = ctx.percept("opponent_memory")
+        if opponent and opponent.get("resolved") == "weaker":
+            return {"weaker": True, "learnt_by": "display", "time": ctx.time}
+        return None
+
+
+# ------------------------------------------------------------------- drives and competences
+
+
+class FightDrive(Drive):
+    """Uncritical fighting: attack the other Khepera on sight (close proximity is the fight)."""
+
+    defaults = {"speed": 0.14}
+
+    def evaluate(self, ctx):
+        seen = ctx.percept("khepera_sense")
+        if not seen:
+            return None
+        return {"bearing": seen["bearing"], "speed": ctx.params["speed"]}
+
+
+class YieldDrive(Drive):
+    """Reactive yielding: inhibits fighting while the weak sense fires; the layers below
+    then treat the opponent as an obstacle and avoid it."""
+
+    def evaluate(self, ctx):
+        weak = ctx.percept("weak_sense")
+        return None if weak is None else thaw(weak)
+
+
+class AvoidOpponentDrive(Drive):
+    """Pecking order adherence: a robot that remembers being weaker avoids the opponent."""
+
+    defaults = {"speed": 0.14}
+
+    def evaluate(self, ctx):
+        seen = ctx.percept("khepera_sense")
+        if not (seen and ctx.percept("weak_memory")):
+            return None
+        return {"bearing": wrap(seen["bearing"] + math.pi), "speed": ctx.params["speed"]}
+
+
+class DisplayDrive(Drive):
+    """Stylized hierarchy formation: on meeting an unknown robot, inhibit all lower layers
+    and display - remain motionless for a time proportional to one's strength."""
+
+    defaults = {"seconds_per_strength": 12.0}
+
+    def evaluate(self, ctx):
+        state = ctx.percept("opponent_memory")
+        injury = ctx.percept("injury_sensor")
+        if not injury or ctx.percept("weak_memory"):
+            return None
+        if not displaying(state, ctx.time, injury["strength"], ctx.params):
+            return None
+        return {"since": state["first_seen"]}
+
+
+class StandStill(Competence):
+    """Remain motionless (the display)."""
+
+    def evaluate(self, ctx):
+        return {"linear": 0.0, "angular": 0.0}
+
+
+# ------------------------------------------------------------------- layers
+
+FORAGING_DRIVES = [
+    "touch_full_feeders_drive", "avoid_obstacles_drive", "approach_full_feeders_drive",
+    "approach_visible_feeder_position_drive", "approach_general_feeder_position_drive",
+    "structured_exploration_drive", "move_drive",
+]
+
+LAYERS = {
+    **foraging.LAYERS,
+    "uncritical_fighting": LayerSpec(
+        drive=("fight_drive", FightDrive, "uncritical_fighting"),
+        sources=[("khepera_sense", 1.0)],
+        competences=["approach_object"],
+        inhibits=FORAGING_DRIVES,
+        own=["khepera_sense"],
+    ),
+    "reactive_yielding": LayerSpec(
+        drive=("yield_drive", YieldDrive, None),
+        sources=[("weak_sense", 1.0)],
+        competences=[],
+        inhibits=["fight_drive"],
+        own=["weak_sense"],
+    ),
+    "pecking_order_adherence": LayerSpec(
+        drive=("avoid_opponent_drive", AvoidOpponentDrive, "pecking_order_adherence"),
+        sources=[("weak_memory", 1.0), ("khepera_sense", 1.0)],
+        threshold=2.0,
+        competences=["approach_object"],
+        inhibits=["fight_drive"] + FORAGING_DRIVES,
+        own=["weak_memory"],
+    ),
+    "stylized_hierarchy_formation": LayerSpec(
+        drive=("display_drive", DisplayDrive, "stylized_hierarchy_formation"),
+        sources=[("injury_sensor", 1.0), ("opponent_memory", 0.0), ("weak_memory", 0.0)],
+        competences=["stand_still"],
+        inhibits=["avoid_opponent_drive", "fight_drive"] + FORAGING_DRIVES,
+        own=["opponent_memory", "stand_still"],
+    ),
+}
+
+SCHEMAS = {
+    **foraging.SCHEMAS,
+    "khepera_sense": (KheperaSense, None, [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
+    "weak_sense": (WeakSense, "weak_sense", [("injury_sensor", 1.0)], 1.0, ["injury_sensor"]),
+    # In pecking order adherence the weak memory echoes the weak sense only; the
+    # stylized layer adds the opponent memory as a second source (see build_graph).
+    "weak_memory": (WeakMemory, None, [("injury_sensor", 1.0), ("weak_sense", 0.0)], 1.0, ["weak_sense"]),
+    "opponent_memory": (OpponentMemory, "stylized_hierarchy_formation",
+                        [("injury_sensor", 1.0), ("khepera_sense", 0.0)], 1.0,
+                        ["khepera_sense", "injury_sensor"]),
+    "stand_still": (StandStill, None, [], 1.0, []),
+}
+
+FORAGING_ROOT = "approach_general_feeder_position"
+
+TREE = StrategyTree(
+    name="conflict",
+    problem="conflict resolution between two robots of different strength",
+    metric="survival_time",
+    unit="s",
+    strategies=(
+        Strategy(
+            name="uncritical_fighting",
+            description="Attack the other robot on sight and keep fighting until one dies.",
+            skills=("opponent recognition", "attack"),
+            layers=(Layer("uncritical_fighting", "fight_drive", tuple(LAYERS["uncritical_fighting"].inhibits),
+                          ("khepera_sense",)),),
+            shared_schemas=("khepera_sense", "approach_object"),
+            evaluation="baseline: survival of the weak robot when everybody fights",
+        ),
+        Strategy(
+            name="reactive_yielding",
+            description="Stop fighting while sensing directly that the opponent is stronger.",
+            skills=("sense weakness", "escape"),
+            layers=(Layer("reactive_yielding", "yield_drive", tuple(LAYERS["reactive_yielding"].inhibits),
+                          ("weak_sense",)),),
+            supporting=("uncritical_fighting",),
+            shared_schemas=("weak_sense",),
+            evaluation="aborting fights shortens them",
+        ),
+        Strategy(
+            name="pecking_order_adherence",
+            description="Remember being weaker and avoid the opponent instead of fighting it.",
+            skills=("remember social position", "avoid opponent"),
+            layers=(Layer("pecking_order_adherence", "avoid_opponent_drive",
+                          tuple(LAYERS["pecking_order_adherence"].inhibits), ("weak_memory",)),),
+            supporting=("reactive_yielding",),
+            shared_schemas=("weak_memory",),
+            evaluation="fewer fights once the hierarchy is known",
+        ),
+        Strategy(
+            name="stylized_hierarchy_formation",
+            description="Display (stand still for a time proportional to strength) on meeting an unknown "
+                        "robot; read the opponent's display and imprint the weak memory without a fight.",
+            skills=("display", "display interpretation"),
+            layers=(Layer("stylized_hierarchy_formation", "display_drive",
+                          tuple(LAYERS["stylized_hierarchy_formation"].inhibits),
+                          ("opponent_memory", "stand_still")),),
+            supporting=("pecking_order_adherence", "uncritical_fighting"),
+            evaluation="no physical test of strength: the weak robot starts avoiding unhurt",
+        ),
+    ),
+    paper={
+        "uncritical_fighting": (63.4, 25.0),
+        "reactive_yielding": (73.9, 37.1),
+        "pecking_order_adherence": (95.4, 32.95),
+        "stylized_hierarchy_formation": (104.6, 54.7),
+    },
+)
+
+ROBOTS = 2  # both robots of the world, each with its own full graph
+BUILT_ON = ("foraging",)  # config/foraging.yaml applies to the foraging layers below
+# Paper 6.1: "The energy reduction rate was for this experiment set to 0.0".
+ROBOT_OVERRIDES = {"energy": {"decay_per_tick": 0.0}}
+
+
+def layer_names(strategy: str) -> list[str]:
+    """The foraging controller's layers, then the conflict layers of the strategy."""
+    foraging_layers = [layer.name for layer in foraging.TREE.layers(FORAGING_ROOT)]
+    return foraging_layers + [layer.name for layer in TREE.layers(strategy)]
+
+
+def build_graph(strategy: str, robot: str, params: dict, world: dict, camera: dict, injury_rate: float):
+    """The graph of one robot running `strategy` on top of the foraging controller."""
+    names = layer_names(strategy)
+    schemas = dict(SCHEMAS)
+    if "stylized_hierarchy_formation" in names:
+        cls, sect, sources, thr, providers = schemas["weak_memory"]
+        schemas["weak_memory"] = (cls, sect, sources + [("opponent_memory", 0.0)], thr,
+                                  providers + ["opponent_memory"])
+    params = {**params, "weak_sense": {**(params.get("weak_sense") or {}), "injury_rate": injury_rate}}
+    return compose(robot, names, LAYERS, schemas, params, world, camera)
+
+
+def build_graphs(strategy: str, cfg: dict) -> list:
+    """One graph per robot (both robots follow the same strategy, as in the paper)."""
+    world, camera = cfg["world"], cfg["robot"]["camera"]
+    rate = cfg["robot"]["injury"]["rate"]
+    return [build_graph(strategy, r["name"], cfg["params"], world, camera, rate)
+            for r in world["robots"][:ROBOTS]]

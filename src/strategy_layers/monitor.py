@@ -1,0 +1,39 @@
+"""A watcher node: which drive is in control of each robot, for the live status line."""
+from __future__ import annotations
+
+from collections import Counter
+
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from schema_nodes import codec
+from schema_nodes.qos import LOCKSTEP_QOS
+
+
+class ControlMonitor(Node):
+    """Subscribes to every robot's `drive_in_control` topic and keeps the latest winner
+    plus how many ticks each drive was in control (the run's subsumption picture)."""
+
+    def __init__(self, robots, context=None, node_name: str = "control_monitor"):
+        super().__init__(node_name, context=context)
+        self.latest: dict[str, str | None] = {r: None for r in robots}
+        self.ticks: dict[str, Counter] = {r: Counter() for r in robots}
+        self._subs = [
+            self.create_subscription(String, f"/{r}/drive_in_control",
+                                     lambda msg, r=r: self.on_control(r, msg.data), LOCKSTEP_QOS)
+            for r in robots
+        ]
+
+    def on_control(self, robot: str, text: str) -> None:
+        try:
+            control = codec.decode_drive_in_control(text)
+        except codec.CodecError as err:
+            self.get_logger().warning(f"ignored drive_in_control on {robot}: {err}", throttle_duration_sec=5.0)
+            return
+        self.latest[robot] = control.drive
+        self.ticks[robot][control.drive or "none"] += 1
+
+    def reset(self) -> None:
+        for robot in self.ticks:
+            self.latest[robot] = None
+            self.ticks[robot].clear()

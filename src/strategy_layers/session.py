@@ -1,0 +1,142 @@
+"""A session: the simulator plus one strategy's controllers, hosted and run trial by trial.
+
+`bringup.py` runs one trial of a session; `evaluate.py` runs many trials of a session per
+strategy, reusing the running nodes through the simulator's reset. Everything ROS lives
+here or below; the scripts only parse arguments and print.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from khepera_sim.node import KheperaSimNode
+from schema_nodes.hosting import Host
+
+from . import runconfig
+from .trees import tree_module
+
+
+class TrialTimeout(RuntimeError):
+    """A trial did not finish within its wall-clock budget (a hung controller)."""
+
+
+class Session:
+    """Hosts the simulator and the graphs of `strategy` of `tree`, one robot graph each.
+
+    hosting: "single" (every node in this process, one executor), "per-layer" or
+    "per-node" (schema nodes in child processes, the simulator here). extra_nodes:
+    factories f(context) -> Node added to this process's executor (monitors, recorders).
+    """
+
+    def __init__(self, tree: str, strategy: str, cfg: dict, *, hosting: str = "single", rate="max",
+                 duration: float = 120.0, seed: int = 0, extra_nodes=(), record_poses: bool = False,
+                 child_log=None, install_signal_handlers: bool = False):
+        self.tree, self.strategy, self.cfg = tree, strategy, cfg
+        self.module = tree_module(tree)
+        self.graphs = runconfig.build_graphs(tree, strategy, cfg)
+        self.duration = duration
+        self.hosting = hosting
+        self.rate = rate
+        self.poses: list = []  # (t, robot, x, y, yaw) of the current trial, when record_poses
+        self._record_poses = record_poses
+        self._sim: KheperaSimNode | None = None
+        acks = sum(g.schema_count() for g in self.graphs)
+        files = cfg["files"]
+
+        def simulator(context):
+            sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks,
+                                 robots=self.module.ROBOTS, world=runconfig.abs_path(files["world"]["path"]),
+                                 robot_config=runconfig.abs_path(files["robot"]["path"]),
+                                 robot_overrides=cfg.get("robot_overrides") or None, context=context)
+            if record_poses:
+                sim.on_tick.append(self._on_tick)
+            self._sim = sim
+            return sim
+
+        self.host = Host(self.graphs, mode=hosting, extra_nodes=[simulator, *extra_nodes],
+                         child_log=child_log, install_signal_handlers=install_signal_handlers)
+        self.wall_start = time.monotonic()
+
+    @property
+    def sim(self) -> KheperaSimNode:
+        return self._sim
+
+    def _on_tick(self, world) -> None:
+        for robot in world.robots:
+            if robot.alive:
+                x, y, yaw = robot.pose
+                self.poses.append((world.time, robot.name, x, y, yaw))
+
+    def reset(self, seed: int) -> dict:
+        """Start a new trial with `seed` on the running nodes."""
+        self.poses = []
+        self.wall_start = time.monotonic()
+        return self.sim.reset(seed)
+
+    def run_trial(self, timeout: float | None = None, on_progress=None, progress_every: float = 0.25) -> dict:
+        """Spin until the current trial ends; returns its summary.
+
+        timeout: wall seconds (default: generous for the duration at the given rate).
+        on_progress: called with the session every `progress_every` wall seconds.
+        """
+        if timeout is None:
+            pace = 1.0 if self.rate == "max" else 1.0 / float(self.rate)
+            timeout = 120.0 + 20.0 * self.duration * pace
+        deadline = time.monotonic() + timeout
+        next_progress = time.monotonic()
+        while not self.sim.finished:
+            now = time.monotonic()
+            if now > deadline:
+                raise TrialTimeout(f"trial did not finish within {timeout:.0f} s of wall time "
+                                   f"(sim time {self.sim.trial_time:.1f} s)")
+            self.host.spin_until(lambda: self.sim.finished, timeout=min(progress_every, deadline - now))
+            if on_progress and time.monotonic() >= next_progress:
+                on_progress(self)
+                next_progress = time.monotonic() + progress_every
+        return self.summary()
+
+    def summary(self) -> dict:
+        """The trial's results in the --summary JSON form (plus per-robot detail)."""
+        stats = self.sim.stats()
+        wall = time.monotonic() - self.wall_start
+        sim_time = stats["trial_time"]
+        robots = list(stats["feedings"])
+        summary = {
+            "tree": self.tree,
+            "strategy": self.strategy,
+            "seed": stats["seed"],
+            "hosting": self.hosting,
+            "sim_time": sim_time,
+            "wall_time": wall,
+            "rtf": sim_time / wall if wall > 0 else math.inf,
+            "feedings": stats["feedings"][robots[0]] if len(robots) == 1 else stats["feedings"],
+            "alive": stats["alive"][robots[0]] if len(robots) == 1 else stats["alive"],
+            "trajectory_sha256": stats["trajectory_sha256"],
+            "robots": {r: {"feedings": stats["feedings"][r], "alive": stats["alive"][r],
+                           "death_time": stats["death_time"][r], "energy": stats["energy"][r],
+                           "injury": stats["injury"][r]} for r in robots},
+            "command_timeouts": stats["command_timeouts"],
+        }
+        if self.tree == "conflict":
+            weak = weakest_robot(self.cfg["world"], robots)
+            death = stats["death_time"][weak]
+            summary["weak_robot"] = weak
+            summary["survival_time"] = sim_time if death is None else death
+            summary["censored"] = death is None
+        return summary
+
+    def close(self) -> int:
+        return self.host.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def weakest_robot(world: dict, names) -> str:
+    """The robot with the lowest strength among `names` (the conflict metric's subject)."""
+    strengths = {r["name"]: r["strength"] for r in world["robots"]}
+    return min(names, key=lambda n: (strengths[n], n))
