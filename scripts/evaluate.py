@@ -1,0 +1,130 @@
+#!/usr/bin/env python3
+"""Rerun the paper's comparative experiments: every strategy of a tree, bottom-up, over
+seeded trials, each compared with its predecessor (one-sided Welch t-test).
+
+    python scripts/evaluate.py foraging                       # 4 strategies x 20 trials x 120 s
+    python scripts/evaluate.py conflict --trials 5 --out runs/conflict-quick
+    python scripts/evaluate.py foraging --strategies random_wandering,structured_exploration
+
+Writes to --out (default runs/<tree>-<date>): summary.json, table.md, trials.jsonl and the
+figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png, poses.png).
+Trial i of every strategy uses seed --seed + i. Jobs run in parallel, each on its own
+ROS domain, reusing their nodes across trials through the simulator's reset.
+"""
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from strategy_layers.trees import TREES, tree_module  # noqa: E402
+
+
+def positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+def positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("tree", choices=list(TREES))
+    parser.add_argument("--trials", type=positive_int, help="trials per strategy (default: config/experiments.yaml, 20)")
+    parser.add_argument("--duration", type=positive, help="simulated seconds per trial (default: config/experiments.yaml)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first trial (default 0)")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="parallel worker processes (default 2)")
+    parser.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
+    parser.add_argument("--out", metavar="DIR", help="output directory (default runs/<tree>-<timestamp>)")
+    parser.add_argument("--strategies", help="comma-separated subset (default: all, bottom-up)")
+    parser.add_argument("--hosting", choices=("single", "per-layer", "per-node"), default="single",
+                        help="how each worker hosts its schema nodes (default single)")
+    args = parser.parse_args(argv)
+
+    from tqdm import tqdm
+
+    from strategy_layers import experiments, runconfig
+    from strategy_layers.evaluation import Evaluation, metric_of
+    from strategy_layers.tree import TreeError
+
+    module = tree_module(args.tree)
+    tree = module.TREE
+    try:
+        settings = experiments.load()[args.tree]
+        strategies = tree.names() if not args.strategies else [
+            tree.strategy(s.strip()).name for s in args.strategies.split(",") if s.strip()]
+        strategies = [s for s in tree.names() if s in strategies]  # bottom-up order
+        cfg = runconfig.load(args.tree, world_file=args.world)
+    except (TreeError, runconfig.ConfigError) as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
+    trials = args.trials or settings["trials"]
+    duration = args.duration or settings["duration"]
+    out = args.out or os.path.join("runs", f"{args.tree}-{time.strftime('%Y%m%d-%H%M%S')}")
+    jobs = min(args.jobs, trials)
+
+    total = trials * len(strategies)
+    bar = tqdm(total=total, unit="trial", desc=f"{args.tree}", dynamic_ncols=True)
+
+    def progress(record):
+        value = metric_of(args.tree, record["summary"])
+        bar.set_postfix_str(f"{record['strategy']} seed {record['seed']}: {value:g} "
+                            f"(rtf {record['summary']['rtf']:.0f})")
+        bar.update(1)
+
+    evaluation = Evaluation(args.tree, strategies, trials, duration, args.seed, jobs, args.world, out,
+                            hosting=args.hosting, progress=progress)
+
+    def on_signal(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    wall0 = time.monotonic()
+    try:
+        evaluation.start()
+        failed = evaluation.collect()
+    except KeyboardInterrupt:
+        evaluation.stop()
+        bar.close()
+        print(f"evaluate: interrupted after {len(evaluation.lines)} of {total} trials; nothing written",
+              file=sys.stderr)
+        return 130
+    finally:
+        evaluation.stop()
+    bar.close()
+    wall = time.monotonic() - wall0
+    if failed or len(evaluation.lines) != total:
+        for pid, lines in evaluation.stderr.items():
+            if lines:
+                print(f"--- worker {pid} ---\n{''.join(lines[-30:])}", file=sys.stderr)
+        print(f"evaluate: {failed} worker(s) failed; {len(evaluation.lines)} of {total} trials done", file=sys.stderr)
+        if not evaluation.lines:
+            return 1
+    summary = evaluation.write(cfg)
+    sim_total = sum(r["summary"]["sim_time"] for r in evaluation.lines)
+    print(open(os.path.join(out, "table.md")).read())
+    print(f"{len(evaluation.lines)} trials, {sim_total:.0f} s simulated in {wall:.0f} s wall with {jobs} jobs "
+          f"(aggregate real-time factor {sim_total / wall:.1f}); results in {out}/")
+    return 0 if not failed and len(evaluation.lines) == total else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
