@@ -7,6 +7,7 @@ are fetched with ``call_async`` and a done-callback that continues the tick.
 """
 import json
 import time
+import weakref
 from functools import partial
 from typing import Optional
 
@@ -35,6 +36,10 @@ def percept_service(robot: str, schema: str) -> str:
     return f"/{robot}/{schema}/get_percept"
 
 
+# Schema nodes of this process, for in-process percept reads: (context id, robot, schema) -> node.
+_LOCAL = weakref.WeakValueDictionary()
+
+
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
@@ -44,7 +49,8 @@ class SchemaNode(Node):
     """
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
-                 percept_timeout: float = 1.0, enable_rosout: bool = False):
+                 percept_timeout: float = 1.0, enable_rosout: bool = False, local_percepts: bool = True,
+                 percept_topics: bool = True):
         super().__init__(name, namespace="/" + graph.robot, context=context,
                          start_parameter_services=False, enable_rosout=enable_rosout)
         self.graph = graph
@@ -53,7 +59,13 @@ class SchemaNode(Node):
         self.robot = graph.robot
         self._log = codec.LogLimiter(self.get_logger())
         inputs = self.schema.input_topics() if self.kind == "sensor" else {}
-        self.spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs)
+        self.spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs,
+                                            percept_topics=percept_topics)
+        # In-process providers answer by a direct read of the same answer their service
+        # would send (the protocol makes it timing-independent); others by ROS.
+        self._local_percepts = local_percepts
+        self._local_key = (id(self.context), graph.robot, name)
+        _LOCAL[self._local_key] = self
         self.protocol = TickProtocol(self.spec)
         self._subs = []
         self._futures = {}
@@ -88,6 +100,9 @@ class SchemaNode(Node):
         for key, (topic, mtype) in inputs.items():
             self._subs.append(self.create_subscription(
                 mtype, f"/{self.robot}/{topic}", partial(self._on_input, key), LOCKSTEP_QOS))
+        for prov in self.spec.topic_providers:
+            self._subs.append(self.create_subscription(
+                String, percept_topic(self.robot, prov), partial(self._on_published, prov), LOCKSTEP_QOS))
         self._percept_clients = {p: self.create_client(Trigger, percept_service(self.robot, p))
                          for p in self.spec.providers}
 
@@ -106,8 +121,9 @@ class SchemaNode(Node):
         self._state = None                       # memory only: state at the end of _settled
         self._settled = before
         self._fired = False
-        previous = (before - 1, None) if self.kind == "memory" else None
+        previous = (max(before - 1, 0), None) if self.kind == "memory" else None
         self._answer = codec.encode_percept(max(before, 0), self.schema.name, False, None, previous)
+        self._answer_obj = codec.decode_percept(self._answer)
 
     @property
     def trial(self):
@@ -143,6 +159,17 @@ class SchemaNode(Node):
             self._log.warn(("bad-input", key), f"{self.schema.name}: ignoring input {key} with a bad stamp: {err}")
             return
         self._run(self.protocol.on_input(key, tick, msg, time.monotonic()))
+
+    def _on_published(self, provider: str, msg: String) -> None:
+        try:
+            answer = codec.decode_percept(msg.data)
+            if answer.sender != provider:
+                raise codec.CodecError(f"message names sender '{answer.sender}'")
+        except codec.CodecError as err:
+            self._log.warn(("bad-topic", provider), f"{self.schema.name}: ignoring malformed message on "
+                                                    f"{percept_topic(self.robot, provider)}: {err}")
+            return
+        self._run(self.protocol.on_published_percept(provider, answer, time.monotonic()))
 
     def _on_answer(self, provider: str, tick: int, future) -> None:
         answer = None
@@ -216,10 +243,17 @@ class SchemaNode(Node):
 
     def _request(self, action: Request) -> None:
         req = Trigger.Request()
+        local = []
         for prov in action.providers:
+            node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
+            if node is not None:
+                local.append((prov, node._answer_obj))
+                continue
             future = self._percept_clients[prov].call_async(req)
             self._futures[(action.tick, prov)] = future
             future.add_done_callback(partial(self._on_answer, prov, action.tick))
+        for prov, answer in local:
+            self._run(self.protocol.on_percept(prov, action.tick, answer, time.monotonic()))
 
     def _evaluate(self, ev: Evaluate) -> None:
         name = self.schema.name
@@ -262,13 +296,26 @@ class SchemaNode(Node):
             answer = codec.encode_percept(ev.tick, name, False, None,
                                           (ev.tick - 1, self._state) if self.kind == "memory" else None)
         self._answer, self._fired, self._settled = answer, fired, ev.tick
-        if fired:
+        self._answer_obj = codec.decode_percept(answer) if self._answer_dirty(fired) else codec.Percept(
+            ev.tick, name, False, None, None)
+        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
+        if fired and self._percept_pub.get_subscription_count() > 0:
             self._percept_pub.publish(String(data=answer))
         if self._supp_pub is not None:
             self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
         if self.kind == "actuator":
             self._actuate(ev, result)
         self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, self.schema.weight if fired else 0.0)))
+
+    def _answer_dirty(self, fired: bool) -> bool:
+        # Only memories, actuators and fired schemas carry data in their answer.
+        return fired or self.kind in ("memory", "actuator")
+
+    def destroy_node(self):
+        """Unregister from in-process percept reads, then destroy."""
+        if _LOCAL.get(self._local_key) is self:
+            del _LOCAL[self._local_key]
+        return super().destroy_node()
 
     def _actuate(self, ev: Evaluate, command) -> None:
         competence = command.get("competence") if isinstance(command, dict) else None

@@ -56,11 +56,17 @@ class ProtocolSpec(NamedTuple):
     inputs: tuple = ()                        # sensor input keys
     silent_timeout: float = 1.0
     percept_timeout: float = 1.0
+    topic_providers: tuple = ()               # direct sources read from their percept topic
 
     @classmethod
     def from_graph(cls, graph, name: str, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
-                   inputs: Iterable[str] = ()) -> "ProtocolSpec":
-        """Derive the spec of schema ``name`` from a (validated) graph."""
+                   inputs: Iterable[str] = (), percept_topics: bool = True) -> "ProtocolSpec":
+        """Derive the spec of schema ``name`` from a (validated) graph.
+
+        ``percept_topics``: read the percepts of preceding providers that are also direct
+        activation sources from their percept topic (published, when they fire, before
+        their activation) instead of a service round trip - same answer, one hop less.
+        """
         schema = graph.schemas[name]
         kind = graph.kind(name)
         waits, suppressors = (), ()
@@ -78,15 +84,18 @@ class ProtocolSpec(NamedTuple):
                 providers[prov] = MEMORY_CURRENT if prov in ancestors else MEMORY_PREVIOUS
             else:
                 providers[prov] = PRECEDING
-        return cls(name, kind, schema.threshold, dict(graph.sources(name)), waits, suppressors, providers,
-                   tuple(inputs), silent_timeout, percept_timeout)
+        sources = dict(graph.sources(name))
+        topic_providers = tuple(p for p, m in providers.items() if m == PRECEDING and p in sources) \
+            if percept_topics else ()
+        return cls(name, kind, schema.threshold, sources, waits, suppressors, providers,
+                   tuple(inputs), silent_timeout, percept_timeout, topic_providers)
 
 
 class _TickBuffer:
     """Everything received for one tick."""
 
     __slots__ = ("tick", "first_seen", "levels", "waits", "reports", "inputs", "requesting",
-                 "request_time", "pending", "percepts", "decision")
+                 "request_time", "pending", "percepts", "decision", "published")
 
     def __init__(self, tick: int, now: float):
         self.tick = tick
@@ -99,6 +108,7 @@ class _TickBuffer:
         self.request_time = 0.0
         self.pending: set = set()
         self.percepts: Dict[str, object] = {}
+        self.published: Dict[str, object] = {}    # percept-topic messages of this tick
         self.decision = None
 
 
@@ -111,6 +121,7 @@ class TickProtocol:
         self._waits = set(spec.waits) - self._sources
         self._suppressors = set(spec.suppressors)
         self._inputs = set(spec.inputs)
+        self._topic_providers = set(spec.topic_providers)
         self.reset(None)
 
     # ------------------------------------------------------------------ trial
@@ -186,6 +197,20 @@ class TickProtocol:
         buf.percepts[provider] = self._read(provider, tick, answer, out)
         return self._advance(now, out)
 
+    def on_published_percept(self, provider: str, answer: codec.Percept, now: float) -> List:
+        """A percept-topic message of a provider we read by topic; returns actions."""
+        out: List = []
+        if provider not in self._topic_providers:
+            return out
+        buf = self._buffer(answer.tick, now)
+        if buf is None:
+            return out
+        buf.published.setdefault(provider, answer)
+        if buf.requesting and provider in buf.pending:
+            buf.pending.discard(provider)
+            buf.percepts[provider] = self._read(provider, answer.tick, answer, out)
+        return self._advance(now, out)
+
     def _read(self, provider: str, tick: int, answer, out: List):
         """The percept a requester at ``tick`` uses from ``answer`` (double-buffering rules)."""
         if answer is None:
@@ -194,10 +219,8 @@ class TickProtocol:
         if mode == MEMORY_PREVIOUS:
             if answer.tick < tick:
                 return answer.percept            # the memory has not started tick k yet
-            if answer.tick == tick and answer.previous is not None and answer.previous[0] == tick - 1:
-                return answer.previous[1]
-            if answer.tick == tick and answer.previous is None:
-                return None
+            if answer.tick == tick:          # it settled k already: its state at the end of k-1
+                return None if answer.previous is None else answer.previous[1]
         elif answer.tick == tick:
             if mode == MEMORY_CURRENT:
                 return answer.percept            # memory state at the end of k, fired or not
@@ -270,19 +293,26 @@ class TickProtocol:
                     run = not suppressed and level >= spec.threshold
                 buf.decision = (run, level, suppressed)
                 wanted = []
+                awaited = []
                 if run:
                     for prov, mode in spec.providers.items():
                         # Skip requests to direct sources that reported level 0: they did
                         # not fire, so their percept is None anyway (saves a round trip).
                         if mode == PRECEDING and prov in buf.levels and buf.levels[prov] == 0.0:
                             buf.percepts[prov] = None
+                        elif prov in self._topic_providers:
+                            if prov in buf.published:
+                                buf.percepts[prov] = self._read(prov, buf.tick, buf.published[prov], out)
+                            else:
+                                awaited.append(prov)     # fired: its percept message is on the way
                         else:
                             wanted.append(prov)
-                if wanted:
+                if wanted or awaited:
                     buf.requesting = True
                     buf.request_time = now
-                    buf.pending = set(wanted)
-                    out.append(Request(buf.tick, tuple(wanted)))
+                    buf.pending = set(wanted) | set(awaited)
+                    if wanted:
+                        out.append(Request(buf.tick, tuple(wanted)))
                     continue
             elif buf.pending:
                 return out
