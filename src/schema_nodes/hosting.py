@@ -155,12 +155,12 @@ class Host:
     """Hosts the schema nodes of ``graphs`` plus ``extra_nodes`` (factories ``f(context) -> Node``).
 
     ``executor``: a factory ``f(context=...)`` (default EventsExecutor). Timeouts go to
-    every SchemaNode. Use as a context manager or call :meth:`shutdown`.
+    every SchemaNode. ``only`` (single mode): host just these "robot/schema" names. Use as a context manager or call :meth:`shutdown`.
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
-                 child_log=None, install_signal_handlers: bool = False):
+                 child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         self.graphs = [graphs] if isinstance(graphs, Graph) else list(graphs)
@@ -177,8 +177,11 @@ class Host:
         self._graph_file = None
         try:
             if mode == "single":
+                only = None if only is None else set(only)
                 for graph in self.graphs:
                     for name in graph.schemas:
+                        if only is not None and f"{graph.robot}/{name}" not in only:
+                            continue      # hosted elsewhere (or deliberately absent)
                         self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
                                              percept_timeout=percept_timeout))
             else:

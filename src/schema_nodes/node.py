@@ -280,7 +280,7 @@ class SchemaNode(Node):
             fired = isinstance(result, dict) and result.get("competence") is not None
         try:
             if self.kind == "memory":
-                previous = (ev.tick - 1, self._state)
+                previous = (max(ev.tick - 1, 0), self._state)  # tick 0: the initial state
                 if result is None:
                     fired = False
                 elif isinstance(result, str) and result == Memory.FORGET:
@@ -294,7 +294,7 @@ class SchemaNode(Node):
             self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
             fired = False
             answer = codec.encode_percept(ev.tick, name, False, None,
-                                          (ev.tick - 1, self._state) if self.kind == "memory" else None)
+                                          (max(ev.tick - 1, 0), self._state) if self.kind == "memory" else None)
         self._answer, self._fired, self._settled = answer, fired, ev.tick
         self._answer_obj = codec.decode_percept(answer) if self._answer_dirty(fired) else codec.Percept(
             ev.tick, name, False, None, None)
