@@ -220,9 +220,10 @@ def _check_robot(cfg):
 def _display(path: Path) -> str:
     # Relative to the working directory when possible: "config/world.yaml" reads best.
     try:
-        return os.path.relpath(path)
+        rel = os.path.relpath(path)
     except ValueError:
         return str(path)
+    return str(path) if rel.startswith("..") else rel
 
 
 def _merge(base, overrides, path=""):

@@ -29,6 +29,7 @@ class Robot:
         self.body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, self.radius))
         self.body.position = (float(pose[0]), float(pose[1]))
         self.body.angle = float(pose[2])
+        self.body.velocity_func = self._velocity_func
         self.shape = pymunk.Circle(self.body, self.radius)
         self.shape.friction = 0.0
         self.shape.elasticity = 0.0
@@ -63,9 +64,14 @@ class Robot:
         self.v = (left + right) / 2.0
         self.w = (right - left) / self.base
 
-    def apply_velocity(self):
-        """Impose the commanded velocity for one physics substep (non-holonomic: no slip)."""
-        body = self.body
+    def _velocity_func(self, body, gravity, damping, dt):
+        """pymunk velocity update: impose the commanded velocity along the heading (no slip).
+
+        Chipmunk integrates positions first and velocities (this callback) second, then
+        runs the contact solver; setting the velocity here lets the solver cancel motion
+        into a wall before it is integrated. Setting it before space.step() instead lets
+        the robot sink ~2 cm into walls.
+        """
         a = body.angle
         body.velocity = (self.v * math.cos(a), self.v * math.sin(a))
         body.angular_velocity = self.w

@@ -206,6 +206,21 @@ class World:
             if r.alive:
                 self._hash.update(struct.pack("<3d", *r.pose))
 
+    def robot(self, name: str) -> Robot:
+        """The Robot called `name` (taking part in this run)."""
+        return self.robots[self.names.index(name)]
+
+    def set_pose(self, name: str, x: float, y: float, yaw: float):
+        """Move a robot (tests, scripted scenarios); takes effect from the current tick's sensing."""
+        robot = self.robot(name)
+        robot.body.position = (float(x), float(y))
+        robot.body.angle = float(yaw)
+        robot.body.velocity = (0.0, 0.0)
+        robot.body.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(robot.body)
+        robot.in_feeder_contact = self.feeder.touches(robot)
+        self._readings = None
+
     # ------------------------------------------------------------ per tick
 
     @property
@@ -295,9 +310,7 @@ class World:
         substeps = self.rcfg["physics_substeps"]
         dt = self.tick_period / substeps
         for _ in range(substeps):
-            for r in live:
-                r.apply_velocity()
-            self.space.step(dt)
+            self.space.step(dt)  # robots impose their velocity in Robot._velocity_func
         self.tick += 1
         self.trial_tick += 1
         self._readings = None
