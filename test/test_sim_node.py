@@ -1,0 +1,226 @@
+"""The /khepera_sim node with real rclpy and EventsExecutor (domain and localhost: conftest)."""
+import json
+import math
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import BatteryState, Image, Range  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from khepera_sim.node import KheperaSimNode  # noqa: E402
+from khepera_sim.qos import LOCKSTEP_QOS  # noqa: E402
+
+pytestmark = pytest.mark.timeout(60)
+TICK_NS = 64_000_000
+
+
+class Harness:
+    """A sim node plus a probe node (publishes commands/acks, records clock/events/energy)."""
+
+    def __init__(self, context, **options):
+        self.sim = KheperaSimNode(context=context, **options)
+        self.probe = rclpy.create_node("probe", context=context)
+        self.clock, self.events, self.trials, self.energy = [], [], [], []
+        q = LOCKSTEP_QOS
+        self.probe.create_subscription(Clock, "/clock", lambda m: self.clock.append(
+            m.clock.sec * 1_000_000_000 + m.clock.nanosec), q)
+        self.probe.create_subscription(String, "/sim/events", lambda m: self.events.append(json.loads(m.data)), q)
+        self.probe.create_subscription(String, "/sim/trial", lambda m: self.trials.append(json.loads(m.data)), q)
+        self.probe.create_subscription(BatteryState, "/khepera1/energy", self.energy.append, q)
+        self.cmd = {n: self.probe.create_publisher(TwistStamped, f"/{n}/cmd_vel", q) for n in ("khepera1", "khepera2")}
+        self.ack = self.probe.create_publisher(String, "/sim/trial_ack", q)
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.sim)
+        self.executor.add_node(self.probe)
+
+    def spin_until(self, cond, timeout=10.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return cond()
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def send(self, tick, linear=0.0, angular=0.0, robot="khepera1"):
+        msg = TwistStamped()
+        ns = tick * TICK_NS
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        msg.twist.linear.x, msg.twist.angular.z = float(linear), float(angular)
+        self.cmd[robot].publish(msg)
+
+    def saw_tick(self, tick):
+        return tick * TICK_NS in self.clock
+
+    def close(self):
+        self.executor.shutdown()
+        self.sim.destroy_node()
+        self.probe.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def harness(request, context):
+    h = Harness(context, **getattr(request, "param", {}))
+    yield h
+    h.close()
+
+
+@pytest.mark.parametrize("harness", [{"robot_overrides": {"command_timeout": 30.0}}], indirect=True)
+def test_topics_types_and_lockstep(harness):
+    h = harness
+    assert h.spin_until(lambda: h.saw_tick(0))
+    expected = {
+        "/khepera1/camera/image_raw": Image, "/khepera1/pose": PoseStamped, "/khepera1/energy": BatteryState,
+        "/khepera1/injury": Vector3Stamped, "/khepera1/cmd_vel": TwistStamped, "/clock": Clock,
+        "/sim/events": String, "/sim/trial": String, "/sim/trial_ack": String, "/sim/markers": MarkerArray,
+        **{f"/khepera1/ir_{i}": Range for i in range(6)},
+    }
+
+    def type_name(cls):
+        return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+    def all_there():
+        found = dict(h.probe.get_topic_names_and_types())
+        return all(type_name(t) in found.get(n, []) for n, t in expected.items())
+
+    assert h.spin_until(all_there), dict(h.probe.get_topic_names_and_types())
+    assert "/khepera_sim/reset" in dict(h.probe.get_service_names_and_types())
+    # No command yet: the simulator stays at tick 0.
+    h.spin_for(0.5)
+    assert h.sim.world.tick == 0 and not h.saw_tick(1)
+    h.send(5, 0.1)  # a command for another tick is ignored
+    h.spin_for(0.3)
+    assert h.sim.world.tick == 0
+    h.send(0, 0.1)
+    assert h.spin_until(lambda: h.saw_tick(1))
+    assert h.sim.world.tick == 1 and h.sim.trial_time == pytest.approx(0.064)
+    assert h.sim.timeouts == 0
+
+
+@pytest.mark.parametrize("harness", [{"robot_overrides": {"command_timeout": 30.0}}], indirect=True)
+def test_bad_commands_are_warned_and_zero(harness):
+    h = harness
+    assert h.spin_until(lambda: h.saw_tick(0))
+    pose0 = h.sim.world.robot("khepera1").pose
+    h.send(0, robot="khepera2")  # robot not in this (one-robot) trial
+    assert h.spin_until(lambda: h.sim.bad_commands == 1)
+    assert h.sim.world.tick == 0
+    h.send(0, float("nan"), 1.0)
+    assert h.spin_until(lambda: h.saw_tick(1))
+    assert h.sim.bad_commands == 2
+    assert h.spin_until(lambda: any(e["type"] == "bad_command" for e in h.events))
+    h.send(1, math.inf, float("-inf"))
+    assert h.spin_until(lambda: h.saw_tick(2))
+    # Zero commands: only wheel noise times zero -> the robot has not moved.
+    assert h.sim.world.robot("khepera1").pose == pytest.approx(pose0, abs=1e-9)
+    h.send(2, 0.1)  # still running normally
+    assert h.spin_until(lambda: h.saw_tick(3))
+
+
+@pytest.mark.parametrize("harness", [{"robot_overrides": {"command_timeout": 0.3}}], indirect=True)
+def test_command_timeout_advances_with_zero_command(harness):
+    h = harness
+    assert h.spin_until(lambda: h.saw_tick(0))
+    pose0 = h.sim.world.robot("khepera1").pose
+    assert h.spin_until(lambda: h.saw_tick(1), timeout=10)
+    assert h.sim.timeouts >= 1
+    assert h.spin_until(lambda: any(e["type"] == "command_timeout" and e["robot"] == "khepera1" for e in h.events))
+    assert h.sim.world.robot("khepera1").pose == pytest.approx(pose0, abs=1e-9)
+
+
+@pytest.mark.parametrize("harness", [{"robot_overrides": {"command_timeout": 30.0}, "seed": 3}], indirect=True)
+def test_reset_service_restarts_trial_with_new_seed(harness):
+    h = harness
+    world = h.sim.world
+    fx, fy = world.feeder.position
+    assert h.spin_until(lambda: h.saw_tick(0))
+    # Put the robot at the feeder: the first step feeds it and empties the feeder.
+    world.set_pose("khepera1", fx + world.robots[0].radius + world.feeder.radius + 0.002, fy, 0.0)
+    for k in range(3):
+        h.send(k)
+        assert h.spin_until(lambda k=k: h.saw_tick(k + 1))
+    assert not world.feeder.full and world.robot("khepera1").feedings == 1
+    old_tick = world.tick
+    h.sim.set_parameters([Parameter("seed", Parameter.Type.INTEGER, 7)])
+    client = h.probe.create_client(Trigger, "/khepera_sim/reset")
+    assert h.spin_until(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert h.spin_until(future.done)
+    info = json.loads(future.result().message)
+    assert future.result().success and info["seed"] == 7 and info["trial"] == 1
+    assert info["start_tick"] == old_tick + 1 > old_tick
+    assert h.spin_until(lambda: h.saw_tick(info["start_tick"]))
+    assert world.feeder.full and world.robot("khepera1").energy == 1.0 and world.robot("khepera1").feedings == 0
+    stamp_ns = info["start_tick"] * TICK_NS
+    assert h.spin_until(lambda: any(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp_ns
+                                    and m.charge == 1.0 for m in h.energy))
+    assert h.spin_until(lambda: h.trials and h.trials[-1]["trial"] == 1)
+    types = [e["type"] for e in h.events]
+    assert "feeding" in types and "trial_end" in types and types.count("trial_start") == 2
+    # Python API: same seed again gives the same pose trace as the service's trial.
+    for k in range(info["start_tick"], info["start_tick"] + 5):
+        h.send(k, 0.1, 0.5)
+        assert h.spin_until(lambda k=k: h.saw_tick(k + 1))
+    digest = h.sim.trajectory_sha256()
+    again = h.sim.reset(7)
+    assert again["start_tick"] > info["start_tick"] + 5
+    for k in range(again["start_tick"], again["start_tick"] + 5):
+        assert h.spin_until(lambda k=k: h.saw_tick(k))
+        h.send(k, 0.1, 0.5)
+    assert h.spin_until(lambda: h.saw_tick(again["start_tick"] + 5))
+    assert h.sim.trajectory_sha256() == digest
+
+
+@pytest.mark.parametrize("harness", [{"expected_acks": 2}], indirect=True)
+def test_expected_acks_makes_the_trial_wait(harness):
+    h = harness
+    assert h.spin_until(lambda: h.trials)
+    assert h.trials[0]["trial"] == 0
+    h.spin_for(0.5)
+    assert not h.clock
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "a"})))
+    h.ack.publish(String(data=json.dumps({"trial": 9, "node": "stale"})))  # other trial: ignored
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "a"})))      # duplicate: counts once
+    h.ack.publish(String(data="not json"))
+    h.spin_for(0.5)
+    assert not h.clock
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "b"})))
+    assert h.spin_until(lambda: h.saw_tick(0))
+    start = next(e for e in h.events if e["type"] == "trial_start")
+    assert start["acks"] == ["a", "b"]
+
+
+@pytest.mark.parametrize("harness", [{"duration": 0.64}], indirect=True)
+def test_duration_ends_the_trial(harness):
+    h = harness
+    ended = []
+    h.sim.on_trial_end.append(ended.append)
+    for k in range(10):
+        assert h.spin_until(lambda k=k: h.saw_tick(k))
+        h.send(k, 0.1)
+    assert h.spin_until(lambda: h.sim.finished)
+    assert ended and ended[0]["trial_time"] == pytest.approx(0.64)
+    assert h.spin_until(lambda: any(e["type"] == "trial_end" and e["reason"] == "duration" for e in h.events))
+    h.spin_for(0.3)
+    assert not h.saw_tick(10) and h.sim.world.tick == 10
