@@ -174,7 +174,9 @@ def test_silent_source_times_out_as_level_zero_logged_once():
     logs = [a for a in acts if isinstance(a, Log)]
     assert len(logs) == 1 and "source b silent" in logs[0].message
     p.on_activation("a", 2, 1.0, 1.0)
-    assert not any(isinstance(a, Log) for a in p.poll(2.0))           # logged once
+    assert p.poll(1.4) == []                                          # measured from the latest report
+    acts = p.poll(1.6)
+    assert evaluations(acts) and not any(isinstance(a, Log) for a in acts)   # logged once
 
 
 def test_unanswered_percept_times_out_as_not_fired():

@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     parser.add_argument("--graph", required=True, help="JSON file from Graph.to_dict() (a list or one graph)")
     parser.add_argument("--only", default="", help="comma-separated robot/schema (or schema) names; default all")
     parser.add_argument("--silent-timeout", type=float, default=1.0)
-    parser.add_argument("--percept-timeout", type=float, default=1.0)
+    parser.add_argument("--percept-timeout", type=float, default=0.5)
     args = parser.parse_args(argv)
     with open(args.graph) as handle:
         data = json.load(handle)

@@ -159,10 +159,14 @@ class Host:
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
-                 context=None, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
+                 context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        if not silent_timeout > percept_timeout > 0:
+            # A schema whose percept request timed out reports late; its receivers must not
+            # mistake it for a silent source, so the silent timeout must be the longer one.
+            raise ValueError(f"need silent_timeout ({silent_timeout}) > percept_timeout ({percept_timeout}) > 0")
         self.graphs = [graphs] if isinstance(graphs, Graph) else list(graphs)
         for graph in self.graphs:
             graph.validate()

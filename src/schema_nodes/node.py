@@ -49,7 +49,7 @@ class SchemaNode(Node):
     """
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
-                 percept_timeout: float = 1.0, enable_rosout: bool = False, local_percepts: bool = True,
+                 percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
                  percept_topics: bool = True):
         super().__init__(name, namespace="/" + graph.robot, context=context,
                          start_parameter_services=False, enable_rosout=enable_rosout)

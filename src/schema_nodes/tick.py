@@ -55,11 +55,11 @@ class ProtocolSpec(NamedTuple):
     providers: Dict[str, str] = {}            # provider -> PRECEDING | MEMORY_*
     inputs: tuple = ()                        # sensor input keys
     silent_timeout: float = 1.0
-    percept_timeout: float = 1.0
+    percept_timeout: float = 0.5
     topic_providers: tuple = ()               # direct sources read from their percept topic
 
     @classmethod
-    def from_graph(cls, graph, name: str, silent_timeout: float = 1.0, percept_timeout: float = 1.0,
+    def from_graph(cls, graph, name: str, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
                    inputs: Iterable[str] = (), percept_topics: bool = True) -> "ProtocolSpec":
         """Derive the spec of schema ``name`` from a (validated) graph.
 
@@ -142,6 +142,9 @@ class TickProtocol:
         buf = self._buffers.get(tick)
         if buf is None:
             buf = self._buffers[tick] = _TickBuffer(tick, now)
+        # The silent timeout runs from the *latest* report of the tick: a source that is late
+        # because its own upstream timed out is not mistaken for a silent one.
+        buf.first_seen = now
         return buf
 
     def _heard(self, source: str, out: List) -> None:
