@@ -12,11 +12,27 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 
 
-def _one(ticks, robots, record, tmp, index):
+class _Consumers:
+    """A node subscribing (deserializing, no-op) to every topic of the synthetic sim: what
+    the schema graph does with sensors and activations in a real run."""
+
+    def __init__(self, sim, index):
+        from rclpy.node import Node
+
+        from .recorder import message_class
+        from .synthetic import LOCKSTEP_QOS
+        self.node = Node(f"bench_consumers_{index}")
+        for topic, msgtype in sim.topics.items():
+            self.node.create_subscription(message_class(msgtype), topic, lambda m: None,
+                                          LOCKSTEP_QOS)
+
+
+def _one(ticks, robots, record, tmp, index, consumers=True, take="poll"):
     import rclpy
     from rclpy.experimental import EventsExecutor
 
@@ -27,16 +43,20 @@ def _one(ticks, robots, record, tmp, index):
     sim = SyntheticSim(ticks=ticks, robots=robots, name=f"bench_sim_{index}")
     resp = Responder(robots=robots, name=f"bench_responder_{index}")
     nodes = [sim, resp]
+    if consumers:
+        nodes.append(_Consumers(sim, index).node)
     rec = None
     if record:
-        rec = Recorder(os.path.join(tmp, f"bag{index}"), all=True,
+        rec = Recorder(os.path.join(tmp, f"bag{index}"), all=True, take=take,
                        run_info={"bench": True}, node_name=f"bench_recorder_{index}")
         nodes.append(rec)
     for n in nodes:
         ex.add_node(n)
     try:
+        cpu0 = time.process_time()
         wall, n_ticks = run_lockstep(ex, sim, resp, timeout=120.0,
-                                     min_subscribers=1 if record else 0)
+                                     min_subscribers=int(record) + int(consumers))
+        cpu = time.process_time() - cpu0
         if rec is not None:
             # every published message must be in the bag (reception is complete once
             # the last cmd_vel arrived: it was published after everything else)
@@ -47,6 +67,9 @@ def _one(ticks, robots, record, tmp, index):
                 ex.spin_once(timeout_sec=0.05)
             lost = {t: c - rec.counts.get(t, 0) for t, c in expected.items()
                     if rec.counts.get(t, 0) != c}
+            if lost:
+                print(f"recording.bench: bag counts differ from published: {lost}",
+                      file=sys.stderr)
             rec.close()
         else:
             lost = {}
@@ -54,36 +77,61 @@ def _one(ticks, robots, record, tmp, index):
         ex.shutdown()
         for n in nodes:
             n.destroy_node()
-    return n_ticks * 0.064 / wall, lost
+    return n_ticks * 0.064 / wall, n_ticks * 0.064 / cpu, lost
 
 
-def run(ticks=1500, robots=("khepera1", "khepera2"), repeats=3):
-    """{"rtf_without", "rtf_with", "cost": 1 - with/without, "ticks", "robots", "lost"}."""
+def _scenario(ticks, robots, repeats, tmp, consumers, take, base):
+    without, with_, cwithout, cwith, lost = [], [], [], [], 0
+    for i in range(repeats):
+        rtf, crtf, _ = _one(ticks, robots, False, tmp, base + 2 * i, consumers)
+        without.append(rtf)
+        cwithout.append(crtf)
+        rtf, crtf, lost_i = _one(ticks, robots, True, tmp, base + 2 * i + 1, consumers, take)
+        with_.append(rtf)
+        cwith.append(crtf)
+        lost += sum(abs(v) for v in lost_i.values())
+    x, y = max(without), max(with_)
+    cx, cy = max(cwithout), max(cwith)
+    return {"rtf_without": round(x, 2), "rtf_with": round(y, 2), "cost": round(1 - y / x, 3),
+            "cpu_rtf_without": round(cx, 2), "cpu_rtf_with": round(cy, 2),
+            "cpu_cost": round(1 - cy / cx, 3), "lost_messages": lost}
+
+
+def run(ticks=1000, robots=("khepera1", "khepera2"), repeats=3, scenarios=None):
+    """Recording cost on the synthetic lockstep loop (best of ``repeats`` alternating runs).
+
+    Returns ``{"rtf_without", "rtf_with", "cost"}`` (+ ``cpu_*``: the same from process
+    CPU time, robust against other load on the machine) for the main scenario: the
+    recorder (``take="poll"``) added to a loop in which every topic already has a
+    consumer, as in a real run, where schema nodes subscribe to sensors and activations.
+    ``"scenarios"`` holds the details, also for the bare loop (no consumers: the recorder
+    is then the only subscriber, so the cost of delivery is all its own) and for
+    ``take="callback"``. RTF = simulated s / wall s (64 ms ticks).
+    """
     import rclpy
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     own_init = not rclpy.ok()
     if own_init:
         rclpy.init()
     tmp = tempfile.mkdtemp(prefix="recbench_")
-    without, with_, lost = [], [], {}
+    robots = list(robots)
+    scenarios = scenarios or {"consumers_poll": (True, "poll"),
+                              "consumers_callback": (True, "callback"),
+                              "bare_poll": (False, "poll")}
+    results = {}
     try:
-        _one(100, list(robots), True, tmp, 0)            # warm-up (imports, typestore)
-        for i in range(repeats):
-            without.append(_one(ticks, list(robots), False, tmp, 2 * i + 1)[0])
-            rtf, lost_i = _one(ticks, list(robots), True, tmp, 2 * i + 2)
-            with_.append(rtf)
-            for t, c in lost_i.items():
-                lost[t] = lost.get(t, 0) + c
+        _one(100, robots, True, tmp, 0)                 # warm-up (imports, typestore)
+        for n, (name, (consumers, take)) in enumerate(scenarios.items()):
+            results[name] = _scenario(ticks, robots, repeats, tmp, consumers, take,
+                                      100 * (n + 1))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         if own_init:
             rclpy.try_shutdown()
-    x, y = max(without), max(with_)
-    return {"rtf_without": round(x, 2), "rtf_with": round(y, 2), "cost": round(1 - y / x, 3),
-            "ticks": ticks, "robots": len(robots), "repeats": repeats,
-            "lost_messages": sum(lost.values())}
+    main = results[next(iter(results))]
+    return dict(main, ticks=ticks, robots=len(robots), repeats=repeats, scenarios=results)
 
 
 if __name__ == "__main__":
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    print(json.dumps(run()))
+    print(json.dumps(run(), indent=1))

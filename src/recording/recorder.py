@@ -208,6 +208,10 @@ def _close_all():
             pass
 
 
+def _never_called(_msg):  # the tap node is in no executor
+    raise AssertionError("poll-mode subscription callback called")
+
+
 class RecorderError(RuntimeError):
     """Bad recorder arguments (existing output directory, unknown storage, ...)."""
 
@@ -234,7 +238,7 @@ class Recorder(Node):
     def __init__(self, out_dir, topics=None, all=False, storage="mcap", run_info=None, *,
                  node_name="recorder", namespace=None, clock="sim", depth=1000,
                  flush_period=0.5, discovery_period=0.25, exclude=DEFAULT_EXCLUDE,
-                 context=None, compression=None):
+                 context=None, compression=None, take="poll", drain_period=0.005):
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.rosbag2.errors import WriterError
 
@@ -242,6 +246,8 @@ class Recorder(Node):
             raise RecorderError(f"unknown storage {storage!r}; valid: {', '.join(STORAGES)}")
         if clock not in ("sim", "wall"):
             raise RecorderError(f"unknown clock {clock!r}; valid: sim, wall")
+        if take not in ("poll", "callback"):
+            raise RecorderError(f"unknown take mode {take!r}; valid: poll, callback")
         if not topics and not all:
             raise RecorderError("nothing to record: give topics or all=True")
         out_dir = Path(out_dir)
@@ -251,12 +257,21 @@ class Recorder(Node):
         if namespace:
             kwargs["namespace"] = namespace
         super().__init__(node_name, **kwargs)
+        # poll mode: the subscriptions live on a second node that no executor ever sees;
+        # DDS keeps their samples in the reader history until drain() takes them in
+        # batches (about half the CPU of one executor callback per message).
+        self._tap = Node(node_name + "_tap", start_parameter_services=False,
+                         enable_rosout=False, **kwargs) if take == "poll" else None
 
         self.out_dir = out_dir
         self.storage_id = storage
         self.all_topics = bool(all)
         self.clock_mode = clock
         self.depth = int(depth)
+        self.take_mode = take
+        self._taps = []                    # poll mode: (topic, subscription, class, conn, stamped)
+        self._last_seq = {}                # topic -> last publication sequence number
+        self.gaps = {}                     # topic -> messages missing (single-publisher topics)
         self._exclude = [re.compile(p) for p in (exclude or ())]
         self._lock = threading.Lock()
         self._close_requested = False
@@ -318,6 +333,8 @@ class Recorder(Node):
         self._discover()
         self._discovery_timer = self.create_timer(discovery_period, self._discover)
         self._flush_timer = self.create_timer(flush_period, self.flush)
+        if take == "poll":
+            self._drain_timer = self.create_timer(drain_period, self.drain)
 
     # ----------------------------------------------------------------- subscriptions
     @property
@@ -400,6 +417,12 @@ class Recorder(Node):
             if self.closed:
                 return
             conn = self._conns.get(name) or self._add_connection(name, msgtype, offered)
+        if self._tap is not None:
+            sub = self._tap.create_subscription(cls, name, _never_called, qos, raw=True)
+            self._subs[name] = sub
+            single = pubs is not None and len(pubs) == 1
+            self._taps.append((name, sub, cls, conn, stamped, single))
+            return
         write = self._write
 
         def callback(data, _topic=name, _conn=conn, _stamped=stamped):
@@ -417,48 +440,97 @@ class Recorder(Node):
 
     # ------------------------------------------------------------------------ writing
     def _write(self, topic, conn, stamped, data):
+        """Callback mode (and /run/config): write one message now."""
         if self.closed:
             return
         self._lock.acquire()
         try:
-            if self.closed:
-                return
-            if self.clock_mode == "sim":
-                if stamped:
-                    t = stamp_ns(data)
-                    if t > self._sim_now:
-                        self._sim_now = t
-                t = self._sim_now
-            else:
-                t = time.time_ns()
-            if self._fast is not None:
-                # rosbags McapWriter.write, inlined: one struct.pack instead of a BytesIO
-                # and five small writes per message (about 3x cheaper); the summary
-                # counters are brought up to date in _sync() before any close_chunk/close.
-                chunk = self._fast.chunk
-                bio = chunk.bio
-                cid = conn.id
-                chunk.msgs[cid].append((t, bio.tell()))
-                bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
-                bio.write(data)
-                if t < chunk.message_start_time:
-                    chunk.message_start_time = t
-                if t > chunk.message_end_time:
-                    chunk.message_end_time = t
-                if t < self._tmin:
-                    self._tmin = t
-                if t > self._tmax:
-                    self._tmax = t
-                self.counts[topic] += 1
-                if bio.tell() > _CHUNK_SIZE:
-                    self._fast.close_chunk()
-            else:
-                self._writer.write(conn, t, data)
-                self.counts[topic] += 1
+            if not self.closed:
+                self._write_locked(topic, conn, stamped, data, None)
         finally:
             self._lock.release()
             if self._close_requested:
                 self.close()
+
+    def drain(self):
+        """Poll mode: take every pending sample of every subscription, write them in
+        reception order (DDS ``received_timestamp``). Called by a timer every
+        ``drain_period`` s, by flush() and by close()."""
+        if self.closed or not self._taps:
+            return
+        if not self._lock.acquire(blocking=False):
+            return
+        try:
+            if not self.closed:
+                self._drain_locked()
+        finally:
+            self._lock.release()
+            if self._close_requested:
+                self.close()
+
+    def _drain_locked(self):
+        batch = []
+        depth = self.depth
+        for topic, sub, cls, conn, stamped, single in self._taps:
+            handle = sub.handle
+            try:
+                with handle:
+                    take = handle.take_message
+                    for _ in range(depth):
+                        got = take(cls, True)
+                        if got is None:
+                            break
+                        batch.append((got[1]["received_timestamp"], len(batch), topic, conn,
+                                      stamped, got[0],
+                                      got[1]["publication_sequence_number"] if single else 0))
+            except Exception:  # noqa: BLE001 - subscription destroyed at shutdown
+                continue
+        if not batch:
+            return
+        batch.sort()
+        write = self._write_locked
+        last_seq = self._last_seq
+        for recv, _, topic, conn, stamped, data, seq in batch:
+            if seq:
+                prev = last_seq.get(topic)
+                if prev is not None and seq > prev + 1:
+                    self.gaps[topic] = self.gaps.get(topic, 0) + seq - prev - 1
+                last_seq[topic] = seq
+            write(topic, conn, stamped, data, recv)
+
+    def _write_locked(self, topic, conn, stamped, data, recv_ns):
+        if self.clock_mode == "sim":
+            if stamped:
+                t = stamp_ns(data)
+                if t > self._sim_now:
+                    self._sim_now = t
+            t = self._sim_now
+        else:
+            t = recv_ns or time.time_ns()
+        if self._fast is not None:
+            # rosbags McapWriter.write, inlined: one struct.pack instead of a BytesIO and
+            # five small writes per message (about 3x cheaper); the summary counters are
+            # brought up to date in _sync() before any flush or close.
+            chunk = self._fast.chunk
+            bio = chunk.bio
+            cid = conn.id
+            chunk.msgs[cid].append((t, bio.tell()))
+            bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
+            bio.write(data)
+            if t < chunk.message_start_time:
+                chunk.message_start_time = t
+            if t > chunk.message_end_time:
+                chunk.message_end_time = t
+            if t < self._tmin:
+                self._tmin = t
+            if t > self._tmax:
+                self._tmax = t
+            self.counts[topic] += 1
+            if bio.tell() > _CHUNK_SIZE:
+                self._fast.close_chunk()
+        else:
+            self._writer.write(conn, t, data)
+            self.counts[topic] += 1
 
     def _sync(self):
         """Copy the fast path's counters into the rosbags writer (under the lock)."""
@@ -480,6 +552,7 @@ class Recorder(Node):
         try:
             if self.closed:
                 return
+            self._drain_locked()
             storage = self._writer.storage
             self._sync()
             if self.storage_id == "mcap":
@@ -556,6 +629,10 @@ class Recorder(Node):
         try:
             if self.closed:
                 return True
+            try:
+                self._drain_locked()
+            except Exception:  # noqa: BLE001 - context already shut down: keep what we have
+                pass
             self.closed = True
             self._sync()
             self._writer.close()
@@ -566,6 +643,9 @@ class Recorder(Node):
 
     def destroy_node(self):
         self.close()
+        if self._tap is not None:
+            self._tap.destroy_node()
+            self._tap = None
         return super().destroy_node()
 
     def __enter__(self):
