@@ -29,10 +29,9 @@ class IRModel:
     def value(self, distance):
         """Noise-free reading for true distances [m] (inf/beyond max_range -> 0)."""
         distance = np.asarray(distance, dtype=float)
-        with np.errstate(over="ignore"):
-            v = self.amplitude * np.exp(-(distance - self.offset) / self.scale)
-        v = np.minimum(v, self.max_value)
-        return np.where(distance <= self.max_range, v, 0.0)
+        # exp(-inf) = 0 for "nothing hit"; negative distances cannot occur (rim origin).
+        v = np.minimum(self.amplitude * np.exp((self.offset - distance) / self.scale), self.max_value)
+        return v * (distance <= self.max_range)
 
     def noisy_value(self, distance, std_normal):
         """Reading with proportional noise; `std_normal` are N(0,1) draws of the same shape."""
@@ -42,7 +41,7 @@ class IRModel:
     def distance(self, value):
         """Invert the curve: reading -> distance [m], clipped to [min_range, max_range]; 0 -> inf."""
         value = np.asarray(value, dtype=float)
-        with np.errstate(divide="ignore"):
-            d = self.offset - self.scale * np.log(np.maximum(value, 1e-300) / self.amplitude)
+        d = self.offset - self.scale * np.log(np.maximum(value, 1e-300) / self.amplitude)
         d = np.minimum(np.maximum(d, self.min_range), self.max_range)
-        return np.where(value > 0.0, d, np.inf)
+        d[value <= 0.0] = np.inf
+        return d

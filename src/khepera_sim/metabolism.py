@@ -18,7 +18,7 @@ class Feeder:
 
     def touches(self, robot) -> bool:
         """Body gap to the feeder <= contact_distance."""
-        x, y = robot.body.position
+        x, y = robot.pose[0], robot.pose[1]
         gap = math.hypot(x - self.position[0], y - self.position[1]) - robot.radius - self.radius
         return gap <= self.contact_distance
 
@@ -62,7 +62,7 @@ class Metabolism:
         # Injury from the state after this tick's motion, both robots at once.
         if len(live) == 2:
             a, b = live
-            dist = math.hypot(a.body.position.x - b.body.position.x, a.body.position.y - b.body.position.y)
+            dist = math.hypot(a.pose[0] - b.pose[0], a.pose[1] - b.pose[1])
             if dist <= self.proximity:
                 a.injury, b.injury = a.injury + self.rate * b.strength, b.injury + self.rate * a.strength
         for r in live:

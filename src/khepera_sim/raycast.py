@@ -2,62 +2,60 @@
 
 The camera and the IR sensors of all robots are cast in ONE batch per tick, all rays of a
 robot starting at its centre (IR sensors look radially, so the distance from the rim is
-the distance from the centre minus the radius). Each numpy call costs microseconds of
-overhead whatever the array size, so few big calls beat many small ones; pymunk's
-per-ray segment queries would be far slower.
+the distance from the centre minus the radius). Layout: objects x rays, rays on the last
+(contiguous) axis: numpy broadcasting is several times faster with a long inner axis than
+with the ~10 objects there, and few large calls beat many small ones.
 """
 from __future__ import annotations
 
 import numpy as np
 
-# Hits closer than this are the ray's own origin.
-_EPS = 1e-9
-
 
 class SegmentSet:
-    """Static segments a + s*e, s in [0, 1], each with an rgb colour (float, already shaded)."""
+    """Static segments a + s*e, s in [0, 1], stored as (M, 1) columns for broadcasting."""
 
-    def __init__(self, starts, ends, colours):
+    def __init__(self, starts, ends):
         starts = np.asarray(starts, dtype=float).reshape(-1, 2)
         ends = np.asarray(ends, dtype=float).reshape(-1, 2)
-        self.ax, self.ay = starts[:, 0].copy(), starts[:, 1].copy()
-        self.ex, self.ey = (ends - starts)[:, 0].copy(), (ends - starts)[:, 1].copy()
-        self.colours = np.asarray(colours, dtype=float).reshape(-1, 3)
+        e = ends - starts
+        self.ax, self.ay = starts[:, 0:1].copy(), starts[:, 1:2].copy()
+        self.ex, self.ey = e[:, 0:1].copy(), e[:, 1:2].copy()
 
     def __len__(self):
         return len(self.ax)
 
 
 def cast(ox, oy, dx, dy, segments: SegmentSet, cx, cy, cr):
-    """Nearest hits of rays from a few origins.
+    """Nearest hit of each ray (origin o, unit direction d; all (R,)) on segments or circles.
 
-    ox, oy: (O,) origins; dx, dy: (O, K) unit directions, K rays per origin; circles (C,).
-    Returns (t, index), both (O, K): distance along the ray (inf if nothing is hit) and the
-    hit object: 0..len(segments)-1 a segment, len(segments)+j circle j, -1 nothing.
-    A circle containing the origin is not hit (a robot does not see itself).
+    Circles cx, cy, cr: (C,). Returns (t, hit, s), each (R,): the distance along the ray
+    (inf if nothing is hit); the hit object (segment j, or len(segments) + j for circle j,
+    -1 for nothing); and the segment parameter s in [0, 1] of the hit point (undefined for
+    circles and misses). A circle containing the origin is not hit (no self-view).
     """
-    o_x = ox[:, None, None]
-    o_y = oy[:, None, None]
-    d_x = dx[:, :, None]
-    d_y = dy[:, :, None]
+    ax, ay, ex, ey = segments.ax, segments.ay, segments.ex, segments.ey
     with np.errstate(divide="ignore", invalid="ignore"):
         # Ray/segment: o + t d = a + s e  ->  t = (w x e)/(d x e), s = (w x d)/(d x e), w = a - o.
-        wx = segments.ax - o_x                      # (O, 1, M): per origin, not per ray
-        wy = segments.ay - o_y
-        wxe = wx * segments.ey - wy * segments.ex
-        inv = 1.0 / (d_x * segments.ey - d_y * segments.ex)
-        t_seg = wxe * inv
-        s = (wx * d_y - wy * d_x) * inv
-        t_seg = np.where((t_seg > _EPS) & (s >= 0.0) & (s <= 1.0), t_seg, np.inf)
-        # Ray/circle: |o + t d - c|^2 = r^2, entry point t = -b - sqrt(b^2 - (|f|^2 - r^2)).
-        fx = o_x - cx
-        fy = o_y - cy
-        c = fx * fx + fy * fy - cr * cr           # (O, 1, C); < 0: origin inside
-        b = fx * d_x + fy * d_y
-        t_circ = -b - np.sqrt(b * b - c)
-        t_circ = np.where(t_circ > _EPS, t_circ, np.inf)  # NaN (miss) and behind/inside -> inf
-        t_all = np.concatenate((t_seg, t_circ), axis=2)
-    index = t_all.argmin(axis=2)
-    t = t_all.reshape(-1, t_all.shape[2])[np.arange(index.size), index.ravel()].reshape(index.shape)
-    index[t == np.inf] = -1
-    return t, index
+        wx = ax - ox                               # (M, R)
+        wy = ay - oy
+        inv = 1.0 / (dx * ey - dy * ex)
+        t_seg = (wx * ey - wy * ex) * inv
+        s = (wx * dy - wy * dx) * inv
+        # Parallel rays give inf/NaN and fail the tests; t > 0: in front of the origin.
+        t_seg[~((t_seg > 0.0) & (np.abs(s - 0.5) <= 0.5))] = np.inf
+        if len(cr):
+            # Ray/circle: |o + t d - c|^2 = r^2, entry point t = -b - sqrt(b^2 - (|f|^2 - r^2)).
+            fx = ox - cx[:, None]                   # (C, R)
+            fy = oy - cy[:, None]
+            b = fx * dx + fy * dy
+            t_circ = -b - np.sqrt(b * b - (fx * fx + fy * fy - (cr * cr)[:, None]))
+            t_circ[~(t_circ > 0.0)] = np.inf        # NaN (miss), behind or inside -> inf
+            t_all = np.concatenate((t_seg, t_circ), axis=0)
+        else:
+            t_all = t_seg
+    hit = t_all.argmin(axis=0)
+    rays = np.arange(hit.size)
+    t = t_all[hit, rays]
+    s_hit = s[np.minimum(hit, len(ax) - 1), rays]
+    hit[t == np.inf] = -1
+    return t, hit, s_hit

@@ -29,6 +29,7 @@ class Robot:
         self.body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, self.radius))
         self.body.position = (float(pose[0]), float(pose[1]))
         self.body.angle = float(pose[2])
+        self.sync()
         self.body.velocity_func = self._velocity_func
         self.shape = pymunk.Circle(self.body, self.radius)
         self.shape.friction = 0.0
@@ -44,13 +45,14 @@ class Robot:
         self.death_tick = None
         self.death_cause = None
         self.in_feeder_contact = False
+        # self.pose: (x, y, yaw), yaw wrapped to [-pi, pi); set by sync().
 
-    @property
-    def pose(self):
-        """(x, y, yaw) with yaw wrapped to [-pi, pi)."""
+    def sync(self):
+        """Cache the pose from the physics body (after each step / teleport): pymunk
+        property access is slow and the pose is read several times per tick."""
         x, y = self.body.position
         yaw = (self.body.angle + math.pi) % (2.0 * math.pi) - math.pi
-        return float(x), float(y), float(yaw)
+        self.pose = (float(x), float(y), float(yaw))
 
     def command(self, linear: float, angular: float):
         """Set this tick's wheel speeds from a (validated, finite) velocity command."""

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,24 +92,37 @@ class World:
     # ------------------------------------------------------------ static scene
 
     def _build_segments(self):
-        """Camera/IR geometry: wall faces split into landmark panels, obstacle box edges."""
+        """Camera/IR geometry: the four wall faces and the obstacle box edges.
+
+        Colour of a segment hit at parameter s (0..1 along it): `lo_colour` if s < lo,
+        `hi_colour` if s > hi, else `colour`. Walls use lo/hi for the landmark panels that
+        run `extent` from a corner; everything is pre-multiplied by its shading factor.
+        """
         arena = self.wcfg["arena"]
         h = arena["size"] / 2.0
         shading = arena["shading"]
         wall_colour = np.asarray(arena["wall_colour"], dtype=float)
-        starts, ends, colours = [], [], []
-        # The four wall faces are single segments (fewer segments = cheaper casting); a hit
-        # within `extent` of a landmark corner takes the landmark's colour (see sense()).
-        self._wall_shading = []
+        starts, ends, mid, lo_c, hi_c, lo, hi = [], [], [], [], [], [], []
         for name, (p0, p1) in _WALLS.items():
-            starts.append(np.array(p0, dtype=float) * h)
-            ends.append(np.array(p1, dtype=float) * h)
-            colours.append(wall_colour * shading[name])
-            self._wall_shading.append(shading[name])
-        lms = self.wcfg["landmarks"]
-        self._lm_corner = np.array([lm["corner"] for lm in lms], dtype=float).reshape(-1, 2)
-        self._lm_extent2 = np.array([lm["extent"] ** 2 for lm in lms], dtype=float)
-        self._lm_colour = np.array([lm["colour"] for lm in lms], dtype=float).reshape(-1, 3)
+            a = np.array(p0, dtype=float) * h
+            b = np.array(p1, dtype=float) * h
+            length = float(np.linalg.norm(b - a))
+            shade = shading[name]
+            col = wall_colour * shade
+            lo_t, hi_t, col_lo, col_hi = 0.0, 1.0, col, col
+            for lm in self.wcfg["landmarks"]:
+                c = np.asarray(lm["corner"], dtype=float)
+                if np.allclose(c, a):
+                    lo_t, col_lo = min(lm["extent"] / length, 1.0), np.asarray(lm["colour"], dtype=float) * shade
+                elif np.allclose(c, b):
+                    hi_t, col_hi = max(1.0 - lm["extent"] / length, 0.0), np.asarray(lm["colour"], dtype=float) * shade
+            starts.append(a)
+            ends.append(b)
+            mid.append(col)
+            lo_c.append(col_lo)
+            hi_c.append(col_hi)
+            lo.append(lo_t)
+            hi.append(hi_t)
         self._obstacle_polys = []
         for ob in self.wcfg["obstacles"]:
             corners = self._box_corners(ob["centre"], ob["size"], ob["yaw"])
@@ -119,12 +131,36 @@ class World:
                 p, q = corners[i], corners[(i + 1) % 4]
                 e = q - p
                 normal = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # corners are counter-clockwise
+                col = np.asarray(ob["colour"], dtype=float) * shading[_shading_key(*normal)]
                 starts.append(p)
                 ends.append(q)
-                colours.append(np.asarray(ob["colour"], dtype=float) * shading[_shading_key(*normal)])
-        self.segments = SegmentSet(starts, ends, colours)
-        self._n_seg = len(self.segments)
+                mid.append(col)
+                lo_c.append(col)
+                hi_c.append(col)
+                lo.append(0.0)
+                hi.append(1.0)
+        self.segments = SegmentSet(starts, ends)
+        self._seg_tables = (np.array(mid), np.array(lo_c), np.array(hi_c), np.array(lo), np.array(hi))
+        self._tables = {}
         self._ray_bearings = np.concatenate((self.camera.bearings, self.ir.angles))
+
+    def _colour_tables(self, live):
+        """(table, lo, hi) for segments + feeder + live robots + black ("nothing hit").
+
+        table row 3*j + k is object j's colour: k = 0 plain, 1 below lo, 2 above hi.
+        """
+        key = (self.feeder.full, tuple(r.name for r in live))
+        tables = self._tables.get(key)
+        if tables is None:
+            fcol = self.wcfg["feeder"]["colour_full" if self.feeder.full else "colour_empty"]
+            extra = np.array([fcol] + [r.colour for r in live] + [[0.0, 0.0, 0.0]], dtype=float)
+            mid, lo_c, hi_c, lo, hi = self._seg_tables
+            k = len(extra)
+            table = np.stack((np.vstack((mid, extra)), np.vstack((lo_c, extra)), np.vstack((hi_c, extra))), axis=1)
+            tables = (table.reshape(-1, 3), np.concatenate((lo, np.full(k, -1.0))),
+                      np.concatenate((hi, np.full(k, 2.0))))
+            self._tables[key] = tables
+        return tables
 
     @staticmethod
     def _box_corners(centre, size, yaw):
@@ -192,7 +228,7 @@ class World:
         self.feeder = Feeder(self.wcfg["feeder"], self.tick_period)
         for r in self.robots:
             r.in_feeder_contact = self.feeder.touches(r)
-        self._hash = hashlib.sha256()
+        self._trace = []
         self._record_poses()
         self._readings = None
         return self.trial_info()
@@ -202,9 +238,11 @@ class World:
         return {"seed": self.seed, "start_tick": self.start_tick, "robots": list(self.names)}
 
     def _record_poses(self):
+        # Floats now, bytes on demand (trajectory_sha256): cheaper than hashing every tick.
+        trace = self._trace
         for r in self.robots:
             if r.alive:
-                self._hash.update(struct.pack("<3d", *r.pose))
+                trace.extend(r.pose)
 
     def robot(self, name: str) -> Robot:
         """The Robot called `name` (taking part in this run)."""
@@ -218,6 +256,7 @@ class World:
         robot.body.velocity = (0.0, 0.0)
         robot.body.angular_velocity = 0.0
         self.space.reindex_shapes_for_body(robot.body)
+        robot.sync()
         robot.in_feeder_contact = self.feeder.touches(robot)
         self._readings = None
 
@@ -248,20 +287,26 @@ class World:
         out = {}
         if live:
             n_px = self.camera.pixels
+            n_rays = len(self._ray_bearings)
+            n = len(live)
             poses = [r.pose for r in live]
-            xy = np.array([p[:2] for p in poses])
-            angles = np.array([p[2] for p in poses])[:, None] + self._ray_bearings
-            dx, dy = np.cos(angles), np.sin(angles)
+            pose_arr = np.array(poses)
+            # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
+            angles = (pose_arr[:, 2:3] + self._ray_bearings).ravel()
+            ox = np.repeat(pose_arr[:, 0], n_rays)
+            oy = np.repeat(pose_arr[:, 1], n_rays)
             f = self.feeder
-            cx = np.concatenate(((f.position[0],), xy[:, 0]))
-            cy = np.concatenate(((f.position[1],), xy[:, 1]))
+            cx = np.array([f.position[0]] + [p[0] for p in poses])
+            cy = np.array([f.position[1]] + [p[1] for p in poses])
             cr = np.array([f.radius] + [r.radius for r in live])
-            t, index = cast(xy[:, 0], xy[:, 1], dx, dy, self.segments, cx, cy, cr)
-            fcol = self.wcfg["feeder"]["colour_full" if f.full else "colour_empty"]
-            table = np.vstack((self.segments.colours, [fcol], [r.colour for r in live], [[0.0, 0.0, 0.0]]))
-            cam_index = index[:, :n_px]
-            colours = table[cam_index]  # index -1 (nothing hit) -> the last row, black
-            self._paint_landmarks(xy, dx[:, :n_px], dy[:, :n_px], t[:, :n_px], cam_index, colours)
+            t, hit, s_hit = cast(ox, oy, np.cos(angles), np.sin(angles), self.segments, cx, cy, cr)
+            t = t.reshape(n, n_rays)
+            cam_hit = hit.reshape(n, n_rays)[:, :n_px]
+            cam_s = s_hit.reshape(n, n_rays)[:, :n_px]
+            table, lo, hi = self._colour_tables(live)
+            # Row 3*hit + (0 plain | 1 s < lo | 2 s > hi); hit -1 (nothing) -> last rows, black.
+            row = 3 * cam_hit + (cam_s < lo[cam_hit]) + 2 * (cam_s > hi[cam_hit])
+            colours = table[row]
             # IR rays start at the centre; the sensors sit on the rim.
             ir_dist = t[:, n_px:] - live[0].radius
             k = [self._slot[r.name] for r in live]
@@ -275,26 +320,6 @@ class World:
                                       r.energy, r.injury, r.strength, r.in_feeder_contact)
         self._readings = out
         return out
-
-    def _paint_landmarks(self, xy, dx, dy, t, index, colours):
-        """Wall hits within `extent` of a landmark's corner take its colour (x wall shading).
-
-        A point on a wall is within `extent` (<= arena size) of a corner only along a wall
-        that ends at that corner, so the plain distance test is the panel test.
-        """
-        if not len(self._lm_extent2):
-            return
-        on_wall = index < 4
-        hx = xy[:, 0:1] + t * dx
-        hy = xy[:, 1:2] + t * dy
-        ddx = hx[..., None] - self._lm_corner[:, 0]
-        ddy = hy[..., None] - self._lm_corner[:, 1]
-        inside = (ddx * ddx + ddy * ddy <= self._lm_extent2) & on_wall[..., None]
-        hit_any = inside.any(axis=2)
-        if hit_any.any():
-            which = inside.argmax(axis=2)[hit_any]
-            shade = np.asarray(self._wall_shading)[index[hit_any]]
-            colours[hit_any] = self._lm_colour[which] * shade[:, None]
 
     def step(self, commands: dict | None = None) -> list:
         """Advance one tick with {name: (linear m/s, angular rad/s)} (missing -> zero).
@@ -311,6 +336,8 @@ class World:
         dt = self.tick_period / substeps
         for _ in range(substeps):
             self.space.step(dt)  # robots impose their velocity in Robot._velocity_func
+        for r in live:
+            r.sync()
         self.tick += 1
         self.trial_tick += 1
         self._readings = None
@@ -328,7 +355,7 @@ class World:
 
     def trajectory_sha256(self) -> str:
         """sha256 over the current trial's pose trace: per tick, per live robot, x,y,yaw as <f8."""
-        return self._hash.copy().hexdigest()
+        return hashlib.sha256(np.asarray(self._trace, dtype="<f8").tobytes()).hexdigest()
 
     def stats(self) -> dict:
         """Per-robot results of the current trial."""
