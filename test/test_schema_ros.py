@@ -89,8 +89,9 @@ def commands(driver):
     return [(round(lin, 9), round(ang, 9)) for _, lin, ang in driver.commands]
 
 
-def test_toy_graph_tick_by_tick_single_process():
-    nodes = run_toy("single")
+@pytest.mark.parametrize("local_bus", [True, False])
+def test_toy_graph_tick_by_tick_single_process(local_bus):
+    nodes = run_toy("single", local_bus=local_bus)
     d, obs = nodes["driver"], nodes["observer"]
     expected = toy_expected()
     assert [t for t, _, _ in d.commands] == list(range(START, START + 8))
@@ -130,7 +131,10 @@ def test_same_commands_in_one_process_and_one_process_per_node():
     assert [t for t, _, _ in single.commands] == [t for t, _, _ in per_node.commands]
 
 
-def test_malformed_messages_are_logged_and_ignored(capfd):
+@pytest.mark.parametrize("local_bus", [False, True])
+def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
+    """Over DDS (local_bus=False; per-node and per-layer hosting work this way) garbage is
+    logged and ignored; on the in-process bus the receivers do not listen to DDS at all."""
     garbage = ["not json", '{"tick": 6}', '{"tick": -1, "sender": "x", "level": 1}',
                '{"tick": 6, "sender": "obstacle_sense", "level": NaN}', "x" * 200000,
                '{"tick": 6, "sender": "intruder", "level": 1.0}']
@@ -150,9 +154,11 @@ def test_malformed_messages_are_logged_and_ignored(capfd):
         node.create_timer(0.01, spam)
         return node
 
-    nodes = run_toy("single", extra=[rogue])
+    nodes = run_toy("single", extra=[rogue], local_bus=local_bus)
     assert commands(nodes["driver"]) == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     err = capfd.readouterr().err
+    if local_bus:
+        return
     assert "ignoring malformed message on /toy/obstacle_sense/activation" in err
     assert "ignoring malformed suppression message" in err
     assert "ignoring activation from 'intruder'" in err

@@ -13,7 +13,7 @@ import rclpy
 
 from .graph import Graph
 from .hosting import default_executor
-from .node import SchemaNode
+from .node import LocalBus, SchemaNode
 
 
 def main(argv=None) -> int:
@@ -40,13 +40,16 @@ def main(argv=None) -> int:
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     executor = default_executor(context)
+    hosted = {(g.robot, n) for g in graphs for n in g.schemas
+              if not wanted or n in wanted or f"{g.robot}/{n}" in wanted}
+    bus = LocalBus(hosted) if len(hosted) > 1 else None      # several schemas in this process
     nodes = []
     for graph in graphs:
         graph.validate()
         for name in graph.schemas:
             if not wanted or name in wanted or f"{graph.robot}/{name}" in wanted:
                 node = SchemaNode(graph, name, context=context, silent_timeout=args.silent_timeout,
-                                  percept_timeout=args.percept_timeout)
+                                  percept_timeout=args.percept_timeout, local_bus=bus)
                 nodes.append(node)
                 executor.add_node(node)
     if not nodes:

@@ -18,7 +18,7 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 import rclpy
 
 from .graph import Graph
-from .node import SchemaNode
+from .node import LocalBus, SchemaNode
 
 MODES = ("single", "per-layer", "per-node")
 
@@ -155,12 +155,16 @@ class Host:
     """Hosts the schema nodes of ``graphs`` plus ``extra_nodes`` (factories ``f(context) -> Node``).
 
     ``executor``: a factory ``f(context=...)`` (default EventsExecutor). Timeouts go to
-    every SchemaNode. ``only`` (single mode): host just these "robot/schema" names. Use as a context manager or call :meth:`shutdown`.
+    every SchemaNode. ``only`` (single mode): host just these "robot/schema" names.
+    ``local_bus`` (single mode): hand activation and suppression between the hosted
+    schema nodes in-process (see node.LocalBus); the topics are still published whenever
+    anyone else subscribes. Use as a context manager or call :meth:`shutdown`.
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
-                 child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None):
+                 child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
+                 local_bus: bool = True):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         if not silent_timeout > percept_timeout > 0:
@@ -178,16 +182,20 @@ class Host:
         self.executor = (executor or default_executor)(context=self.context)
         self.nodes = []
         self.supervisor: Optional[Supervisor] = None
+        self.bus = None
         self._graph_file = None
         try:
             if mode == "single":
                 only = None if only is None else set(only)
+                hosted = {(g.robot, n) for g in self.graphs for n in g.schemas
+                          if only is None or f"{g.robot}/{n}" in only}
+                self.bus = LocalBus(hosted) if local_bus else None
                 for graph in self.graphs:
                     for name in graph.schemas:
                         if only is not None and f"{graph.robot}/{name}" not in only:
                             continue      # hosted elsewhere (or deliberately absent)
                         self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
-                                             percept_timeout=percept_timeout))
+                                             percept_timeout=percept_timeout, local_bus=self.bus))
             else:
                 self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
             for factory in extra_nodes:

@@ -7,7 +7,9 @@ are fetched with ``call_async`` and a done-callback that continues the tick.
 """
 import json
 import time
+import traceback
 import weakref
+from collections import deque
 from functools import partial
 from typing import Optional
 
@@ -40,6 +42,75 @@ def percept_service(robot: str, schema: str) -> str:
 _LOCAL = weakref.WeakValueDictionary()
 
 
+class LocalBus:
+    """In-process delivery of activation and suppression between schema nodes of one process.
+
+    Why: in one executor a DDS hop costs ~25 us plus (de)serialisation; a schema graph sends
+    ~40 such messages per tick. Nodes hosted on the same bus hand each other the decoded
+    values through a FIFO queue instead (drained iteratively: no deep recursion, the same
+    order as publishing). The ROS topics are still published whenever anything outside
+    subscribes (``ros2 topic echo``, other processes), so what is observable is unchanged.
+    ``hosted`` = the (robot, schema) pairs that will be on this bus.
+    """
+
+    def __init__(self, hosted):
+        self.hosted = set(hosted)
+        self.nodes = {}
+        self._queue = deque()
+        self._draining = False
+        self._act_listeners = {}
+        self._sup_listeners = {}
+
+    def local(self, robot: str, name: str) -> bool:
+        """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
+        return (robot, name) in self.hosted
+
+    def register(self, node) -> None:
+        """Add a SchemaNode."""
+        self.nodes[(node.robot, node.schema.name)] = node
+        self._act_listeners.clear()
+        self._sup_listeners.clear()
+
+    def unregister(self, node) -> None:
+        """Remove a SchemaNode (on destroy)."""
+        self.nodes.pop((node.robot, node.schema.name), None)
+        self.hosted.discard((node.robot, node.schema.name))
+        self._act_listeners.clear()
+        self._sup_listeners.clear()
+
+    def activation_listeners(self, robot: str, name: str) -> list:
+        """Nodes on this bus that wait for ``name``'s activation."""
+        key = (robot, name)
+        if key not in self._act_listeners:
+            self._act_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
+                                        if r == robot and (name in n.spec.sources or name in n.spec.waits)]
+        return self._act_listeners[key]
+
+    def suppression_listeners(self, robot: str, name: str) -> list:
+        """Nodes on this bus that wait for drive ``name``'s suppression report."""
+        key = (robot, name)
+        if key not in self._sup_listeners:
+            self._sup_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
+                                        if r == robot and name in n.spec.suppressors]
+        return self._sup_listeners[key]
+
+    def post(self, fn, *args) -> None:
+        """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
+        self._queue.append((fn, args))
+        if self._draining:
+            return
+        self._draining = True
+        try:
+            while self._queue:
+                fn, args = self._queue.popleft()
+                try:
+                    fn(*args)
+                except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
+                    traceback.print_exc()
+        finally:
+            self._draining = False
+
+
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
@@ -50,7 +121,7 @@ class SchemaNode(Node):
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
                  percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
-                 percept_topics: bool = True):
+                 percept_topics: bool = True, local_bus: Optional[LocalBus] = None):
         super().__init__(name, namespace="/" + graph.robot, context=context,
                          start_parameter_services=False, enable_rosout=enable_rosout)
         self.graph = graph
@@ -59,8 +130,10 @@ class SchemaNode(Node):
         self.robot = graph.robot
         self._log = codec.LogLimiter(self.get_logger())
         inputs = self.schema.input_topics() if self.kind == "sensor" else {}
+        self._bus = local_bus
+        # On a local bus percepts are read in-process, so the percept-topic shortcut is moot.
         self.spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs,
-                                            percept_topics=percept_topics)
+                                            percept_topics=percept_topics and local_bus is None)
         # In-process providers answer by a direct read of the same answer their service
         # would send (the protocol makes it timing-independent); others by ROS.
         self._local_percepts = local_percepts
@@ -90,11 +163,14 @@ class SchemaNode(Node):
             self._drives_of = {c: sorted(d for d in graph.ancestors(c) if graph.kind(d) == "drive")
                                for c in graph.sources(name)}
 
-        # Inputs.
+        # Inputs (sources on the same local bus deliver directly, not over DDS).
+        local = (lambda n: False) if local_bus is None else (lambda n: local_bus.local(self.robot, n))
         for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
+            if local(src):
+                continue
             self._subs.append(self.create_subscription(
                 String, activation_topic(self.robot, src), partial(self._on_activation, src), LOCKSTEP_QOS))
-        if self.spec.suppressors:
+        if any(not local(d) for d in self.spec.suppressors):
             self._subs.append(self.create_subscription(
                 String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
         for key, (topic, mtype) in inputs.items():
@@ -109,8 +185,11 @@ class SchemaNode(Node):
         # Trial protocol.
         self._ack_pub = self.create_publisher(String, "/sim/trial_ack", LOCKSTEP_QOS)
         self.create_subscription(String, "/sim/trial", self._on_trial, LOCKSTEP_QOS)
-        self._listeners = len(graph.receivers(name)) + sum(
-            1 for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits)
+        listeners = set(graph.receivers(name)) | {
+            a for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits}
+        self._listeners = len([n for n in listeners if not local(n)])    # remote subscribers to expect
+        if local_bus is not None:
+            local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
         self._timer = self.create_timer(period, self._on_timer)
 
@@ -301,11 +380,28 @@ class SchemaNode(Node):
         # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
         if fired and self._percept_pub.get_subscription_count() > 0:
             self._percept_pub.publish(String(data=answer))
+        bus = self._bus
         if self._supp_pub is not None:
-            self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
+            if bus is not None:
+                for node in bus.suppression_listeners(self.robot, name):
+                    bus.post(node._local_suppression, name, ev.tick, fired, self._suppresses)
+            if bus is None or self._supp_pub.get_subscription_count() > 0:
+                self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
         if self.kind == "actuator":
             self._actuate(ev, result)
-        self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, self.schema.weight if fired else 0.0)))
+        level = self.schema.weight if fired else 0.0
+        if bus is not None:
+            for node in bus.activation_listeners(self.robot, name):
+                bus.post(node._local_activation, name, ev.tick, level)
+        # Published for remote receivers and observers; a DDS write nobody reads is skipped.
+        if bus is None or self._act_pub.get_subscription_count() > 0:
+            self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, level)))
+
+    def _local_activation(self, source: str, tick: int, level: float) -> None:
+        self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))
+
+    def _local_suppression(self, sender: str, tick: int, active: bool, suppresses) -> None:
+        self._run(self.protocol.on_suppression(sender, tick, active, suppresses, time.monotonic()))
 
     def _answer_dirty(self, fired: bool) -> bool:
         # Only memories, actuators and fired schemas carry data in their answer.
@@ -315,6 +411,8 @@ class SchemaNode(Node):
         """Unregister from in-process percept reads, then destroy."""
         if _LOCAL.get(self._local_key) is self:
             del _LOCAL[self._local_key]
+        if self._bus is not None:
+            self._bus.unregister(self)
         return super().destroy_node()
 
     def _actuate(self, ev: Evaluate, command) -> None:
