@@ -106,6 +106,12 @@ def test_topics_types_and_lockstep(harness):
 
     assert h.spin_until(all_there), dict(h.probe.get_topic_names_and_types())
     assert "/khepera_sim/reset" in dict(h.probe.get_service_names_and_types())
+    markers = []
+    h.probe.create_subscription(MarkerArray, "/sim/markers", markers.append, LOCKSTEP_QOS)
+    assert h.spin_until(lambda: markers)
+    namespaces = {m.ns for m in markers[0].markers}
+    assert {"arena", "landmarks", "feeder", "obstacles", "robots"} <= namespaces
+    assert sum(m.ns == "landmarks" for m in markers[0].markers) == 8  # two panels per corner
     # No command yet: the simulator stays at tick 0.
     h.spin_for(0.5)
     assert h.sim.world.tick == 0 and not h.saw_tick(1)
@@ -125,11 +131,12 @@ def test_bad_commands_are_warned_and_zero(harness):
     pose0 = h.sim.world.robot("khepera1").pose
     h.send(0, robot="khepera2")  # robot not in this (one-robot) trial
     assert h.spin_until(lambda: h.sim.bad_commands == 1)
+    assert h.spin_until(lambda: any(e["type"] == "bad_command" and e["robot"] == "khepera2" for e in h.events))
     assert h.sim.world.tick == 0
     h.send(0, float("nan"), 1.0)
     assert h.spin_until(lambda: h.saw_tick(1))
     assert h.sim.bad_commands == 2
-    assert h.spin_until(lambda: any(e["type"] == "bad_command" for e in h.events))
+    assert h.spin_until(lambda: any(e["type"] == "bad_command" and e["robot"] == "khepera1" for e in h.events))
     h.send(1, math.inf, float("-inf"))
     assert h.spin_until(lambda: h.saw_tick(2))
     # Zero commands: only wheel noise times zero -> the robot has not moved.

@@ -44,6 +44,13 @@ def test_robot_stops_at_wall_and_front_ir_follows_the_curve():
             v = ir.value(expected_d)
             # Within 5 sigma of the proportional noise around the documented curve.
             assert abs(r.ir_value[i] - v) <= 5 * ir.noise_sd * v + 1e-9
+            # The published range is the curve inverted at the noisy value.
+            if v > 0:
+                lo, hi = ir.distance(v * (1 + 5 * ir.noise_sd)), ir.distance(v * (1 - 5 * ir.noise_sd))
+                assert lo - 1e-12 <= r.ir_range[i] <= hi + 1e-12
+                assert expected_d <= ir.min_range or lo <= expected_d <= hi
+            else:
+                assert math.isinf(r.ir_range[i]) and expected_d > ir.max_range
         values.append(r.ir_value[front].mean())
         xs.append(x)
         world.step({name: (0.1, 0.0)})

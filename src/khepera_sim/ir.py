@@ -43,5 +43,4 @@ class IRModel:
         value = np.asarray(value, dtype=float)
         d = self.offset - self.scale * np.log(np.maximum(value, 1e-300) / self.amplitude)
         d = np.minimum(np.maximum(d, self.min_range), self.max_range)
-        d[value <= 0.0] = np.inf
-        return d
+        return np.where(value > 0.0, d, np.inf)

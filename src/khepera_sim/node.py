@@ -83,6 +83,7 @@ class KheperaSimNode(Node):
         self._pending = set()
         self._cmds = {}
         self._acks = set()
+        self._reported = set()     # robots with a bad_command event this trial
         self._tick_wall = 0.0
         self._ack_deadline = 0.0
         self._pace_t0 = 0.0
@@ -161,6 +162,7 @@ class KheperaSimNode(Node):
 
     def _start_trial(self):
         self.finished = False
+        self._reported = set()
         self._trial_pub.publish(String(data=json.dumps(self.trial_info())))
         self._markers_pub.publish(build_markers(self.world, self._stamp()))
         self._acks = set()
@@ -281,6 +283,9 @@ class KheperaSimNode(Node):
             self.bad_commands += 1
             what = "not in this trial" if name not in self.world.names else "dead"
             log.warning(f"cmd_vel for robot {name!r} ignored: robot {what}", throttle_duration_sec=self._throttle)
+            if name not in self._reported:  # one event per robot and trial, not one per message
+                self._reported.add(name)
+                self._event("bad_command", robot=name, reason=f"robot {what}")
             return
         if self._state != "wait_cmd" or tick != self.world.tick:
             log.debug(f"cmd_vel of {name} for tick {tick} ignored (current tick {self.world.tick}, {self._state})")
@@ -293,7 +298,7 @@ class KheperaSimNode(Node):
             self.bad_commands += 1
             log.warning(f"cmd_vel of {name} for tick {tick} not finite (linear {v}, angular {w}): zero command",
                         throttle_duration_sec=self._throttle)
-            self._event("bad_command", robot=name, linear=str(v), angular=str(w))
+            self._event("bad_command", robot=name, reason="not finite", linear=str(v), angular=str(w))
             v = w = 0.0
         self._cmds[name] = (v, w)
         self._pending.discard(name)
