@@ -5,6 +5,10 @@ tick_period: 0.064          # [s] one control tick (the paper's 64 ms step)
 physics_substeps: 4         # pymunk steps per tick (16 ms each: < 4 mm travel per step)
 physics_iterations: 10      # pymunk solver iterations
 collision_slop: 0.0003      # [m] allowed overlap (pymunk's default 0.1 would be 10 cm here)
+# Fraction of an overlap left after 1 s (pymunk's collision_bias; default 0.9^60 = 0.0018).
+# 0.5^60: half of an overlap is pushed out per 1/60 s, so a robot that keeps driving into a
+# wall (velocity set once per tick) rests ~0.5 mm inside it instead of ~3 mm.
+collision_bias: 8.7e-19
 command_timeout: 2.0        # [wall s] no cmd_vel for a tick this long -> zero command + event
 start_timeout: 10.0         # [wall s] longest wait for expected_acks before a trial starts
 watchdog_period: 0.05       # [wall s] how often the node checks the two timeouts above

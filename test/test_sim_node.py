@@ -183,8 +183,10 @@ def test_reset_service_restarts_trial_with_new_seed(harness):
     assert h.spin_until(lambda: any(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp_ns
                                     and m.charge == 1.0 for m in h.energy))
     assert h.spin_until(lambda: h.trials and h.trials[-1]["trial"] == 1)
+    # Events travel on their own topic: wait for them rather than assume they beat /clock.
+    assert h.spin_until(lambda: [e["type"] for e in h.events].count("trial_start") == 2)
     types = [e["type"] for e in h.events]
-    assert "feeding" in types and "trial_end" in types and types.count("trial_start") == 2
+    assert "feeding" in types and "trial_end" in types
     # Python API: same seed again gives the same pose trace as the service's trial.
     for k in range(info["start_tick"], info["start_tick"] + 5):
         h.send(k, 0.1, 0.5)
@@ -214,6 +216,7 @@ def test_expected_acks_makes_the_trial_wait(harness):
     assert not h.clock
     h.ack.publish(String(data=json.dumps({"trial": 0, "node": "b"})))
     assert h.spin_until(lambda: h.saw_tick(0))
+    assert h.spin_until(lambda: any(e["type"] == "trial_start" for e in h.events))
     start = next(e for e in h.events if e["type"] == "trial_start")
     assert start["acks"] == ["a", "b"]
 

@@ -58,7 +58,7 @@ def test_robot_stops_at_wall_and_front_ir_follows_the_curve():
     # Stopped by the wall: resting within the collision slop, never deeper than one
     # physics substep of travel (contacts are found after positions are integrated).
     substep_travel = 0.1 * CFG.robot["tick_period"] / CFG.robot["physics_substeps"]
-    assert xs[-1] == pytest.approx(HALF - R, abs=CFG.robot["collision_slop"] + 1e-4)
+    assert xs[-1] == pytest.approx(HALF - R, abs=1e-3)
     assert xs.max() <= HALF - R + substep_travel
     assert abs(xs[-1] - xs[-10]) < 1e-4
     # Far away: nothing in range (0, +inf); at the wall: saturated reading, minimum range.

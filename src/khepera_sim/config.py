@@ -169,6 +169,7 @@ ROBOT_SPEC = {
     "physics_substeps": pos_int,
     "physics_iterations": pos_int,
     "collision_slop": nonneg,
+    "collision_bias": fraction,
     "command_timeout": pos,
     "start_timeout": pos,
     "watchdog_period": pos,

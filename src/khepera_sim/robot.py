@@ -30,7 +30,6 @@ class Robot:
         self.body.position = (float(pose[0]), float(pose[1]))
         self.body.angle = float(pose[2])
         self.sync()
-        self.body.velocity_func = self._velocity_func
         self.shape = pymunk.Circle(self.body, self.radius)
         self.shape.friction = 0.0
         self.shape.elasticity = 0.0
@@ -66,14 +65,17 @@ class Robot:
         self.v = (left + right) / 2.0
         self.w = (right - left) / self.base
 
-    def _velocity_func(self, body, gravity, damping, dt):
-        """pymunk velocity update: impose the commanded velocity along the heading (no slip).
+    def start_tick(self, period: float):
+        """Set the body velocity for the coming tick (once per tick, not per substep).
 
-        Chipmunk integrates positions first and velocities (this callback) second, then
-        runs the contact solver; setting the velocity here lets the solver cancel motion
-        into a wall before it is integrated. Setting it before space.step() instead lets
-        the robot sink ~2 cm into walls.
+        Free motion: the exact unicycle arc of (v, w) over `period` ends where the chord
+        does, so the body moves along the chord (direction heading + w*T/2, speed
+        v*sinc(w*T/2)) and turns at w. Contacts then change the velocity inside the tick
+        (friction 0: sliding along walls). Setting it once per tick keeps Python out of
+        pymunk's inner loop and the contact solver in charge after a collision.
         """
-        a = body.angle
-        body.velocity = (self.v * math.cos(a), self.v * math.sin(a))
-        body.angular_velocity = self.w
+        half = 0.5 * self.w * period
+        speed = self.v * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+        a = self.body.angle + half
+        self.body.velocity = (speed * math.cos(a), speed * math.sin(a))
+        self.body.angular_velocity = self.w

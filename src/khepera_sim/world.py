@@ -176,6 +176,7 @@ class World:
         space = pymunk.Space()
         space.iterations = rc["physics_iterations"]
         space.collision_slop = rc["collision_slop"]
+        space.collision_bias = rc["collision_bias"]
         static = space.static_body
         arena = self.wcfg["arena"]
         h, th = arena["size"] / 2.0, arena["wall_thickness"]
@@ -334,8 +335,10 @@ class World:
             r.command(float(v), float(w))
         substeps = self.rcfg["physics_substeps"]
         dt = self.tick_period / substeps
+        for r in live:
+            r.start_tick(self.tick_period)
         for _ in range(substeps):
-            self.space.step(dt)  # robots impose their velocity in Robot._velocity_func
+            self.space.step(dt)
         for r in live:
             r.sync()
         self.tick += 1
