@@ -217,15 +217,15 @@ class World:
         self.space = self._build_space()
         self.robots = []
         self._slot = {spec["name"]: i for i, spec in enumerate(self.specs)}
-        self._ir_noise, self._cam_noise = [], []
+        self._noise = []
         for spec in self.specs:
             k = [s["name"] for s in all_specs].index(spec["name"])
             robot = Robot(spec, self.rcfg, starts[spec["name"]], np.random.default_rng(streams[1 + 3 * k]))
             self.metabolism.start(robot)
             self.space.add(robot.body, robot.shape)
             self.robots.append(robot)
-            self._ir_noise.append(NoiseStream(np.random.default_rng(streams[2 + 3 * k]), (len(self.ir.angles),)))
-            self._cam_noise.append(NoiseStream(np.random.default_rng(streams[3 + 3 * k]), (self.camera.pixels, 3)))
+            self._noise.append(NoiseStream(np.random.default_rng(streams[2 + 3 * k]),
+                                           (len(self.ir.angles) + 3 * self.camera.pixels,)))
         self.feeder = Feeder(self.wcfg["feeder"], self.tick_period)
         for r in self.robots:
             r.in_feeder_contact = self.feeder.touches(r)
@@ -293,26 +293,26 @@ class World:
             poses = [r.pose for r in live]
             pose_arr = np.array(poses)
             # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
-            angles = (pose_arr[:, 2:3] + self._ray_bearings).ravel()
-            ox = np.repeat(pose_arr[:, 0], n_rays)
-            oy = np.repeat(pose_arr[:, 1], n_rays)
+            angles = pose_arr[:, 2:3] + self._ray_bearings
             f = self.feeder
             cx = np.array([f.position[0]] + [p[0] for p in poses])
             cy = np.array([f.position[1]] + [p[1] for p in poses])
             cr = np.array([f.radius] + [r.radius for r in live])
-            t, hit, s_hit = cast(ox, oy, np.cos(angles), np.sin(angles), self.segments, cx, cy, cr)
-            t = t.reshape(n, n_rays)
-            cam_hit = hit.reshape(n, n_rays)[:, :n_px]
-            cam_s = s_hit.reshape(n, n_rays)[:, :n_px]
+            t, hit, s_hit = cast(pose_arr[:, 0], pose_arr[:, 1], np.cos(angles), np.sin(angles),
+                                 self.segments, cx, cy, cr)
+            cam_hit = hit[:, :n_px]
+            cam_s = s_hit[:, :n_px]
             table, lo, hi = self._colour_tables(live)
             # Row 3*hit + (0 plain | 1 s < lo | 2 s > hi); hit -1 (nothing) -> last rows, black.
             row = 3 * cam_hit + (cam_s < lo[cam_hit]) + 2 * (cam_s > hi[cam_hit])
             colours = table[row]
             # IR rays start at the centre; the sensors sit on the rim.
             ir_dist = t[:, n_px:] - live[0].radius
-            k = [self._slot[r.name] for r in live]
-            ir_noise = np.array([self._ir_noise[i].next() for i in k])
-            cam_noise = np.array([self._cam_noise[i].next() for i in k])
+            # One stream per robot: its IR draws, then its pixel draws.
+            noise = np.array([self._noise[self._slot[r.name]].next() for r in live])
+            n_ir = len(self.ir.angles)
+            ir_noise = noise[:, :n_ir]
+            cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
             ir_value = self.ir.noisy_value(ir_dist, ir_noise)
             ir_range = self.ir.distance(ir_value)
             images = self.camera.images(colours, cam_noise)
