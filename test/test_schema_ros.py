@@ -127,8 +127,12 @@ def test_toy_graph_tick_by_tick_single_process(local_bus):
 def test_same_commands_in_one_process_and_one_process_per_node():
     single = run_toy("single")["driver"]
     per_node = run_toy("per-node")["driver"]
-    assert commands(single) == commands(per_node) == [(lin, ang) for lin, ang, _, _ in toy_expected()]
+    per_layer = run_toy("per-layer")["driver"]
+    assert commands(single) == commands(per_node) == commands(per_layer) \
+        == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     assert [t for t, _, _ in single.commands] == [t for t, _, _ in per_node.commands]
+    assert [(d.drive, d.competence) for d in single.drive_in_control] == \
+        [(d.drive, d.competence) for d in per_node.drive_in_control]
 
 
 @pytest.mark.parametrize("local_bus", [False, True])
@@ -151,7 +155,9 @@ def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
             state["i"] += 1
             for pub in pubs:
                 pub.publish(String(data=text))
-        node.create_timer(0.01, spam)
+        for _ in garbage:              # all kinds at once (transient local: late matches get them too)
+            spam()
+        node.create_timer(0.01, spam)  # and more while the graph runs
         return node
 
     nodes = run_toy("single", extra=[rogue], local_bus=local_bus)

@@ -70,4 +70,11 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    if os.environ.get("SCHEMA_NODES_PROFILE"):
+        # Benchmark aid: SCHEMA_NODES_PROFILE=DIR writes DIR/<pid>.prof (cProfile) at exit.
+        import cProfile
+        profiler = cProfile.Profile()
+        status = profiler.runcall(main)
+        profiler.dump_stats(os.path.join(os.environ["SCHEMA_NODES_PROFILE"], f"{os.getpid()}.prof"))
+        sys.exit(status)
     sys.exit(main())
