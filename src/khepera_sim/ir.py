@@ -25,6 +25,9 @@ class IRModel:
         self.noise_sd = cfg["noise_sd"]
         # Saturation distance: closer than this every reading is max_value (the ADC clips).
         self.min_range = self.offset - self.scale * math.log(self.max_value / self.amplitude)
+        # value = exp(_k_value - d / scale), distance = _k_range - scale * log(value).
+        self._k_value = math.log(self.amplitude) + self.offset / self.scale
+        self._k_range = self.offset + self.scale * math.log(self.amplitude)
 
     def value(self, distance):
         """Noise-free reading for true distances [m] (inf/beyond max_range -> 0)."""
@@ -37,6 +40,17 @@ class IRModel:
         """Reading with proportional noise; `std_normal` are N(0,1) draws of the same shape."""
         v = self.value(distance) * (1.0 + self.noise_sd * std_normal)
         return np.minimum(np.maximum(v, 0.0), self.max_value)
+
+    def read(self, distance, std_normal):
+        """(noisy value, range) for true distances: noisy_value() and distance() in one go."""
+        v = np.minimum(np.exp(self._k_value - distance / self.scale), self.max_value)
+        v *= distance <= self.max_range
+        v *= 1.0 + self.noise_sd * std_normal
+        np.minimum(np.maximum(v, 0.0, out=v), self.max_value, out=v)
+        d = self._k_range - self.scale * np.log(np.maximum(v, 1e-300))
+        np.minimum(np.maximum(d, self.min_range, out=d), self.max_range, out=d)
+        d[v <= 0.0] = np.inf
+        return v, d
 
     def distance(self, value):
         """Invert the curve: reading -> distance [m], clipped to [min_range, max_range]; 0 -> inf."""

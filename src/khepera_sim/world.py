@@ -313,8 +313,7 @@ class World:
             n_ir = len(self.ir.angles)
             ir_noise = noise[:, :n_ir]
             cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
-            ir_value = self.ir.noisy_value(ir_dist, ir_noise)
-            ir_range = self.ir.distance(ir_value)
+            ir_value, ir_range = self.ir.read(ir_dist, ir_noise)
             images = self.camera.images(colours, cam_noise)
             for i, r in enumerate(live):
                 out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
