@@ -7,6 +7,7 @@ Real-time factor = simulated seconds / wall seconds of one run.
 """
 from __future__ import annotations
 
+import os
 import time
 
 from .config import load_config
@@ -21,13 +22,17 @@ def bench_world(ticks: int = 3000, seed: int = 1) -> dict:
 
     world = World(load_config(robot_overrides=_OVERRIDES), robots=2, seed=seed)
     cmds = {world.names[0]: (0.1, 0.5), world.names[1]: (0.12, -0.4)}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(ticks):
         world.sense()
         world.step(cmds)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     sim = ticks * world.tick_period
-    return {"rtf": sim / wall, "ms_per_tick": 1e3 * wall / ticks, "ticks": ticks, "robots": 2}
+    # cpu_rtf: the same run against this process's CPU time (less sensitive to other load
+    # on the machine); load_avg_1min says how contended the machine was.
+    return {"rtf": sim / wall, "ms_per_tick": 1e3 * wall / ticks, "cpu_rtf": sim / cpu,
+            "ticks": ticks, "robots": 2, "load_avg_1min": os.getloadavg()[0]}
 
 
 def bench_node(ticks: int = 600) -> dict:
