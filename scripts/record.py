@@ -160,6 +160,9 @@ def main(argv=None):
         total = sum(rec.counts.values())
         print(f"record.py: closed {args.output}: {total} messages on "
               f"{len(rec.counts)} topics", flush=True)
+        if rec.gaps:
+            print(f"record.py: WARNING: messages lost before they reached the recorder "
+                  f"(publisher sequence gaps): {rec.gaps}", file=sys.stderr, flush=True)
         executor.shutdown()
         rec.destroy_node()
         rclpy.try_shutdown()

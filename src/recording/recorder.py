@@ -113,6 +113,14 @@ def type_info(msgtype):
     return info
 
 
+def yaml_safe_json(value):
+    """Compact JSON with every space written as ``\\u0020``: a YAML emitter folds long
+    scalars only at spaces, and ruamel.yaml (used by rosbags for metadata.yaml) corrupts
+    a folded double-quoted scalar next to an escape (``\\n`` came back as ``\\ n``).
+    ``json.loads`` reads it as usual."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":")).replace(" ", "\\u0020")
+
+
 def stamp_ns(data):
     """Header stamp [ns] of a stamped message's CDR bytes (see :func:`type_info`)."""
     fmt = "<iI" if data[1] & 1 else ">iI"
@@ -293,10 +301,12 @@ class Recorder(Node):
             self._writer.set_compression(CompressionMode[compression.upper()],
                                          CompressionFormat.ZSTD)
         if self.run_info is not None:
-            self._writer.set_custom_data("run_config", json.dumps(self.run_info, sort_keys=True))
+            self._writer.set_custom_data("run_config", yaml_safe_json(self.run_info))
             for key, value in self.run_info.items():
-                if key != "config_files" and isinstance(value, (str, int, float, bool)):
-                    self._writer.set_custom_data(str(key), str(value))
+                text = str(value)
+                if (key != "config_files" and isinstance(value, (str, int, float, bool))
+                        and len(text) < 60 and "\\" not in text):
+                    self._writer.set_custom_data(str(key), text)
         self._writer.set_custom_data("recorder_clock", clock)
         try:
             self._writer.open()

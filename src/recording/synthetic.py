@@ -45,8 +45,9 @@ class SyntheticSim(Node):
 
     def __init__(self, ticks=100, robots=("khepera1",), start_tick=10, feed_ticks=(),
                  death_ticks=None, camera_width=50, trial=1, seed=7, name="khepera_sim",
-                 schemas=SCHEMAS, strengths=None):
-        super().__init__(name)
+                 schemas=SCHEMAS, strengths=None, context=None, prefix=""):
+        super().__init__(name, context=context)
+        self.prefix = prefix          # before the global topics: {prefix}/clock, ...
         self.ticks = int(ticks)
         self.robots = list(robots)
         self.start_tick = int(start_tick)
@@ -77,7 +78,7 @@ class SyntheticSim(Node):
             self.create_subscription(TwistStamped, f"/{r}/cmd_vel",
                                      lambda m, _r=r: self._on_cmd(_r, m), LOCKSTEP_QOS)
         for topic, cls in (("/clock", Clock), ("/sim/events", String), ("/sim/trial", String)):
-            self._pub(topic, cls)
+            self._pub(prefix + topic, cls)
 
     def _pub(self, topic, cls):
         self._pubs[topic] = self.create_publisher(cls, topic, LOCKSTEP_QOS)
@@ -93,6 +94,13 @@ class SyntheticSim(Node):
         return {t: p.msg_type.__module__.split(".")[0] + "/msg/" + p.msg_type.__name__
                 for t, p in self._pubs.items()}
 
+    def wait_for_all_acked(self, timeout=5.0):
+        """Block until every reliable subscriber acknowledged every message (a subscriber in
+        another process may still be catching up: DDS repairs a sample lost in transport
+        only on the writer's next heartbeat, so do not destroy the publishers before)."""
+        from rclpy.duration import Duration
+        return all(p.wait_for_all_acked(Duration(seconds=timeout)) for p in self._pubs.values())
+
     def matched(self, min_subscribers=1):
         """True once every publisher has at least ``min_subscribers`` subscriptions."""
         return all(p.get_subscription_count() >= min_subscribers for p in self._pubs.values())
@@ -100,14 +108,14 @@ class SyntheticSim(Node):
     # ------------------------------------------------------------------------ the run
     def start(self):
         """Publish the trial, then tick start_tick; the rest follows the cmd_vel answers."""
-        self.publish("/sim/trial", String(data=json.dumps({
+        self.publish(self.prefix + "/sim/trial", String(data=json.dumps({
             "trial": self.trial, "seed": self.seed, "start_tick": self.start_tick,
             "robots": self.robots})))
         self._event("trial_start", None, self.start_tick)
         self._publish_tick(self.start_tick)
 
     def _event(self, kind, robot, k, **extra):
-        self.publish("/sim/events", String(data=json.dumps(dict(
+        self.publish(self.prefix + "/sim/events", String(data=json.dumps(dict(
             {"type": kind, "robot": robot, "tick": k,
              "time": round((k - self.start_tick) * TICK_NS / 1e9, 6)}, **extra))))
 
@@ -168,7 +176,7 @@ class SyntheticSim(Node):
                  "competence": "approach_feeder" if drive == "hunger" else "wander"})))
         clock = Clock()
         _stamp(clock.clock, k)
-        self.publish("/clock", clock)
+        self.publish(self.prefix + "/clock", clock)
         if not any(self.alive.values()):
             self._finish(k)
 
@@ -201,14 +209,14 @@ def _feed_pairs(feed_ticks, robots):
 class Responder(Node):
     """Answers every /clock of tick k with each robot's cmd_vel stamped t_k."""
 
-    def __init__(self, robots=("khepera1",), name="responder"):
-        super().__init__(name)
+    def __init__(self, robots=("khepera1",), name="responder", context=None, prefix=""):
+        super().__init__(name, context=context)
         self.published = {}
         self._pubs = {r: self.create_publisher(TwistStamped, f"/{r}/cmd_vel", LOCKSTEP_QOS)
                       for r in robots}
         for r in robots:
             self.published[f"/{r}/cmd_vel"] = 0
-        self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(Clock, prefix + "/clock", self._on_clock, LOCKSTEP_QOS)
 
     def _on_clock(self, clock):
         for r, pub in self._pubs.items():
@@ -220,6 +228,10 @@ class Responder(Node):
 
     def matched(self):
         return all(p.get_subscription_count() >= 1 for p in self._pubs.values())
+
+    def wait_for_all_acked(self, timeout=5.0):
+        from rclpy.duration import Duration
+        return all(p.wait_for_all_acked(Duration(seconds=timeout)) for p in self._pubs.values())
 
 
 def run_lockstep(executor, sim, responder, timeout=60.0, min_subscribers=1,
@@ -266,6 +278,8 @@ def main(argv=None):
     ex.add_node(resp)
     try:
         wall, ticks = run_lockstep(ex, sim, resp, min_subscribers=args.min_subscribers)
+        sim.wait_for_all_acked()
+        resp.wait_for_all_acked()
         end = time.monotonic() + args.linger
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
