@@ -290,6 +290,8 @@ class World:
             n_px = self.camera.pixels
             n_rays = len(self._ray_bearings)
             n = len(live)
+            for r in live:
+                r.sync()  # embedders may have moved a body directly since the last step
             poses = [r.pose for r in live]
             pose_arr = np.array(poses)
             # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
