@@ -99,12 +99,12 @@ def trial_metrics(run, window_s=FEEDING_WINDOW_S):
                     feed[robot] = feed.get(robot, 0) + 1
             elif ev.get("type") == "death" and robot not in deaths:
                 deaths[robot] = round((k - start) * TICK_S, 6)
-        duration = round((end - start + 1) * TICK_S, 6)
+        duration = round((end - start) * TICK_S, 6)      # time of the last tick
         entry = {
             "trial": trial.get("trial"), "seed": trial.get("seed"), "start_tick": start,
             "end_tick": end, "duration_s": duration, "robots": robots,
             "feedings_first_120s": feed, "feedings_total": feed_all,
-            "window_complete": duration >= window_s,
+            "window_complete": end - start + 1 >= window_ticks,
             "deaths_s": deaths,
         }
         if trial.get("inferred"):
