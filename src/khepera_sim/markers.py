@@ -59,6 +59,7 @@ def build_markers(world, stamp) -> MarkerArray:
         arrow = _marker("robot_heading", i, Marker.ARROW, 0, 0, 0, 0.01, 0.01, [0, 0, 0], stamp)
         x, y, yaw = robot.pose
         arrow.pose.orientation.z, arrow.pose.orientation.w = 0.0, 1.0
+        arrow.scale.z = 0.015  # head length
         arrow.points = [Point(x=x, y=y, z=_HEIGHT), Point(x=x + 1.5 * robot.radius * math.cos(yaw),
                                                           y=y + 1.5 * robot.radius * math.sin(yaw), z=_HEIGHT)]
         arrow.pose.position.z = 0.0

@@ -5,8 +5,6 @@ or turn in place away from the nearer side when a front range is short.
 """
 from __future__ import annotations
 
-import math
-
 from geometry_msgs.msg import TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Range
@@ -44,8 +42,7 @@ class WanderNode(Node):
         cmd.header.stamp = msg.header.stamp
         if min(r[1:-1]) < self.obstacle:
             # Turn away from the nearer side (inf compares larger than any finite range).
-            cmd.twist.angular.z = -self.turn_rate if left < right or math.isinf(right) and not math.isinf(left) \
-                else self.turn_rate
+            cmd.twist.angular.z = -self.turn_rate if left < right else self.turn_rate
         else:
             cmd.twist.linear.x = self.speed
         self._pubs[name].publish(cmd)
