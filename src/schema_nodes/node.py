@@ -201,8 +201,16 @@ class SchemaNode(Node):
         self._settled = before
         self._fired = False
         previous = (max(before - 1, 0), None) if self.kind == "memory" else None
-        self._answer = codec.encode_percept(max(before, 0), self.schema.name, False, None, previous)
-        self._answer_obj = codec.decode_percept(self._answer)
+        self._answer_obj = codec.Percept(max(before, 0), self.schema.name, False, None, previous)
+        self._answer_text = None
+
+    @property
+    def _answer(self) -> str:
+        """The percept answer as JSON (what get_percept and the percept topic send)."""
+        if self._answer_text is None:
+            a = self._answer_obj
+            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, a.percept, a.previous)
+        return self._answer_text
 
     @property
     def trial(self):
@@ -357,29 +365,32 @@ class SchemaNode(Node):
         if self.kind == "actuator":
             # An actuator "fires" when a competence is in control (a zero command is not firing).
             fired = isinstance(result, dict) and result.get("competence") is not None
+        previous = (max(ev.tick - 1, 0), self._state) if self.kind == "memory" else None  # tick 0: initial
+        text = None
         try:
             if self.kind == "memory":
-                previous = (max(ev.tick - 1, 0), self._state)  # tick 0: the initial state
                 if result is None:
                     fired = False
                 elif isinstance(result, str) and result == Memory.FORGET:
                     self._state, fired = None, False
                 else:
                     self._state = json.loads(json.dumps(result, allow_nan=False))   # own copy, JSON-able
-                answer = codec.encode_percept(ev.tick, name, fired, self._state, previous)
+                value = self._state
             else:
-                answer = codec.encode_percept(ev.tick, name, fired, result if fired or self.kind == "actuator" else None)
+                value = result if fired or self.kind == "actuator" else None
+            if value is not None:
+                # Encoding now also checks the percept is JSON-able and not too large.
+                text = codec.encode_percept(ev.tick, name, fired, value, previous)
         except (codec.CodecError, TypeError, ValueError) as err:
             self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
-            fired = False
-            answer = codec.encode_percept(ev.tick, name, False, None,
-                                          (max(ev.tick - 1, 0), self._state) if self.kind == "memory" else None)
-        self._answer, self._fired, self._settled = answer, fired, ev.tick
-        self._answer_obj = codec.decode_percept(answer) if self._answer_dirty(fired) else codec.Percept(
-            ev.tick, name, False, None, None)
+            fired, value, text = False, (self._state if self.kind == "memory" else None), None
+        # The answer is kept decoded; its JSON is made on demand (service, percept topic).
+        self._answer_obj = codec.Percept(ev.tick, name, fired, value, previous)
+        self._answer_text = text
+        self._fired, self._settled = fired, ev.tick
         # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
         if fired and self._percept_pub.get_subscription_count() > 0:
-            self._percept_pub.publish(String(data=answer))
+            self._percept_pub.publish(String(data=self._answer))
         bus = self._bus
         if self._supp_pub is not None:
             if bus is not None:
@@ -402,10 +413,6 @@ class SchemaNode(Node):
 
     def _local_suppression(self, sender: str, tick: int, active: bool, suppresses) -> None:
         self._run(self.protocol.on_suppression(sender, tick, active, suppresses, time.monotonic()))
-
-    def _answer_dirty(self, fired: bool) -> bool:
-        # Only memories, actuators and fired schemas carry data in their answer.
-        return fired or self.kind in ("memory", "actuator")
 
     def destroy_node(self):
         """Unregister from in-process percept reads, then destroy."""

@@ -26,7 +26,9 @@ class SchemaStateError(AttributeError):
 
 def freeze(value):
     """Deep read-only copy of JSON-like data (dict -> mapping proxy, list -> tuple)."""
-    if isinstance(value, Mapping):
+    if isinstance(value, (str, int, float, bool)) or value is None:    # fast path: most leaves
+        return value
+    if isinstance(value, (dict, MappingProxyType)) or isinstance(value, Mapping):
         return MappingProxyType({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):
         return tuple(freeze(v) for v in value)

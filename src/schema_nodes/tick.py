@@ -284,7 +284,9 @@ class TickProtocol:
             if buf is None:
                 return out
             if not buf.requesting:
-                if self._missing(buf):
+                # Only known names are ever stored, so equal sizes mean complete (cheap check).
+                if (len(buf.levels) < len(self._sources) or len(buf.waits) < len(self._waits)
+                        or len(buf.reports) < len(self._suppressors) or len(buf.inputs) < len(self._inputs)):
                     return out
                 level = sum(spec.sources[s] * buf.levels.get(s, 0.0) for s in spec.sources)
                 suppressed = spec.kind == "drive" and any(
