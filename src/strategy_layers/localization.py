@@ -23,6 +23,7 @@ Pure numpy; ~0.2-0.5 ms per call for a 60-pixel image.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -37,7 +38,7 @@ def _wrap(a):
 
 
 def _pose_xyyaw(pose):
-    if isinstance(pose, dict):
+    if isinstance(pose, Mapping):
         return float(pose["x"]), float(pose["y"]), float(pose["yaw"])
     return float(pose[0]), float(pose[1]), float(pose[2])
 
@@ -104,7 +105,22 @@ class LandmarkGeometry:
 _GEOMS: dict = {}
 
 
+_GEO_BY_ID: dict = {}
+
+
 def _geometry(world):
+    # Same world object every tick (a schema's read-only params): skip the fingerprint.
+    known = _GEO_BY_ID.get(id(world))
+    if known is not None and known[0] is world:
+        return known[1]
+    geo = _geometry_by_key(world)
+    if len(_GEO_BY_ID) > 32:
+        _GEO_BY_ID.clear()
+    _GEO_BY_ID[id(world)] = (world, geo)
+    return geo
+
+
+def _geometry_by_key(world):
     key = (repr(world.get("arena")), repr(world.get("landmarks")))
     g = _GEOMS.get(key)
     if g is None:

@@ -86,7 +86,7 @@ class FullFeederSense(Sense):
         image = image_of(ctx.percept("camera_sensor"))
         if image is None:
             return None
-        feeder = vision.find_feeder(image, thaw(ctx.params["world"]), thaw(ctx.params["camera"]))
+        feeder = vision.find_feeder(image, ctx.params["world"], ctx.params["camera"])
         if not feeder or not feeder["full"]:
             return None
         if feeder["distance_estimate"] > ctx.params["max_distance"]:
@@ -108,7 +108,7 @@ class PositionSense(Sense):
         image = image_of(ctx.percept("camera_sensor"))
         if image is None:
             return None
-        world, camera = thaw(ctx.params["world"]), thaw(ctx.params["camera"])
+        world, camera = ctx.params["world"], ctx.params["camera"]
         landmarks = vision.visible_landmarks(image, world, camera)
         fix = localization.localize(image, world, camera)
         if fix is None and not landmarks:

@@ -16,6 +16,7 @@ Edges between runs are given in u (sub-pixel where a boundary pixel is a colour 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -55,8 +56,8 @@ def camera_params(camera, image=None):
     """
     width = fov = None
     noise = DEFAULT_NOISE_SD
-    if isinstance(camera, dict):
-        if "camera" in camera and isinstance(camera["camera"], dict):
+    if isinstance(camera, Mapping):
+        if "camera" in camera and isinstance(camera["camera"], Mapping):
             camera = camera["camera"]
         width = camera.get("pixels", camera.get("width"))
         if "fov_deg" in camera:
@@ -106,6 +107,7 @@ class Palette:
     """
 
     def __init__(self, world: dict, noise_sd: float = DEFAULT_NOISE_SD, extra_colours=None):
+        self._memo: dict = {}
         arena = world["arena"]
         shading = arena.get("shading") or {w: 1.0 for w in WALLS}
         self.shading = {w: float(shading.get(w, 1.0)) for w in WALLS}
@@ -163,8 +165,25 @@ class Palette:
     def classify(self, image):
         """Per-pixel class index (-1 = unknown) and brightness factor k* of that class.
 
-        Returns (cls (W,) int, k (W,) float, K (W, n_classes) all k*, pixels (W, 3) float).
+        Returns (cls (W,) int, k (W,) float, K (W, n_classes) all k*, pixels (W, 3) float),
+        read-only. Several senses look at the same image each tick (feeder, landmarks,
+        position), so the last few results are memoised by the image's bytes.
         """
+        key = np.ascontiguousarray(image, dtype=np.uint8).tobytes() if np.asarray(image).dtype == np.uint8 else None
+        if key is not None:
+            hit = self._memo.get(key)
+            if hit is not None:
+                return hit
+        result = self._classify(image)
+        for a in result:
+            a.setflags(write=False)
+        if key is not None:
+            if len(self._memo) >= 4:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = result
+        return result
+
+    def _classify(self, image):
         p = np.asarray(image, dtype=float).reshape(-1, 3)
         dot = p @ self.colours.T                      # (W, K)
         k = dot / self.cc
@@ -199,14 +218,24 @@ def _world_key(world: dict, noise_sd: float):
             round(noise_sd, 3))
 
 
+_BY_ID: dict = {}
+
+
 def palette(world: dict, noise_sd: float = DEFAULT_NOISE_SD) -> Palette:
     """The (cached) Palette of `world`."""
+    # A schema passes the same (read-only) world object every tick: skip the fingerprint.
+    known = _BY_ID.get((id(world), noise_sd))
+    if known is not None and known[0] is world:
+        return known[1]
     key = _world_key(world, noise_sd)
     pal = _PALETTES.get(key)
     if pal is None:
         if len(_PALETTES) > 32:
             _PALETTES.clear()
         pal = _PALETTES[key] = Palette(world, noise_sd)
+    if len(_BY_ID) > 32:
+        _BY_ID.clear()
+    _BY_ID[(id(world), noise_sd)] = (world, pal)  # holding `world` keeps its id unique
     return pal
 
 
