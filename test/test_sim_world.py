@@ -172,10 +172,13 @@ def test_injury_only_in_proximity_and_proportional_to_others_strength():
     run(world, 10)
     assert world.robot(a).injury == pytest.approx(10 * inj["rate"] * strength[b])
     assert world.robot(b).injury == pytest.approx(10 * inj["rate"] * strength[a])
+    # What a robot can feel directly: the injury of the last tick, the other's strength times the rate.
+    assert world.sense()[a].injury_received == pytest.approx(inj["rate"] * strength[b])
     assert strength[a] != strength[b]
     world.set_pose(b, -0.3, 0.4, 0.0)
     run(world, 10)
     assert world.robot(a).injury == pytest.approx(10 * inj["rate"] * strength[b])
+    assert world.sense()[a].injury_received == 0.0
 
 
 def test_injury_over_threshold_kills_the_weaker_first():

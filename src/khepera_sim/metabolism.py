@@ -44,6 +44,7 @@ class Metabolism:
         """Trial start state of a robot."""
         robot.energy = self.initial
         robot.injury = 0.0
+        robot.injury_received = 0.0
 
     def update(self, robots, feeder: Feeder, trial_tick: int):
         """Apply one tick to the live robots (list in world order); return events (no tick/time)."""
@@ -60,11 +61,14 @@ class Metabolism:
                 feeder.emptied_at = trial_tick
                 events.append({"type": "feeding", "robot": r.name, "feedings": r.feedings})
         # Injury from the state after this tick's motion, both robots at once.
+        for r in live:
+            r.injury_received = 0.0
         if len(live) == 2:
             a, b = live
             dist = math.hypot(a.pose[0] - b.pose[0], a.pose[1] - b.pose[1])
             if dist <= self.proximity:
-                a.injury, b.injury = a.injury + self.rate * b.strength, b.injury + self.rate * a.strength
+                a.injury_received, b.injury_received = self.rate * b.strength, self.rate * a.strength
+                a.injury, b.injury = a.injury + a.injury_received, b.injury + b.injury_received
         for r in live:
             # Tolerance: 1.0 - 625 * 0.0016 is ~1e-16, not exactly 0, and must count as empty.
             if r.energy <= 1e-9:

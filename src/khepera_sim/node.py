@@ -248,7 +248,8 @@ class KheperaSimNode(Node):
             self._publish_energy(name, r.energy, True, r.charging, stamp)
             inj = msgs["injury"]
             inj.header.stamp = stamp
-            inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.strength, world.metabolism.threshold
+            # x: injury so far, y: injury received in the last tick, z: own strength.
+            inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
             pubs["injury"].publish(inj)
         self._clock_pub.publish(Clock(clock=stamp))
         if world.trial_tick % self._markers_every == 0:

@@ -40,6 +40,7 @@ class Robot:
         self.alive = True
         self.energy = 0.0
         self.injury = 0.0
+        self.injury_received = 0.0  # injury accrued during the last tick (what a robot can feel)
         self.feedings = 0
         self.death_tick = None
         self.death_cause = None

@@ -53,6 +53,7 @@ class Reading:
     pose: tuple              # (x, y, yaw)
     energy: float
     injury: float
+    injury_received: float   # injury accrued during the last tick
     strength: float
     charging: bool           # in feeder contact
 
@@ -319,7 +320,8 @@ class World:
             images = self.camera.images(colours, cam_noise)
             for i, r in enumerate(live):
                 out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
-                                      r.energy, r.injury, r.strength, r.in_feeder_contact)
+                                      r.energy, r.injury, r.injury_received, r.strength,
+                                      r.in_feeder_contact)
         self._readings = out
         return out
 

@@ -65,13 +65,14 @@ class EnergySensor(Sensor):
 
 
 class InjurySensor(Sensor):
-    """``injury`` (Vector3Stamped) -> ``{"injury": x, "strength": y, "threshold": z}``."""
+    """``injury`` (Vector3Stamped) -> ``{"injury": x, "received": y, "strength": z}``:
+    injury so far, injury received during the last tick, own strength."""
 
     inputs = {"injury": ("injury", Vector3Stamped)}
 
     def evaluate(self, ctx):
         v = ctx.inputs["injury"].vector
-        return {"injury": float(v.x), "strength": float(v.y), "threshold": float(v.z)}
+        return {"injury": float(v.x), "received": float(v.y), "strength": float(v.z)}
 
 
 def valid_command(percept) -> bool:
