@@ -72,6 +72,7 @@ STORAGES = ("mcap", "sqlite3")
 BAG_VERSION = 9                      # rosbag2 metadata version written by Jazzy
 DEFAULT_EXCLUDE = (r"^/parameter_events$",)
 _MSG_HEADER = struct.Struct("<BQHIQQ").pack    # MCAP Message: opcode, length, channel, seq, times
+_STAMP_LE = struct.Struct("<iI").unpack_from     # header stamp at CDR offset 4 (little endian)
 _CHUNK_SIZE = 2 ** 20                            # as rosbags: close a chunk past 1 MiB
 _FAST_VERSION = "0.11.9"                         # the rosbags whose McapWriter we inline
 
@@ -431,7 +432,7 @@ class Recorder(Node):
             sub = self._tap.create_subscription(cls, name, _never_called, qos, raw=True)
             self._subs[name] = sub
             single = pubs is not None and len(pubs) == 1
-            self._taps.append((name, sub, cls, conn, stamped, single))
+            self._taps.append([name, sub, cls, conn, stamped, single, 0])
             return
         write = self._write
 
@@ -480,9 +481,13 @@ class Recorder(Node):
 
     def _drain_locked(self):
         batch = []
+        append = batch.append
         depth = self.depth
-        for topic, sub, cls, conn, stamped, single in self._taps:
-            handle = sub.handle
+        for tap in self._taps:
+            # tap: [topic, subscription, class, conn, stamped, single_publisher, last_seq]
+            handle = tap[1].handle
+            cls = tap[2]
+            n = 0
             try:
                 with handle:
                     take = handle.take_message
@@ -490,23 +495,66 @@ class Recorder(Node):
                         got = take(cls, True)
                         if got is None:
                             break
-                        batch.append((got[1]["received_timestamp"], len(batch), topic, conn,
-                                      stamped, got[0],
-                                      got[1]["publication_sequence_number"] if single else 0))
+                        info = got[1]
+                        append((info["received_timestamp"], len(batch), tap, got[0]))
+                        n += 1
+                        if tap[5]:
+                            seq = info["publication_sequence_number"]
+                            if tap[6] and seq > tap[6] + 1:
+                                self.gaps[tap[0]] = self.gaps.get(tap[0], 0) + seq - tap[6] - 1
+                            tap[6] = seq
             except Exception:  # noqa: BLE001 - subscription destroyed at shutdown
-                continue
+                pass
+            if n:
+                self.counts[tap[0]] += n
         if not batch:
             return
         batch.sort()
-        write = self._write_locked
-        last_seq = self._last_seq
-        for recv, _, topic, conn, stamped, data, seq in batch:
-            if seq:
-                prev = last_seq.get(topic)
-                if prev is not None and seq > prev + 1:
-                    self.gaps[topic] = self.gaps.get(topic, 0) + seq - prev - 1
-                last_seq[topic] = seq
-            write(topic, conn, stamped, data, recv)
+        fast = self._fast
+        if fast is None or self.clock_mode != "sim":
+            counts = self.counts
+            for recv, _, tap, data in batch:
+                counts[tap[0]] -= 1              # _write_locked counts it again
+                self._write_locked(tap[0], tap[3], tap[4], data, recv)
+            return
+        # the hot path: sim-time log stamps into the pending MCAP chunk (see _write_locked)
+        pack = _MSG_HEADER
+        unpack = _STAMP_LE
+        now = self._sim_now
+        chunk = fast.chunk
+        bio, index = chunk.bio, chunk.msgs
+        lo, hi = chunk.message_start_time, chunk.message_end_time
+        tmin = self._tmin
+        for _recv, _, tap, data in batch:
+            if tap[4]:
+                if data[1] == 1:
+                    sec, nsec = unpack(data, 4)
+                    t = sec * 1_000_000_000 + nsec
+                else:
+                    t = stamp_ns(data)
+                if t > now:
+                    now = t
+            cid = tap[3].id
+            index[cid].append((now, bio.tell()))
+            bio.write(pack(5, 22 + len(data), cid, 0, now, now))
+            bio.write(data)
+            if now < lo:
+                lo = now
+            if now > hi:
+                hi = now
+            if now < tmin:
+                tmin = now
+            if bio.tell() > _CHUNK_SIZE:
+                chunk.message_start_time, chunk.message_end_time = lo, hi
+                fast.close_chunk()
+                chunk = fast.chunk
+                bio, index = chunk.bio, chunk.msgs
+                lo, hi = chunk.message_start_time, chunk.message_end_time
+        chunk.message_start_time, chunk.message_end_time = lo, hi
+        self._sim_now = now
+        self._tmin = tmin
+        if now > self._tmax:
+            self._tmax = now
 
     def _write_locked(self, topic, conn, stamped, data, recv_ns):
         if self.clock_mode == "sim":
@@ -615,12 +663,19 @@ class Recorder(Node):
             "custom_data": dict(w.custom_data) or None,
             "ros_distro": "rosbags",
         }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        stream = StringIO()
-        yaml.dump({"rosbag2_bagfile_information": info}, stream)
+        try:   # libyaml: ~5 ms; ruamel.yaml (what rosbags uses at close) takes ~200 ms
+            import yaml
+            text = yaml.dump({"rosbag2_bagfile_information": info},
+                             Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                             default_flow_style=False, width=1 << 30)
+        except ImportError:
+            yaml = YAML(typ="safe")
+            yaml.default_flow_style = False
+            stream = StringIO()
+            yaml.dump({"rosbag2_bagfile_information": info}, stream)
+            text = stream.getvalue()
         tmp = w.metapath.with_suffix(".yaml.tmp")
-        tmp.write_text(stream.getvalue(), "utf8")
+        tmp.write_text(text, "utf8")
         tmp.replace(w.metapath)
 
     # ---------------------------------------------------------------------- shutdown
