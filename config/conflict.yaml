@@ -14,6 +14,16 @@ pecking_order_adherence:
   speed: 0.14                 # speed when avoiding a remembered stronger opponent
 
 stylized_hierarchy_formation:
-  seconds_per_strength: 12.0  # the display lasts this long per unit of strength
-  bearing_tolerance: 0.08     # the opponent moved (ended its display) when its bearing ...
-  distance_tolerance: 0.04    # ... or estimated distance changed more than this
+  # The display: remain motionless for seconds_per_strength * own strength after first
+  # seeing an unknown robot (strong 1.0 -> 6 s, weak 0.6 -> 3.6 s).
+  seconds_per_strength: 6.0
+  # The opponent is displaying once it has stayed still this long (in our image, while we
+  # stand still); moving after that = it ended its display first (it is the weaker).
+  min_display: 1.0
+  # "Still" within the image noise (60 px over 90 deg: 1 px = 0.026 rad): bearing change
+  # below bearing_tolerance and apparent width change below width_tolerance * width +
+  # width_slack (radians).
+  bearing_tolerance: 0.06
+  width_tolerance: 0.25
+  width_slack: 0.03
+  forget_after: 3.0           # an opponent that did not display is forgotten after this long out of view

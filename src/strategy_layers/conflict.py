@@ -37,7 +37,8 @@ class KheperaSense(Sense):
             seen = vision.find_robot(image, world, ctx.params["camera"], other["colour"])
             if seen and seen["distance_estimate"] <= ctx.params["max_distance"] and (
                     best is None or seen["distance_estimate"] < best["distance"]):
-                best = {"robot": other["name"], "bearing": seen["bearing"], "distance": seen["distance_estimate"]}
+                best = {"robot": other["name"], "bearing": seen["bearing"], "width": seen["width"],
+                        "distance": seen["distance_estimate"]}
         return best
 
 
@@ -67,42 +68,69 @@ def display_duration(strength: float, params) -> float:
     return params["seconds_per_strength"] * strength
 
 
-def displaying(state, now: float, strength: float, params) -> bool:
-    """Whether a robot with this opponent memory is still in its display."""
-    return bool(state) and state.get("resolved") is None and now - state["first_seen"] < display_duration(strength, params)
+def opponent_moved(seen, ref, params) -> bool:
+    """Whether the opponent moved between the reference percept and this one.
+
+    While this robot stands still (it displays), a change of the opponent's bearing or
+    apparent width in the image, or losing sight of it, can only come from the opponent.
+    """
+    if not seen or not ref:
+        return True
+    width_tol = params["width_tolerance"] * max(ref["width"], seen["width"]) + params["width_slack"]
+    return (abs(wrap(seen["bearing"] - ref["bearing"])) > params["bearing_tolerance"]
+            or abs(seen["width"] - ref["width"]) > width_tol)
 
 
 class OpponentMemory(Memory):
-    """Memories of the Khepera percept over time: when the opponent was first seen, where,
-    and how the mutual display was resolved.
+    """Memories of the Khepera percept over time: the display interpretation.
 
-    While this robot displays it stands still, so a change of the opponent's bearing or
-    distance (or losing sight of it) means the opponent moved: it ended its display
-    first and is the weaker. If this robot's own display ends while the opponent is
-    still motionless, the opponent is the stronger.
+    State: {"first_seen", "ref" (the opponent's percept when it last became still),
+    "still_since", "last_seen", "resolved"}. On first sight of an unknown robot this robot
+    starts its own display (see DisplayDrive), so every change in the percept is the
+    opponent's doing:
+    - the opponent stayed still for at least `min_display` s and then moves while we still
+      display: it ended its display first -> resolved "stronger" (we are the stronger);
+    - our display time (proportional to our strength) is over and the opponent has been
+      still for at least `min_display` s and still is: it outlasts us -> "weaker";
+    - our display is over and the opponent did not display (it kept moving): "no_display",
+      forgotten once the opponent is out of view for `forget_after` s, so the next
+      sighting starts a new display.
+    "stronger"/"weaker" are final (one-shot learning of the hierarchy).
     """
 
-    defaults = {"seconds_per_strength": 12.0, "bearing_tolerance": 0.08, "distance_tolerance": 0.04}
+    defaults = {"seconds_per_strength": 6.0, "min_display": 1.0, "bearing_tolerance": 0.06,
+                "width_tolerance": 0.25, "width_slack": 0.03, "forget_after": 3.0}
 
     def evaluate(self, ctx, state):
         seen = ctx.percept("khepera_sense")
         injury = ctx.percept("injury_sensor")
         p = ctx.params
-        state = None if state is None else thaw(state)
+        now = ctx.time
         if state is None:
             if not seen:
                 return None
-            return {"first_seen": ctx.time, "bearing": seen["bearing"], "distance": seen["distance"],
-                    "resolved": None}
-        if state["resolved"] is not None or not injury:
+            ref = {"bearing": seen["bearing"], "width": seen["width"]}
+            return {"first_seen": now, "ref": ref, "still_since": now, "last_seen": now, "resolved": None}
+        state = thaw(state)
+        if seen:
+            state["last_seen"] = now
+        if state["resolved"] in ("stronger", "weaker"):
             return state
-        strength = injury["strength"]
-        moved = (not seen or abs(wrap(seen["bearing"] - state["bearing"])) > p["bearing_tolerance"]
-                 or abs(seen["distance"] - state["distance"]) > p["distance_tolerance"])
-        if moved:
-            state["resolved"] = "stronger"  # the opponent gave up its display first
-        elif ctx.time - state["first_seen"] >= display_duration(strength, p):
-            state["resolved"] = "weaker"  # our display is over and the opponent still displays
+        if state["resolved"] == "no_display":
+            return Memory.FORGET if now - state["last_seen"] > p["forget_after"] else state
+        if not injury:
+            return state
+        over = now - state["first_seen"] >= display_duration(injury["strength"], p)
+        still_for = now - state["still_since"]
+        if opponent_moved(seen, state["ref"], p):
+            if still_for >= p["min_display"]:
+                state["resolved"] = "stronger"   # the opponent gave up its display first
+                return state
+            state["ref"] = None if not seen else {"bearing": seen["bearing"], "width": seen["width"]}
+            state["still_since"] = now
+            still_for = 0.0
+        if over:
+            state["resolved"] = "weaker" if still_for >= p["min_display"] else "no_display"
         return state
 
 
@@ -159,16 +187,12 @@ class AvoidOpponentDrive(Drive):
 
 class DisplayDrive(Drive):
     """Stylized hierarchy formation: on meeting an unknown robot, inhibit all lower layers
-    and display - remain motionless for a time proportional to one's strength."""
-
-    defaults = {"seconds_per_strength": 12.0}
+    and display - remain motionless - until the opponent memory has interpreted the
+    mutual display (its duration is proportional to one's strength, see OpponentMemory)."""
 
     def evaluate(self, ctx):
         state = ctx.percept("opponent_memory")
-        injury = ctx.percept("injury_sensor")
-        if not injury or ctx.percept("weak_memory"):
-            return None
-        if not displaying(state, ctx.time, injury["strength"], ctx.params):
+        if ctx.percept("weak_memory") or not state or state["resolved"] is not None:
             return None
         return {"since": state["first_seen"]}
 
@@ -216,7 +240,7 @@ LAYERS = {
         drive=("display_drive", DisplayDrive, "stylized_hierarchy_formation"),
         sources=[("injury_sensor", 1.0), ("opponent_memory", 0.0), ("weak_memory", 0.0)],
         competences=["stand_still"],
-        inhibits=["avoid_opponent_drive", "fight_drive"] + FORAGING_DRIVES,
+        inhibits=["avoid_opponent_drive", "yield_drive", "fight_drive"] + FORAGING_DRIVES,
         own=["opponent_memory", "stand_still"],
     ),
 }
