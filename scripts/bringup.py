@@ -71,6 +71,9 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
     parser.add_argument("--summary", metavar="FILE", help="write the run's summary JSON here at exit")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                        help="inject a fault (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
+                             "stuck:ir_<i>@<t>, noise:ir@<t>:x<k> (t = sim seconds since the trial start)")
     return parser
 
 
@@ -83,6 +86,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
     from strategy_layers import experiments, runconfig
+    from strategy_layers import faults as fault_mod
     from strategy_layers.monitor import ControlMonitor
     from strategy_layers.session import Session, TrialTimeout
     from strategy_layers.tree import TreeError
@@ -92,7 +96,8 @@ def main(argv=None) -> int:
         strategy = module.TREE.strategy(args.strategy).name if args.strategy else module.TREE.root.name
         cfg = runconfig.load(args.tree, world_file=args.world)
         duration = args.duration or experiments.load()[args.tree]["duration"]
-    except (TreeError, runconfig.ConfigError) as err:
+        faults = fault_mod.validate(fault_mod.parse_all(args.fault), runconfig.build_graphs(args.tree, strategy, cfg))
+    except (TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
 
@@ -110,13 +115,17 @@ def main(argv=None) -> int:
     session = None
     reason = "finished"
     try:
-        session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
-                          seed=args.seed, extra_nodes=[make_monitor], record_poses=False)
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
+        session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
+                          seed=args.seed, extra_nodes=[make_monitor], record_poses=False, faults=faults)
+        if session.host.pids():
+            # For supervisors and tests: every process this run started (stopped at exit).
+            print(f"bringup: child pids {' '.join(map(str, session.host.pids()))}", flush=True)
         print(f"bringup: {args.tree}/{strategy}, seed {args.seed}, rate {args.rate}, {duration:g} s, "
               f"hosting {args.hosting}, {sum(g.schema_count() for g in session.graphs)} schema nodes, "
-              f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}", flush=True)
+              f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
+              + (f", faults {' '.join(f.spec for f in faults)}" if faults else ""), flush=True)
         show = None if args.quiet else (lambda s: print_status(s, monitor["node"]))
         summary = session.run_trial(on_progress=show)
     except Stop as stop:

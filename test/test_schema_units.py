@@ -173,10 +173,20 @@ def test_silent_source_times_out_as_level_zero_logged_once():
     assert ev.run and ev.levels == {"a": 1.0, "b": 0.0}
     logs = [a for a in acts if isinstance(a, Log)]
     assert len(logs) == 1 and "source b silent" in logs[0].message
-    p.on_activation("a", 2, 1.0, 1.0)
-    assert p.poll(1.4) == []                                          # measured from the latest report
-    acts = p.poll(1.6)
-    assert evaluations(acts) and not any(isinstance(a, Log) for a in acts)   # logged once
+    # Known silent now (issue 7): the next tick does not wait for b again, and says nothing.
+    acts = p.on_activation("a", 2, 1.0, 1.0)
+    [ev] = evaluations(acts)
+    assert ev.levels == {"a": 1.0, "b": 0.0} and not any(isinstance(a, Log) for a in acts)   # logged once
+    # b reports again: it is waited for again (timeout measured from the latest report).
+    acts = p.on_activation("b", 3, 1.0, 2.0)
+    assert any(isinstance(a, Log) and "reports again" in a.message for a in acts) and not evaluations(acts)
+    p.on_activation("b", 4, 1.0, 2.0)
+    assert evaluations(p.on_activation("a", 3, 1.0, 2.1))
+    assert evaluations(p.on_activation("a", 4, 1.0, 2.1))
+    p.on_activation("a", 5, 1.0, 3.0)
+    assert p.poll(3.4) == []                                          # measured from the latest report
+    acts = p.poll(3.6)
+    assert evaluations(acts) and any(isinstance(a, Log) for a in acts)
 
 
 def test_unanswered_percept_times_out_as_not_fired():

@@ -77,6 +77,7 @@ class KheperaSimNode(Node):
         self.finished = False
         self.on_trial_end = []
         self.on_tick = []
+        self.on_tick_start = []    # callables(world) before tick k is sensed and published (fault injection)
         self.timeouts = 0          # command timeouts so far (all trials)
         self.bad_commands = 0      # NaN/inf or unknown-robot commands so far
         self._state = "idle"       # idle -> acks -> wait_cmd <-> pace ... -> finished
@@ -217,8 +218,8 @@ class KheperaSimNode(Node):
         try:
             ack = json.loads(msg.data)
             trial, node = int(ack["trial"]), str(ack["node"])
-        except (ValueError, KeyError, TypeError):
-            self.get_logger().warning(f"malformed /sim/trial_ack ignored: {msg.data!r}",
+        except (ValueError, KeyError, TypeError, OverflowError, RecursionError):
+            self.get_logger().warning(f"malformed /sim/trial_ack ignored: {msg.data[:200]!r}",
                                       throttle_duration_sec=self._throttle)
             return
         if trial != self.trial:
@@ -231,6 +232,8 @@ class KheperaSimNode(Node):
 
     def _publish_tick(self):
         world = self.world
+        for hook in list(self.on_tick_start):
+            hook(world)
         readings = world.sense()
         stamp = self._stamp()
         for name, r in readings.items():

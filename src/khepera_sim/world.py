@@ -88,6 +88,7 @@ class World:
         self._build_segments()
         self.tick = start_tick - 1
         self.seed = None
+        self.faults = None  # khepera_sim.faults.SensorFaults, if any are injected
         self.reset(seed, start_tick)
 
     # ------------------------------------------------------------ static scene
@@ -316,12 +317,16 @@ class World:
             n_ir = len(self.ir.angles)
             ir_noise = noise[:, :n_ir]
             cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
+            if self.faults is not None:  # injected sensor faults (khepera_sim.faults)
+                ir_noise, cam_noise = self.faults.scale_noise(self, ir_noise, cam_noise)
             ir_value, ir_range = self.ir.read(ir_dist, ir_noise)
             images = self.camera.images(colours, cam_noise)
             for i, r in enumerate(live):
                 out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
                                       r.energy, r.injury, r.injury_received, r.strength,
                                       r.in_feeder_contact)
+        if self.faults is not None and out:
+            out = self.faults.apply(self, out)
         self._readings = out
         return out
 

@@ -62,6 +62,8 @@ class Supervisor:
         self.env = ros_env(env)
         self.children: Dict[str, subprocess.Popen] = {}
         self.failures: List[str] = []
+        self.expected: set = set()        # children killed on purpose (fault injection)
+        self._argv: Dict[str, tuple] = {}
         self._stopping = False
         self._old_handlers = {}
 
@@ -70,7 +72,27 @@ class Supervisor:
         proc = subprocess.Popen(list(argv), env=self.env, preexec_fn=_die_with_parent,
                                 stdout=log, stderr=subprocess.STDOUT if log is not None else None)
         self.children[name] = proc
+        self._argv[name] = (list(argv), log)
+        self.expected.discard(name)
         return proc
+
+    def kill(self, name: str, timeout: float = 2.0) -> None:
+        """Fault injection: SIGKILL child ``name``'s process group; not counted as a failure."""
+        proc = self.children[name]
+        self.expected.add(name)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+
+    def restart(self, name: str) -> subprocess.Popen:
+        """Start child ``name`` again with its original command line."""
+        argv, log = self._argv[name]
+        return self.start(name, argv, log)
 
     def pids(self) -> List[int]:
         """PIDs of all children ever started."""
@@ -80,7 +102,7 @@ class Supervisor:
         """Names of children that exited (recorded as failures unless we are stopping them)."""
         dead = []
         for name, proc in self.children.items():
-            if proc.poll() is not None and not self._stopping:
+            if proc.poll() is not None and not self._stopping and name not in self.expected:
                 msg = f"child {name} (pid {proc.pid}) exited with status {proc.returncode}"
                 if msg not in self.failures:
                     self.failures.append(msg)
@@ -138,12 +160,17 @@ class ChildFailed(RuntimeError):
     """A supervised child process died; every other child was stopped."""
 
 
-def groups(graphs: Iterable[Graph], mode: str) -> Dict[str, List[str]]:
-    """Process name -> ["robot/schema", ...] for a multi-process mode."""
+def groups(graphs: Iterable[Graph], mode: str, isolate: Iterable = ()) -> Dict[str, List[str]]:
+    """Process name -> ["robot/schema", ...] for a multi-process mode.
+
+    ``isolate``: (robot, schema) pairs that get a process of their own in any mode (so a
+    fault can kill exactly that node).
+    """
+    isolate = set(map(tuple, isolate))
     out: Dict[str, List[str]] = {}
     for graph in graphs:
         for name in graph.schemas:
-            if mode == "per-node":
+            if mode == "per-node" or (graph.robot, name) in isolate:
                 key = f"{graph.robot}.{name}"
             else:
                 key = f"{graph.robot}.{graph.owner(name) or 'shared'}"
@@ -164,7 +191,7 @@ class Host:
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
-                 local_bus: bool = True):
+                 local_bus: bool = True, isolate: Iterable = ()):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         if not silent_timeout > percept_timeout > 0:
@@ -175,6 +202,9 @@ class Host:
         for graph in self.graphs:
             graph.validate()
         self.mode = mode
+        self._timeouts = (silent_timeout, percept_timeout)
+        self._isolate = list(isolate)
+        self._doomed: list = []          # killed nodes to destroy outside their callback
         self._own_context = context is None
         self.context = context if context is not None else rclpy.Context()
         if not self.context.ok():
@@ -215,7 +245,7 @@ class Host:
         self.supervisor = Supervisor()
         if install_handlers:
             self.supervisor.install_signal_handlers()
-        for name, members in groups(self.graphs, mode).items():
+        for name, members in groups(self.graphs, mode, self._isolate).items():
             argv = [sys.executable, "-m", "schema_nodes.host", "--graph", self._graph_file,
                     "--only", ",".join(members), "--silent-timeout", str(silent_timeout),
                     "--percept-timeout", str(percept_timeout)]
@@ -229,6 +259,46 @@ class Host:
     def pids(self) -> List[int]:
         """PIDs of the child processes (empty in single mode)."""
         return self.supervisor.pids() if self.supervisor else []
+
+    # ------------------------------------------------------------------ fault injection
+    def kill(self, robot: str, schema: str) -> None:
+        """End schema node ``robot/schema``: its process (multi-process modes: it must be
+        alone in it, see ``isolate``), or the node itself (single mode: it stops at once and
+        is destroyed and removed from the executor right after the current callback)."""
+        if self.supervisor is not None:
+            name = f"{robot}.{schema}"
+            if name not in self.supervisor.children:
+                raise ValueError(f"{robot}/{schema} does not have a process of its own (pass isolate=)")
+            self.supervisor.kill(name)
+            return
+        for node in self.nodes:
+            if isinstance(node, SchemaNode) and node.robot == robot and node.schema.name == schema:
+                node.kill()
+                self.nodes.remove(node)
+                self._doomed.append(node)
+                return
+        raise ValueError(f"no live schema node {robot}/{schema} in this host")
+
+    def revive(self, robot: str, schema: str) -> None:
+        """Start a killed schema node again (a fresh node / process)."""
+        if self.supervisor is not None:
+            self.supervisor.restart(f"{robot}.{schema}")
+            return
+        self._reap()
+        graph = next(g for g in self.graphs if g.robot == robot)
+        if self.bus is not None:
+            self.bus.hosted.add((robot, schema))
+        self._add(SchemaNode(graph, schema, context=self.context, silent_timeout=self._timeouts[0],
+                             percept_timeout=self._timeouts[1], local_bus=self.bus))
+
+    def _reap(self) -> None:
+        while self._doomed:
+            node = self._doomed.pop()
+            try:
+                self.executor.remove_node(node)
+            except Exception:  # noqa: BLE001 - destroying anyway
+                pass
+            node.destroy_node()
 
     # ------------------------------------------------------------------ spinning
     def check_children(self) -> None:
@@ -255,6 +325,8 @@ class Host:
                 self.check_children()
                 next_check = now + 0.2
             self.executor.spin_once(timeout_sec=min(step, max(0.0, deadline - now)))
+            if self._doomed:
+                self._reap()
         return True
 
     def spin(self) -> int:
@@ -278,6 +350,7 @@ class Host:
             self.supervisor.stop_all()
             self.supervisor.restore_signal_handlers()
             status = self.supervisor.returncode
+        self._reap()
         for node in self.nodes:
             try:
                 self.executor.remove_node(node)

@@ -42,6 +42,13 @@ def percept_service(robot: str, schema: str) -> str:
 _LOCAL = weakref.WeakValueDictionary()
 
 
+class _Dead:
+    """Stands in _LOCAL for a killed node: in-process requesters get "no answer" at once."""
+
+
+_DEAD = _Dead()
+
+
 class LocalBus:
     """In-process delivery of activation and suppression between schema nodes of one process.
 
@@ -144,6 +151,7 @@ class SchemaNode(Node):
         self._futures = {}
         self._trial = None
         self._ack_pending = None
+        self._dead = False
         self._init_state(None)
 
         # Outputs.
@@ -319,7 +327,19 @@ class SchemaNode(Node):
             self._ack_pending = None
 
     # ------------------------------------------------------------------ actions
+    def kill(self) -> None:
+        """Fault injection: stop taking part at once (no reports, no answers); the host
+        destroys the node after the current callback. Receivers see a silent source."""
+        self._dead = True
+        self._timer.cancel()
+        if _LOCAL.get(self._local_key) is self:
+            _LOCAL[self._local_key] = _DEAD
+        if self._bus is not None:
+            self._bus.unregister(self)
+
     def _run(self, actions) -> None:
+        if self._dead:
+            return
         for action in actions:
             if isinstance(action, Evaluate):
                 self._evaluate(action)
@@ -334,8 +354,10 @@ class SchemaNode(Node):
         for prov in action.providers:
             node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
             if node is not None:
-                local.append((prov, node._answer_obj))
+                local.append((prov, None if node is _DEAD else node._answer_obj))
                 continue
+            if self.protocol.muted(prov) and any(k[1] == prov for k in self._futures):
+                continue                 # known not to answer: one outstanding probe is enough
             future = self._percept_clients[prov].call_async(req)
             self._futures[(action.tick, prov)] = future
             future.add_done_callback(partial(self._on_answer, prov, action.tick))
@@ -345,7 +367,8 @@ class SchemaNode(Node):
     def _evaluate(self, ev: Evaluate) -> None:
         name = self.schema.name
         for key in [k for k in self._futures if k[0] <= ev.tick]:     # timed-out requests
-            self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
+            if not self.protocol.muted(key[1]):    # a muted provider's probe stays out
+                self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
         result = None
         if ev.run:
             ctx = Context(tick=ev.tick, start_tick=self.protocol.start_tick or 0, level=ev.level,

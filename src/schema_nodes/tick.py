@@ -148,17 +148,20 @@ class TickProtocol:
         return buf
 
     def _heard(self, source: str, out: List) -> None:
-        self._silent.discard(source)
+        if self._silent and source in self._silent:
+            self._silent.discard(source)
+            out.append(Log(("back", source), f"{self.spec.name}: source {source.split(':', 1)[-1]} "
+                                             "reports again; waiting for it again"))
 
     def on_activation(self, sender: str, tick: int, level: float, now: float) -> List:
         """An activation report; returns actions."""
         out: List = []
         if sender not in self._sources and sender not in self._waits:
             return out
+        self._heard(sender, out)         # even a stale report shows the source is alive
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        self._heard(sender, out)
         if sender in self._sources:
             buf.levels.setdefault(sender, float(level))
         else:
@@ -170,10 +173,10 @@ class TickProtocol:
         out: List = []
         if sender not in self._suppressors:
             return out
+        self._heard("suppression:" + sender, out)
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        self._heard("suppression:" + sender, out)
         buf.reports.setdefault(sender, (bool(active), tuple(suppresses)))
         return self._advance(now, out)
 
@@ -182,21 +185,22 @@ class TickProtocol:
         out: List = []
         if key not in self._inputs:
             return out
+        self._heard("input:" + key, out)
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        self._heard("input:" + key, out)
         buf.inputs[key] = message        # latest wins: a sensor keeps only its latest reading
         return self._advance(now, out)
 
     def on_percept(self, provider: str, tick: int, answer: Optional[codec.Percept], now: float) -> List:
         """The answer (or None: failed) to a percept request made for ``tick``."""
         out: List = []
+        if answer is not None:
+            self._mute.discard(provider)  # it answers (even late): wait for it again
         buf = self._buffers.get(tick)
         if buf is None or not buf.requesting or provider not in buf.pending:
             return out                   # late answer after a timeout: ignored
         buf.pending.discard(provider)
-        self._mute.discard(provider)
         buf.percepts[provider] = self._read(provider, tick, answer, out)
         return self._advance(now, out)
 
@@ -266,6 +270,28 @@ class TickProtocol:
             buf.pending.clear()
         return self._advance(now, out)
 
+    def muted(self, provider: str) -> bool:
+        """True while ``provider``'s percept service is known not to answer (timed out before)."""
+        return provider in self._mute
+
+    def _fill_known_silent(self, buf: _TickBuffer) -> bool:
+        """Known-silent sources (timed out on an earlier tick, not heard since) count as level 0
+        at once instead of after another silent timeout; True if that completes the tick."""
+        missing = self._missing(buf)
+        if not missing or not missing <= self._silent:
+            return False
+        for name in missing:
+            label = name.split(":", 1)[-1]
+            if name.startswith("suppression:"):
+                buf.reports[label] = (False, ())
+            elif name.startswith("input:"):
+                buf.inputs.setdefault(label, None)
+            elif name in self._sources:
+                buf.levels[name] = 0.0
+            else:
+                buf.waits[name] = 0.0
+        return True
+
     def _missing(self, buf: _TickBuffer) -> set:
         missing = (self._sources - set(buf.levels)) | (self._waits - set(buf.waits))
         missing |= {"suppression:" + d for d in self._suppressors - set(buf.reports)}
@@ -287,7 +313,8 @@ class TickProtocol:
                 # Only known names are ever stored, so equal sizes mean complete (cheap check).
                 if (len(buf.levels) < len(self._sources) or len(buf.waits) < len(self._waits)
                         or len(buf.reports) < len(self._suppressors) or len(buf.inputs) < len(self._inputs)):
-                    return out
+                    if not self._silent or not self._fill_known_silent(buf):
+                        return out
                 level = sum(spec.sources[s] * buf.levels.get(s, 0.0) for s in spec.sources)
                 suppressed = spec.kind == "drive" and any(
                     active and spec.name in targets for active, targets in buf.reports.values())
@@ -315,7 +342,12 @@ class TickProtocol:
                 if wanted or awaited:
                     buf.requesting = True
                     buf.request_time = now
-                    buf.pending = set(wanted) | set(awaited)
+                    # Providers known not to answer are still asked (an answer un-mutes them)
+                    # but not waited for: "did not fire" at once, not after another timeout.
+                    buf.pending = {p for p in wanted if p not in self._mute} | set(awaited)
+                    for prov in wanted:
+                        if prov in self._mute:
+                            buf.percepts[prov] = None
                     if wanted:
                         out.append(Request(buf.tick, tuple(wanted)))
                     continue

@@ -12,6 +12,7 @@ import time
 from khepera_sim.node import KheperaSimNode
 from schema_nodes.hosting import Host
 
+from . import faults as fault_mod
 from . import runconfig
 from .trees import tree_module
 
@@ -30,7 +31,7 @@ class Session:
 
     def __init__(self, tree: str, strategy: str, cfg: dict, *, hosting: str = "single", rate="max",
                  duration: float = 120.0, seed: int = 0, extra_nodes=(), record_poses: bool = False,
-                 child_log=None, install_signal_handlers: bool = False):
+                 child_log=None, install_signal_handlers: bool = False, faults=()):
         self.tree, self.strategy, self.cfg = tree, strategy, cfg
         self.module = tree_module(tree)
         self.graphs = runconfig.build_graphs(tree, strategy, cfg)
@@ -53,8 +54,12 @@ class Session:
             self._sim = sim
             return sim
 
+        # Fault injection (strategy_layers.faults): a killed node gets a process of its own.
+        faults = fault_mod.validate(list(faults), self.graphs)
         self.host = Host(self.graphs, mode=hosting, extra_nodes=[simulator, *extra_nodes],
-                         child_log=child_log, install_signal_handlers=install_signal_handlers)
+                         child_log=child_log, install_signal_handlers=install_signal_handlers,
+                         isolate=fault_mod.kill_targets(faults, self.graphs))
+        self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
         self.wall_start = time.monotonic()
 
     @property
@@ -70,6 +75,8 @@ class Session:
     def reset(self, seed: int) -> dict:
         """Start a new trial with `seed` on the running nodes."""
         self.poses = []
+        if self.injector is not None:
+            self.injector.revive()  # every trial starts healthy
         self.wall_start = time.monotonic()
         return self.sim.reset(seed)
 
@@ -116,6 +123,7 @@ class Session:
                            "death_time": stats["death_time"][r], "energy": stats["energy"][r],
                            "injury": stats["injury"][r]} for r in robots},
             "command_timeouts": stats["command_timeouts"],
+            "faults": self.injector.summary() if self.injector is not None else [],
         }
         if self.tree == "conflict":
             weak = weakest_robot(self.cfg["world"], robots)

@@ -1,0 +1,152 @@
+"""Fault specs (parsing, validation, scheduling) and the simulator's sensor faults, without ROS."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from khepera_sim.faults import SensorFault, SensorFaults
+from khepera_sim.world import World
+from schema_nodes.tick import Log, ProtocolSpec, TickProtocol, Evaluate, Request, PRECEDING
+from strategy_layers import faults, runconfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_parse_the_four_kinds():
+    assert faults.parse("kill:position_sense@30") == faults.Fault("kill", "position_sense", 30.0)
+    assert faults.parse("blind:camera@0") == faults.Fault("blind", "camera", 0.0)
+    assert faults.parse("stuck:ir_2@10s") == faults.Fault("stuck", "ir_2", 10.0)
+    assert faults.parse("noise:ir@0:x3") == faults.Fault("noise", "ir", 0.0, 3.0)
+    assert faults.parse("noise:ir@0:x3").spec == "noise:ir@0:x3"
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("kill:position_sense", "malformed"), ("explode:camera@1", "unknown kind"), ("blind:ir@1", "valid: camera"),
+    ("stuck:ir_7@1", "ir_0, ir_1"), ("noise:ir@1", "needs a factor"), ("noise:ir@1:xq", "not a number"),
+    ("kill:a@-1", ">= 0"), ("kill:a@nan", "finite"), ("kill:a@inf", "finite"), ("stuck:ir_1@1:x2", "only noise"),
+    ("", "malformed"),
+])
+def test_malformed_specs_are_refused_in_one_line(spec, words):
+    with pytest.raises(faults.FaultSpecError) as err:
+        faults.parse(spec)
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=40))
+def test_parse_never_raises_anything_but_fault_spec_error(text):
+    try:
+        f = faults.parse(text)
+    except faults.FaultSpecError:
+        return
+    assert faults.parse(f.spec) == f
+
+
+def test_unknown_schema_lists_the_valid_names():
+    cfg = runconfig.load("foraging")
+    graphs = runconfig.build_graphs("foraging", "random_wandering", cfg)
+    faults.validate([faults.parse("kill:obstacle_sense@1")], graphs)
+    with pytest.raises(faults.FaultSpecError) as err:
+        faults.validate([faults.parse("kill:position_sense@1")], graphs)
+    assert "unknown schema 'position_sense'" in str(err.value) and "obstacle_sense" in str(err.value)
+    assert faults.kill_targets([faults.parse("kill:obstacle_sense@1")], graphs) == [("khepera1", "obstacle_sense")]
+
+
+@pytest.mark.parametrize("script", ["bringup.py", "evaluate.py"])
+def test_cli_refuses_bad_fault_with_exit_2(script):
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), "foraging", "--fault", "kill:nope@3"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unknown schema 'nope'" in lines[0] and "position_sense" in lines[0]
+
+
+# ------------------------------------------------------------------ simulator sensor faults
+
+def _run(world_faults, ticks=40, seed=3):
+    world = World(seed=seed)
+    world.faults = SensorFaults(world_faults) if world_faults else None
+    out = []
+    for _ in range(ticks):
+        r = world.sense()["khepera1"]
+        out.append(r)
+        world.step({"khepera1": (0.05, 0.3)})
+    return out
+
+
+def test_blind_camera_is_black_from_its_time_and_nothing_changes_before():
+    clean, blind = _run([]), _run([SensorFault("blind", "camera", at=1.0)])
+    k = int(round(1.0 / 0.064))
+    for a, b in zip(clean[:k], blind[:k]):
+        assert np.array_equal(a.image, b.image)
+    assert all(not b.image.any() for b in blind[k:])
+    assert all(np.array_equal(a.ir_range, b.ir_range) for a, b in zip(clean, blind))   # same noise draws
+
+
+def test_stuck_ir_repeats_its_last_value():
+    clean, stuck = _run([]), _run([SensorFault("stuck", "ir_2", at=1.0)])
+    k = 16                                         # first tick with time >= 1.0 s (16 * 64 ms = 1.024 s)
+    assert clean[k - 1].ir_value[2] == stuck[k - 1].ir_value[2]
+    assert all(s.ir_value[2] == clean[k - 1].ir_value[2] for s in stuck[k:])
+    assert all(np.array_equal(np.delete(c.ir_value, 2), np.delete(s.ir_value, 2)) for c, s in zip(clean, stuck))
+
+
+def test_noise_factor_scales_ir_noise():
+    world = World(seed=1)
+    world.set_pose("khepera1", 0.7, 0.0, 0.0)      # facing the east wall, 5 cm: IR in range
+    base = world.sense()["khepera1"]
+    world2 = World(seed=1)
+    world2.faults = SensorFaults([SensorFault("noise", "ir", 0.0, 3.0)])
+    world2.set_pose("khepera1", 0.7, 0.0, 0.0)
+    noisy = world2.sense()["khepera1"]
+    true = world.ir.value(base.ir_distance)
+    seen = true > 0
+    assert seen.any()
+    dev, dev3 = base.ir_value[seen] - true[seen], noisy.ir_value[seen] - true[seen]
+    unclipped = (noisy.ir_value[seen] < world.ir.max_value) & (base.ir_value[seen] < world.ir.max_value)
+    assert np.allclose(dev3[unclipped], 3 * dev[unclipped])
+
+
+# ------------------------------------------------------------------ dead sources in the tick protocol
+
+def _spec(**kw):
+    base = dict(name="me", kind="sense", threshold=0.0, sources={"a": 1.0, "b": 1.0}, silent_timeout=1.0,
+                percept_timeout=0.5)
+    base.update(kw)
+    return ProtocolSpec(**base)
+
+
+def test_known_dead_source_is_not_waited_for_again_and_is_logged_once():
+    p = TickProtocol(_spec())
+    p.on_activation("a", 1, 1.0, 0.0)
+    acts = p.poll(1.1)
+    assert [e.levels for e in acts if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 0.0}]
+    logs = [a for a in acts if isinstance(a, Log)]
+    for tick in range(2, 20):                       # each tick settles at once, silently
+        acts = p.on_activation("a", tick, 1.0, 1.1)
+        assert [e.tick for e in acts if isinstance(e, Evaluate)] == [tick]
+        logs += [a for a in acts if isinstance(a, Log)]
+    assert len(logs) == 1 and "source b silent" in logs[0].message
+    # b comes back (even a stale report shows it is alive): waited for again.
+    acts = p.on_activation("b", 5, 1.0, 2.0)
+    assert any("reports again" in a.message for a in acts if isinstance(a, Log))
+    assert not [e for e in p.on_activation("a", 20, 1.0, 2.0) if isinstance(e, Evaluate)]
+    assert [e.levels for e in p.on_activation("b", 20, 0.0, 2.0) if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 0.0}]
+
+
+def test_known_mute_provider_is_asked_but_not_waited_for():
+    p = TickProtocol(_spec(sources={"a": 1.0}, providers={"m": "memory_previous"}))
+    acts = p.on_activation("a", 1, 1.0, 0.0)
+    assert [r.providers for r in acts if isinstance(r, Request)] == [("m",)]
+    acts = p.poll(0.6)
+    assert [e.percepts for e in acts if isinstance(e, Evaluate)] == [{"m": None}]
+    acts = p.on_activation("a", 2, 1.0, 0.7)                      # still asked, settled at once
+    assert [r.providers for r in acts if isinstance(r, Request)] == [("m",)]
+    assert [e.tick for e in acts if isinstance(e, Evaluate)] == [2] and p.muted("m")
+    from schema_nodes.codec import Percept
+    p.on_percept("m", 1, Percept(1, "m", True, {"x": 1}, (0, None)), 0.8)   # late answer: alive again
+    assert not p.muted("m")
+    assert not [e for e in p.on_activation("a", 3, 1.0, 0.9) if isinstance(e, Evaluate)]
