@@ -57,11 +57,18 @@ def main(argv=None) -> int:
     parser.add_argument("--strategies", help="comma-separated subset (default: all, bottom-up)")
     parser.add_argument("--hosting", choices=("single", "per-layer", "per-node"), default="single",
                         help="how each worker hosts its schema nodes (default single)")
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                        help="inject a fault into every trial (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
+                             "stuck:ir_<i>@<t>, noise:ir@<t>:x<k>")
+    parser.add_argument("--degradation", action="store_true",
+                        help="the top strategy under single faults vs the lower strategies without the failed part; "
+                             "writes degradation.json/.md/.png")
     args = parser.parse_args(argv)
 
     from tqdm import tqdm
 
     from strategy_layers import experiments, runconfig
+    from strategy_layers import faults as fault_mod
     from strategy_layers.evaluation import Evaluation, metric_of
     from strategy_layers.tree import TreeError
 
@@ -73,13 +80,21 @@ def main(argv=None) -> int:
             tree.strategy(s.strip()).name for s in args.strategies.split(",") if s.strip()]
         strategies = [s for s in tree.names() if s in strategies]  # bottom-up order
         cfg = runconfig.load(args.tree, world_file=args.world)
-    except (TreeError, runconfig.ConfigError) as err:
+        faults = fault_mod.parse_all(args.fault)
+        for s in strategies:
+            try:
+                fault_mod.validate(faults, runconfig.build_graphs(args.tree, s, cfg))
+            except fault_mod.FaultSpecError as err:
+                raise fault_mod.FaultSpecError(f"{err} (strategy {s}; pick strategies with --strategies)") from None
+    except (TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
     trials = args.trials or settings["trials"]
     duration = args.duration or settings["duration"]
     out = args.out or os.path.join("runs", f"{args.tree}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = min(args.jobs, trials)
+    if args.degradation:
+        return degradation(args, tree, cfg, trials, duration, out, jobs)
 
     total = trials * len(strategies)
     bar = tqdm(total=total, unit="trial", desc=f"{args.tree}", dynamic_ncols=True)
@@ -91,7 +106,7 @@ def main(argv=None) -> int:
         bar.update(1)
 
     evaluation = Evaluation(args.tree, strategies, trials, duration, args.seed, jobs, args.world, out,
-                            hosting=args.hosting, progress=progress)
+                            hosting=args.hosting, progress=progress, faults=faults)
 
     def on_signal(signum, frame):
         raise KeyboardInterrupt
@@ -124,6 +139,37 @@ def main(argv=None) -> int:
     print(f"{len(evaluation.lines)} trials, {sim_total:.0f} s simulated in {wall:.0f} s wall with {jobs} jobs "
           f"(aggregate real-time factor {sim_total / wall:.1f}); results in {out}/")
     return 0 if not failed and len(evaluation.lines) == total else 1
+
+
+def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
+    """evaluate.py --degradation: one Evaluation per condition (strategy + single fault)."""
+    from strategy_layers import faults as fault_mod
+    from strategy_layers import runconfig
+    from strategy_layers.evaluation import Evaluation, metric_of
+
+    plan = fault_mod.degradation_plan(tree, lambda s: runconfig.build_graphs(args.tree, s, cfg))
+    values = {}
+    wall0 = time.monotonic()
+    for i, (label, strategy, faults) in enumerate(plan["conditions"]):
+        ev = Evaluation(args.tree, [strategy], trials, duration, args.seed, jobs, args.world,
+                        os.path.join(out, "conditions", f"{i:02d}"), hosting=args.hosting, faults=faults)
+        signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+        try:
+            ev.start()
+            failed = ev.collect()
+        except KeyboardInterrupt:
+            ev.stop()
+            print("evaluate: interrupted; nothing written", file=sys.stderr)
+            return 130
+        finally:
+            ev.stop()
+        values[label] = [metric_of(args.tree, r["summary"]) for r in sorted(ev.lines, key=lambda r: r["seed"])]
+        print(f"[{time.monotonic() - wall0:6.0f} s] {label:45s} {strategy:35s} feedings {values[label]}"
+              + (f"  ({failed} worker(s) failed)" if failed else ""), flush=True)
+    fault_mod.degradation_report(plan, values, out, trials, duration)
+    print(open(os.path.join(out, "degradation.md")).read())
+    print(f"results in {out}/ (degradation.json, degradation.md, degradation.png)")
+    return 0
 
 
 if __name__ == "__main__":

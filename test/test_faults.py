@@ -57,7 +57,8 @@ def test_unknown_schema_lists_the_valid_names():
 
 @pytest.mark.parametrize("script", ["bringup.py", "evaluate.py"])
 def test_cli_refuses_bad_fault_with_exit_2(script):
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), "foraging", "--fault", "kill:nope@3"],
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), "foraging", "--fault", "kill:nope@3"]
+                          + (["--strategies", "approach_general_feeder_position"] if script == "evaluate.py" else []),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()

@@ -43,7 +43,9 @@ def worker(argv=None) -> int:
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
     parser.add_argument("--hosting", default="single")
+    parser.add_argument("--fault", action="append", default=[], help="fault spec (strategy_layers.faults)")
     args = parser.parse_args(argv)
+    from . import faults as fault_mod
     from .session import Session
 
     stop = {"now": False}
@@ -58,7 +60,8 @@ def worker(argv=None) -> int:
     try:
         for strategy in args.strategy:
             session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate="max",
-                              duration=args.duration, seed=seeds[0], record_poses=True)
+                              duration=args.duration, seed=seeds[0], record_poses=True,
+                              faults=fault_mod.parse_all(args.fault))
             try:
                 for i, seed in enumerate(seeds):
                     if i > 0:
@@ -87,11 +90,12 @@ class Evaluation:
     """Runs the workers, collects their trial lines and writes the outputs."""
 
     def __init__(self, tree: str, strategies, trials: int, duration: float, seed: int, jobs: int,
-                 world: str | None, out: str, hosting: str = "single", progress=None):
+                 world: str | None, out: str, hosting: str = "single", progress=None, faults=()):
         self.tree, self.strategies, self.trials = tree, list(strategies), trials
         self.duration, self.seed, self.jobs = duration, seed, jobs
         self.world, self.out, self.hosting = world, out, hosting
         self.progress = progress
+        self.faults = [getattr(f, "spec", f) for f in faults]  # spec strings for the workers
         self.lines: list[dict] = []
         self.procs: list[subprocess.Popen] = []
 
@@ -111,6 +115,8 @@ class Evaluation:
                 argv += ["--strategy", s]
             if self.world:
                 argv += ["--world", self.world]
+            for f in self.faults:
+                argv += ["--fault", f]
             self.procs.append(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                text=True, start_new_session=True))
 

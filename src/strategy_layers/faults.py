@@ -193,3 +193,106 @@ class FaultInjector:
                 entry["killed_at"] = [e for e in self.events if e["kill"].split("/")[-1] == f.target.split("/")[-1]]
             out.append(entry)
         return out
+
+
+# --------------------------------------------------------------------------- degradation study
+# evaluate.py --degradation: the top strategy under each single fault of DEGRADATION_PARTS,
+# killed (or blinded) at t = 0 and at t = DEGRADATION_LATE, next to the lower strategies that
+# do not contain the failed part (run fault-free: the fault cannot touch them).
+
+DEGRADATION_PARTS = ("position_sense", "full_feeder_sense", "feeder_position_memory", "camera", "low_energy_sense")
+DEGRADATION_LATE = 60.0
+
+
+def part_fault(part: str, at: float) -> Fault:
+    """The fault that takes ``part`` out: the camera goes blind, a schema is killed."""
+    return Fault("blind", "camera", at) if part == "camera" else Fault("kill", part, at)
+
+
+def needs(graph, part: str) -> bool:
+    """True if a strategy's graph contains the part (the camera: its camera sensor)."""
+    if part == "camera":
+        return any(type(s).__name__ == "CameraSensor" or name == "camera_sensor" for name, s in graph.schemas.items())
+    return part in graph.schemas
+
+
+def degradation_plan(tree, graphs_of, parts=DEGRADATION_PARTS, late=DEGRADATION_LATE) -> dict:
+    """{"top", "conditions": [(label, strategy, [Fault])], "lower": {part: [strategies without it]}}.
+
+    ``graphs_of(strategy)`` -> that strategy's graphs (one per robot).
+    """
+    names = tree.names()
+    top = names[-1]
+    conditions = [("no fault", top, [])]
+    for part in parts:
+        for at in (0.0, late):
+            f = part_fault(part, at)
+            conditions.append((f.spec, top, [f]))
+    lower_all = names[:-1]
+    for s in lower_all:
+        conditions.append((f"{s} (no fault)", s, []))
+    lower = {part: [s for s in lower_all if not any(needs(g, part) for g in graphs_of(s))] for part in parts}
+    return {"top": top, "conditions": conditions, "lower": lower}
+
+
+def _stats(values):
+    n = len(values)
+    mean = sum(values) / n if n else float("nan")
+    sd = (sum((v - mean) ** 2 for v in values) / (n - 1)) ** 0.5 if n > 1 else 0.0
+    return {"n": n, "mean": mean, "sd": sd, "values": values}
+
+
+def degradation_report(plan: dict, values: dict, out: str, trials: int, duration: float) -> dict:
+    """Write degradation.json/.md/.png into ``out``; ``values``: condition label -> feedings list."""
+    import json
+    import os
+    os.makedirs(out, exist_ok=True)
+    top = plan["top"]
+    stats = {label: _stats(values.get(label, [])) for label, _, _ in plan["conditions"]}
+    rows = []
+    for label, strategy, fs in plan["conditions"]:
+        if strategy != top or not fs:
+            continue
+        part = "camera" if fs[0].kind == "blind" else fs[0].target
+        lower = plan["lower"].get(part, [])
+        best = max(lower, key=lambda s: stats[f"{s} (no fault)"]["mean"]) if lower else None
+        best_mean = stats[f"{best} (no fault)"]["mean"] if best else None
+        rows.append({"fault": label, "part": part, "at": fs[0].at, **{k: stats[label][k] for k in ("n", "mean", "sd")},
+                     "lower_without_part": lower, "best_lower": best, "best_lower_mean": best_mean,
+                     "claim_holds": None if best is None else stats[label]["mean"] >= best_mean})
+    result = {"top": top, "trials": trials, "duration": duration, "conditions": stats, "rows": rows,
+              "lower": plan["lower"]}
+    with open(os.path.join(out, "degradation.json"), "w") as handle:
+        json.dump(result, handle, indent=2)
+    lines = [f"# Degradation of {top} under single faults ({trials} trials x {duration:g} s per condition)", "",
+             f"No fault: {stats['no fault']['mean']:.2f} +/- {stats['no fault']['sd']:.2f} feedings", "",
+             "| fault | feedings (mean +/- sd) | lower strategies without the part (no fault) | best lower | claim: top >= best lower |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lower = ", ".join(f"{s} {stats[f'{s} (no fault)']['mean']:.2f}" for s in r["lower_without_part"]) or "none"
+        claim = "n/a (no lower strategy works without it)" if r["claim_holds"] is None else \
+            ("yes" if r["claim_holds"] else "NO")
+        lines.append(f"| {r['fault']} | {r['mean']:.2f} +/- {r['sd']:.2f} | {lower} | {r['best_lower'] or '-'} | {claim} |")
+    with open(os.path.join(out, "degradation.md"), "w") as handle:
+        handle.write("\n".join(lines) + "\n")
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        labels = [label for label, _, _ in plan["conditions"]]
+        means = [stats[l]["mean"] for l in labels]
+        sds = [stats[l]["sd"] for l in labels]
+        colours = ["tab:blue" if s == top and not fs else "tab:red" if s == top else "tab:gray"
+                   for _, s, fs in plan["conditions"]]
+        fig, ax = plt.subplots(figsize=(10, 4.5))
+        ax.bar(range(len(labels)), means, yerr=sds, color=colours, capsize=3)
+        ax.set_xticks(range(len(labels)))
+        ax.set_xticklabels(labels, rotation=45, ha="right", fontsize=8)
+        ax.set_ylabel(f"feedings per {duration:g} s")
+        ax.set_title(f"{top}: single faults (red) vs fault-free lower strategies (grey), {trials} trials")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, "degradation.png"), dpi=110)
+        plt.close(fig)
+    except ImportError:
+        pass
+    return result
