@@ -1,0 +1,86 @@
+"""Clean shutdown of bringup.py in per-node hosting: Ctrl-C, SIGTERM and a killed child stop
+every process it started within seconds, leave no orphans, and set the exit status."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+def start_bringup(domain: int):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-u", str(ROOT / "scripts" / "bringup.py"), "foraging",
+                             "--strategy", "random_wandering", "--hosting", "per-node", "--rate", "1.0",
+                             "--duration", "600", "--quiet"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    pids, lines = [], []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.match(r"bringup: child pids ([\d ]+)", line)
+        if m:
+            pids = [int(p) for p in m.group(1).split()]
+        if line.startswith("bringup: foraging/"):     # the session is up
+            break
+    assert pids, "".join(lines)
+    return proc, pids
+
+
+def finish(proc, timeout=20.0):
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        pytest.fail(f"bringup did not stop within {timeout} s:\n{out}")
+    return out
+
+
+@pytest.mark.parametrize("how, domain", [("SIGINT", 53), ("SIGTERM", 54), ("child", 55)])
+def test_no_orphans_and_exit_status(how, domain):
+    proc, pids = start_bringup(domain)
+    try:
+        assert all(alive(p) for p in pids)
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        if how == "child":
+            os.kill(pids[len(pids) // 2], signal.SIGKILL)
+        else:
+            proc.send_signal(getattr(signal, how))
+        out = finish(proc)
+        took = time.monotonic() - t0
+        deadline = time.monotonic() + 5
+        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [p for p in pids if alive(p)], out
+        assert took < 12, f"stopping took {took:.1f} s"
+        if how == "child":
+            assert proc.returncode != 0, out
+            assert "child" in out and "exited" in out, out
+        else:
+            assert proc.returncode == 0, out
+            assert "trajectory sha256" in out, out            # the summary is printed
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        for p in pids:
+            if alive(p):
+                os.kill(p, signal.SIGKILL)
