@@ -3,6 +3,7 @@
 
     python scripts/record.py -o runs/r1 --all
     python scripts/record.py -o runs/r1 /clock /khepera1/pose /khepera1/energy /sim/events
+    python scripts/record.py -o runs/r1 --analysis      # what scripts/analyze.py needs
     python scripts/record.py -o runs/r1 --all --storage sqlite3 --run-info info.json
     python scripts/record.py --reindex runs/r1        # repair the bag of a killed recorder
 
@@ -13,6 +14,9 @@ deserialized. Topics are subscribed RELIABLE + TRANSIENT_LOCAL with a deep histo
 (matching the project's publishers; a topic with a volatile or best-effort publisher is
 subscribed so that it still matches). Named topics are subscribed as soon as a publisher
 of them appears; --all subscribes to every topic that appears (except /parameter_events).
+In a schema run, prefer --analysis (or a list) to --all: the schema framework publishes an
+activation/percept/suppression topic over DDS only while someone subscribes to it, so
+--all makes the whole graph publish everything.
 
 Log time of each message: the sim time of the newest stamp received (from /clock or a
 message header), so the bag lines up with the simulation (--clock wall: system time of
@@ -44,10 +48,15 @@ STORAGES = ("mcap", "sqlite3")
 def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
+    parser.add_argument("topics", nargs="*", metavar="TOPIC",
+                        help="topics to record; fnmatch patterns allowed ('/*/pose')")
     parser.add_argument("-o", "--output", metavar="DIR",
                         help="bag directory to create (must not exist)")
     parser.add_argument("-a", "--all", action="store_true", help="record every topic")
+    parser.add_argument("--analysis", action="store_true",
+                        help="record what scripts/analyze.py needs (pose, energy, injury, "
+                             "cmd_vel, drive_in_control, activations, /clock, /sim/*, "
+                             "/run/config): much cheaper than --all in a schema run")
     parser.add_argument("-s", "--storage", default="mcap",
                         help=f"storage plugin: {' or '.join(STORAGES)} (default mcap)")
     parser.add_argument("--clock", choices=("sim", "wall"), default="sim",
@@ -80,10 +89,13 @@ def parse_args(argv):
     if os.path.exists(args.output):
         parser.error(f"output directory {args.output} exists already; refusing to overwrite "
                      "(choose a new directory)")
-    if not args.topics and not args.all:
-        parser.error("give TOPIC ... or --all")
-    if args.topics and args.all:
-        parser.error("give either TOPIC ... or --all, not both")
+    if not args.topics and not args.all and not args.analysis:
+        parser.error("give TOPIC ..., --analysis or --all")
+    if args.all and (args.topics or args.analysis):
+        parser.error("--all records everything: give no TOPIC and no --analysis with it")
+    if args.analysis:
+        from recording.recorder import ANALYSIS_TOPICS_WITH_ACTIVATION
+        args.topics = list(args.topics) + list(ANALYSIS_TOPICS_WITH_ACTIVATION)
     return args
 
 

@@ -35,24 +35,31 @@ def context():
 _names = iter(range(10_000))
 
 
-def _run(context, bag, ticks, storage="mcap", take="poll", feed=(), info=None):
+def _run(context, bag, ticks, storage="mcap", take="poll", feed=(), info=None, topics=None):
     """In-process lockstep run with a Recorder in the same EventsExecutor."""
     n = next(_names)
     ex = EventsExecutor(context=context)
     sim = SyntheticSim(ticks=ticks, robots=ROBOTS, feed_ticks=feed, name=f"sim{n}",
                        context=context, prefix=P)
     resp = Responder(robots=ROBOTS, name=f"resp{n}", context=context, prefix=P)
-    rec = Recorder(bag, all=True, storage=storage, take=take, node_name=f"rec{n}",
+    rec = Recorder(bag, topics=topics, all=topics is None, storage=storage, take=take,
+                   node_name=f"rec{n}",
                    run_info=info or run_info(seed=7, tree="foraging", strategy="wander",
                                              hosting="one_process"), context=context)
     for node in (sim, resp, rec):
         ex.add_node(node)
     try:
-        run_lockstep(ex, sim, resp, timeout=30)
+        if topics is not None:
+            import fnmatch
+            names = [t for t in [*sim.topics, *resp.published]
+                     if any(fnmatch.fnmatchcase(t, p) for p in topics)]
+            assert rec.wait_for_topics(names, ex, timeout=10)
+        run_lockstep(ex, sim, resp, timeout=30, min_subscribers=0 if topics else 1)
         expected = dict(sim.published, **resp.published)
         end = time.monotonic() + 3
         while time.monotonic() < end and any(rec.counts.get(t, 0) < c
-                                             for t, c in expected.items()):
+                                             for t, c in expected.items()
+                                             if topics is None or t in rec.counts):
             ex.spin_once(timeout_sec=0.02)
         rec.close()
         return expected, dict(rec.counts), dict(rec.gaps), sim.topics
@@ -163,6 +170,18 @@ def test_sqlite3_storage(context, tmp_path):
     assert len(charges) == 100 and charges[0] == pytest.approx(0.999)
 
 
+@pytest.mark.timeout(60)
+def test_topic_list_and_patterns(context, tmp_path):
+    bag = tmp_path / "bag"
+    wanted = [f"/{ROBOTS[0]}/pose", P + "/clock"]
+    expected, counts, _, _ = _run(context, bag, ticks=60, take="callback",
+                                  topics=["/kh*/energy", "/*/hunger/activation", *wanted])
+    recorded = {t for t, c in _bag_counts(bag).items()}
+    assert recorded == {*wanted, "/run/config", *(f"/{r}/energy" for r in ROBOTS),
+                        *(f"/{r}/hunger/activation" for r in ROBOTS)}
+    assert all(counts[t] == expected[t] for t in recorded - {"/run/config"})
+
+
 def test_recorder_argument_errors(context, tmp_path):
     (tmp_path / "exists").mkdir()
     with pytest.raises(RecorderError, match="exists already"):
@@ -204,8 +223,11 @@ def _external_run(context, ticks, stop_after=None):
     With ``stop_after``, returns after that many ticks while the run goes on."""
     n = next(_names)
     ex = EventsExecutor(context=context)
+    # paced (2 ms per tick): across processes DDS can drop samples in transport when this
+    # machine is loaded, and a KEEP_LAST(100) writer cannot resend what it no longer has;
+    # the full-speed no-loss tests run the recorder in-process (the supported way)
     sim = SyntheticSim(ticks=ticks, robots=ROBOTS[:1], feed_ticks=[12], name=f"xsim{n}",
-                       context=context, prefix=P)
+                       context=context, prefix=P, pace=0.002)
     resp = Responder(robots=ROBOTS[:1], name=f"xresp{n}", context=context, prefix=P)
     ex.add_node(sim)
     ex.add_node(resp)
@@ -249,7 +271,7 @@ def test_record_script_clean_shutdown(context, tmp_path, sig):
     assert proc.returncode == 0, out
     assert "closed" in out
     on_disk = _bag_counts(bag)
-    assert {t: on_disk.get(t) for t in expected} == expected
+    assert {t: on_disk.get(t) for t in expected} == expected, out
     assert on_disk["/run/config"] == 1
 
 
@@ -261,7 +283,7 @@ def test_record_script_sigterm_mid_run_leaves_readable_bag(context, tmp_path):
         n = next(_names)
         ex = EventsExecutor(context=context)
         sim = SyntheticSim(ticks=100_000, robots=ROBOTS[:1], name=f"msim{n}", context=context,
-                           prefix=P)
+                           prefix=P, pace=0.002)
         resp = Responder(robots=ROBOTS[:1], name=f"mresp{n}", context=context, prefix=P)
         ex.add_node(sim)
         ex.add_node(resp)

@@ -80,13 +80,56 @@ def _one(ticks, robots, record, tmp, index, consumers=True, take="poll"):
     return n_ticks * 0.064 / wall, n_ticks * 0.064 / cpu, lost
 
 
+def _one_sim(ticks, robots, record, tmp, index, take="poll"):
+    """The real simulator (khepera_sim) + a responder answering cmd_vel, +- a Recorder."""
+    from rclpy.experimental import EventsExecutor
+    from khepera_sim.node import KheperaSimNode
+
+    from .recorder import Recorder
+    from .synthetic import Responder
+
+    ex = EventsExecutor()
+    sim = KheperaSimNode(seed=index, rate="max", duration=ticks * 0.064, robots=len(robots),
+                         node_name=f"bench_ksim_{index}",
+                         robot_overrides={"energy": {"decay_per_tick": 0.0}})
+    resp = Responder(robots=list(sim.world.names), name=f"bench_kresp_{index}")
+    nodes = [sim, resp]
+    if record:
+        nodes.append(Recorder(os.path.join(tmp, f"kbag{index}"), all=True, take=take,
+                              run_info={"bench": True}, node_name=f"bench_krec_{index}"))
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        cpu0, t0, k0 = time.process_time(), time.perf_counter(), sim.world.tick
+        while not sim.finished:
+            ex.spin_once(timeout_sec=0.1)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        n_ticks = sim.world.tick - k0
+        lost = {}
+        if record:
+            nodes[-1].close()
+            lost = dict(nodes[-1].gaps)
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+    return n_ticks * 0.064 / wall, n_ticks * 0.064 / cpu, lost
+
+
 def _scenario(ticks, robots, repeats, tmp, consumers, take, base):
     without, with_, cwithout, cwith, lost = [], [], [], [], 0
+    one = _one_sim if consumers == "sim" else _one
     for i in range(repeats):
-        rtf, crtf, _ = _one(ticks, robots, False, tmp, base + 2 * i, consumers)
+        if one is _one_sim:
+            rtf, crtf, _ = one(ticks, robots, False, tmp, base + 2 * i)
+        else:
+            rtf, crtf, _ = one(ticks, robots, False, tmp, base + 2 * i, consumers)
         without.append(rtf)
         cwithout.append(crtf)
-        rtf, crtf, lost_i = _one(ticks, robots, True, tmp, base + 2 * i + 1, consumers, take)
+        if one is _one_sim:
+            rtf, crtf, lost_i = one(ticks, robots, True, tmp, base + 2 * i + 1, take)
+        else:
+            rtf, crtf, lost_i = one(ticks, robots, True, tmp, base + 2 * i + 1, consumers, take)
         with_.append(rtf)
         cwith.append(crtf)
         lost += sum(abs(v) for v in lost_i.values())
@@ -98,15 +141,22 @@ def _scenario(ticks, robots, repeats, tmp, consumers, take, base):
 
 
 def run(ticks=1000, robots=("khepera1", "khepera2"), repeats=3, scenarios=None):
-    """Recording cost on the synthetic lockstep loop (best of ``repeats`` alternating runs).
+    """Recording cost of a lockstep loop (best of ``repeats`` alternating runs each).
 
     Returns ``{"rtf_without", "rtf_with", "cost"}`` (+ ``cpu_*``: the same from process
-    CPU time, robust against other load on the machine) for the main scenario: the
-    recorder (``take="poll"``) added to a loop in which every topic already has a
-    consumer, as in a real run, where schema nodes subscribe to sensors and activations.
-    ``"scenarios"`` holds the details, also for the bare loop (no consumers: the recorder
-    is then the only subscriber, so the cost of delivery is all its own) and for
-    ``take="callback"``. RTF = simulated s / wall s (64 ms ticks).
+    CPU time, less sensitive to other load on the machine) for the first scenario, and
+    every scenario under ``"scenarios"``:
+
+    - ``khepera_sim_poll`` (when khepera_sim is importable; the main one): the real
+      simulator, two robots, every sensor topic, with a responder answering cmd_vel; the
+      recorder (``take="poll"``, all topics) in the same EventsExecutor.
+    - ``consumers_poll`` / ``consumers_callback``: the synthetic loop (recording.synthetic)
+      in which every topic already has a consumer, as in a real run where schema nodes
+      subscribe to sensors and activations; poll vs callback take mode.
+    - ``bare_poll``: the synthetic loop with the recorder as the only subscriber (its
+      cost then includes all message delivery): the worst case.
+
+    RTF = simulated s / wall s (64 ms ticks).
     """
     import rclpy
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -115,9 +165,16 @@ def run(ticks=1000, robots=("khepera1", "khepera2"), repeats=3, scenarios=None):
         rclpy.init()
     tmp = tempfile.mkdtemp(prefix="recbench_")
     robots = list(robots)
-    scenarios = scenarios or {"consumers_poll": (True, "poll"),
-                              "consumers_callback": (True, "callback"),
-                              "bare_poll": (False, "poll")}
+    if scenarios is None:
+        scenarios = {}
+        try:
+            import khepera_sim.node  # noqa: F401
+            scenarios["khepera_sim_poll"] = ("sim", "poll")
+        except ImportError:
+            pass
+        scenarios.update({"consumers_poll": (True, "poll"),
+                          "consumers_callback": (True, "callback"),
+                          "bare_poll": (False, "poll")})
     results = {}
     try:
         _one(100, robots, True, tmp, 0)                 # warm-up (imports, typestore)

@@ -47,6 +47,7 @@ Design (see also docs in scripts/record.py --help):
 from __future__ import annotations
 
 import atexit
+import fnmatch
 import importlib
 import json
 import os
@@ -68,6 +69,12 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 RUN_CONFIG_TOPIC = "/run/config"
+# What scripts/analyze.py uses (plus cmd_vel): recording only these is much cheaper than
+# --all in a schema run, where every activation/percept/suppression topic that has a
+# subscriber must be published over DDS (schema_nodes skips unobserved topics).
+ANALYSIS_TOPICS = ("/clock", "/sim/events", "/sim/trial", "/run/config", "/*/pose",
+                   "/*/energy", "/*/injury", "/*/cmd_vel", "/*/drive_in_control")
+ANALYSIS_TOPICS_WITH_ACTIVATION = ANALYSIS_TOPICS + ("/*/activation",)
 STORAGES = ("mcap", "sqlite3")
 BAG_VERSION = 9                      # rosbag2 metadata version written by Jazzy
 DEFAULT_EXCLUDE = (r"^/parameter_events$",)
@@ -231,7 +238,9 @@ class Recorder(Node):
     Args:
         out_dir: bag directory to create (must not exist).
         topics: topic names to record; a dict ``{name: "pkg/msg/Type"}`` subscribes at
-            once, a plain name as soon as a publisher of it appears in the graph.
+            once, a plain name as soon as a publisher of it appears in the graph; names
+            with ``*?[`` are fnmatch patterns (``"/*/pose"``; ``*`` also matches ``/``),
+            see :data:`ANALYSIS_TOPICS`.
         all: record every topic that appears (polls the graph every
             ``discovery_period`` s); ``exclude`` regexes are skipped
             (default: ``/parameter_events``).
@@ -290,6 +299,7 @@ class Recorder(Node):
         self._conns = {}                   # topic -> rosbags Connection
         self._subs = {}                    # topic -> Subscription
         self._wanted = {}                  # explicit topic -> type or None
+        self._patterns = []                # fnmatch patterns ("/*/pose")
         self._warned = set()
         self._dirty = False
         self._last_flush = time.monotonic()
@@ -337,7 +347,10 @@ class Recorder(Node):
             self._wanted.update(topics)
         else:
             for name in topics or ():
-                self._wanted[name] = None
+                if any(c in name for c in "*?["):
+                    self._patterns.append(name)
+                else:
+                    self._wanted[name] = None
         for name, msgtype in list(self._wanted.items()):
             if msgtype:
                 self._subscribe(name, msgtype, None)
@@ -366,6 +379,8 @@ class Recorder(Node):
 
     def _want(self, name):
         if name in self._wanted:
+            return True
+        if self._patterns and any(fnmatch.fnmatchcase(name, p) for p in self._patterns):
             return True
         if not self.all_topics:
             return False
@@ -700,6 +715,8 @@ class Recorder(Node):
                 pass
             self.closed = True
             self._sync()
+            if self.gaps:   # messages that never reached us (publisher sequence numbers)
+                self._writer.set_custom_data("recorder_gaps", yaml_safe_json(self.gaps))
             self._writer.close()
             _OPEN.discard(self)
         finally:

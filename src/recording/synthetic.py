@@ -45,8 +45,13 @@ class SyntheticSim(Node):
 
     def __init__(self, ticks=100, robots=("khepera1",), start_tick=10, feed_ticks=(),
                  death_ticks=None, camera_width=50, trial=1, seed=7, name="khepera_sim",
-                 schemas=SCHEMAS, strengths=None, context=None, prefix=""):
+                 schemas=SCHEMAS, strengths=None, context=None, prefix="", pace=None):
         super().__init__(name, context=context)
+        # pace: at most one tick per `pace` wall seconds (None: as fast as answered)
+        self._pace_due = None
+        self._pace = pace
+        if pace:
+            self.create_timer(pace, self._on_pace)
         self.prefix = prefix          # before the global topics: {prefix}/clock, ...
         self.ticks = int(ticks)
         self.robots = list(robots)
@@ -194,8 +199,15 @@ class SyntheticSim(Node):
         if self._answered >= {r for r in self.robots if self.alive[r]}:
             if k + 1 >= self.start_tick + self.ticks:
                 self._finish(k)
+            elif self._pace:
+                self._pace_due = k + 1
             else:
                 self._publish_tick(k + 1)
+
+    def _on_pace(self):
+        if self._pace_due is not None and not self.done:
+            k, self._pace_due = self._pace_due, None
+            self._publish_tick(k)
 
 
 def _feed_pairs(feed_ticks, robots):
