@@ -29,6 +29,9 @@ turn_toward:                  # the shared turn-toward-location competence
   gain: 3.0
   max_turn: 2.5
   search_turn: 1.5            # turn rate while the position is unknown
+  speed: 0.1                  # creep-on speed once facing the location
+  recall: 2.0                 # [s] without a fix, go on with the last fixed command this long
+  give_way: 4.0               # [s] after an obstacle, the general approach leaves control to exploration
 
 structured_exploration:
   # The pre-defined landmark sequence: a square along the arena boundary, clockwise,
@@ -40,7 +43,7 @@ structured_exploration:
   search_bearing: -1.2        # target not visible: turn right, as at a corner
 
 low_energy:
-  threshold: 1.7              # the low-energy sense fires below this energy
+  threshold: 1.55             # the low-energy sense fires below this energy
 
 approach_visible_feeder_position:
   speed: 0.12

@@ -42,11 +42,13 @@ ir:
   max_value: 1023.0         # 10-bit ADC saturation (reached at d <= 11.8 mm)
   noise_sd: 0.03            # proportional: value *= 1 + N(0, noise_sd)
 
-# 1-D colour camera (the paper used a K6300). 60 pixels over 90 degrees: this is WIDER than
-# the K6300 so that the position sense can see landmark panel edges and the wall-shading
-# step at a corner in one image.
+# 1-D colour camera (the paper used a K6300, 160 x 120 pixels; we keep one row). 120 pixels
+# over 90 degrees: a WIDER field than the K6300's so that the position sense can see landmark
+# panel edges and the wall-shading step at a corner in one image. 120 rather than 60 pixels:
+# measured over 300 random poses (python test/test_localization.py 300 N), 60 px localise
+# 17% of poses (position error p90 4.7 cm), 120 px 43% (p90 4.5 cm, heading p90 1.8 deg).
 camera:
-  pixels: 60
+  pixels: 120
   fov_deg: 90.0
   noise_sd: 3.0             # Gaussian pixel noise [rgb8 units], per channel
 

@@ -161,3 +161,28 @@ def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):
     bad.write_text("move: [1, 2\n")
     with pytest.raises(runconfig.ConfigError, match=r"not valid YAML"):
         runconfig.load("foraging", params_file=str(bad))
+
+
+def test_turn_toward_dead_reckons_from_the_last_fix_through_headings_without_one():
+    from schema_nodes.codec import TICK_S
+    from strategy_layers.shared import TurnMemory
+    comp = TurnToward("turn_toward", params={"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5, "recall": 2.0})
+    memory = TurnMemory("turn_memory")
+    order = {"approach_general_feeder_position_drive": {"x": -0.6, "y": 0.6}}
+    levels = {"approach_general_feeder_position_drive": 1.0}
+    fix = {"pose": {"x": 0.5, "y": -0.5, "yaw": 0.0}, "landmarks": {}}
+    cmd = comp.evaluate(ctx_for(comp, {**order, "position_sense": fix}, levels, tick=100))
+    assert cmd["angular"] == 2.5 and cmd["fix_time"] == pytest.approx(100 * TICK_S)
+    state = memory.evaluate(ctx_for(memory, {"turn_toward": cmd}, {"turn_toward": 1.0}, tick=100), None)
+    assert state["pose"]["yaw"] == pytest.approx(2.5 * TICK_S)  # one tick of the commanded turn
+    # Next tick without a fix: the reckoned pose is used, and the turn slows as it nears the goal.
+    target_yaw = math.atan2(1.1, -1.1)
+    state = {"pose": {"x": 0.5, "y": -0.5, "yaw": target_yaw - 0.1}, "fix_time": 100 * TICK_S}
+    later = comp.evaluate(ctx_for(comp, {**order, "turn_memory": state}, levels, tick=110))
+    assert later["angular"] == pytest.approx(0.3, abs=1e-6)
+    # A reckoning older than `recall` seconds is not trusted: search turn.
+    stale = comp.evaluate(ctx_for(comp, {**order, "turn_memory": state}, levels, tick=200))
+    assert stale["angular"] == 1.5 and stale["pose"] is None
+    # The memory forgets when the competence is not in use.
+    from schema_nodes import Memory
+    assert memory.evaluate(ctx_for(memory, {}, {}, tick=201), state) == Memory.FORGET

@@ -31,6 +31,8 @@ class LayerSpec:
         the percept of every source.
     competences: the competences the drive activates (and that request its percept).
     own: schemas owned by this layer (not shared), for the drawings.
+    memories: memories the drive reads without being activated by them (as of the tick
+        before, when they do not precede it).
     """
 
     drive: tuple
@@ -39,6 +41,7 @@ class LayerSpec:
     inhibits: list
     threshold: float = 1.0
     own: list = field(default_factory=list)
+    memories: list = field(default_factory=list)
 
 
 def compose(robot: str, layer_names, layers: dict, schemas: dict, params: dict, world: dict, camera: dict) -> Graph:
@@ -64,12 +67,12 @@ def compose(robot: str, layer_names, layers: dict, schemas: dict, params: dict, 
             added.add(name)
             return
         cls, sect, sources, threshold, providers = schemas[name]
+        graph.add(cls(name, threshold=threshold, params=params_for(cls, sect)))
+        added.add(name)  # before recursing: a memory may read back a schema that feeds it
         for source, _ in sources:
             need(source)
         for provider in providers:
             need(provider)
-        graph.add(cls(name, threshold=threshold, params=params_for(cls, sect)))
-        added.add(name)
         for source, weight in sources:
             graph.connect(source, name, weight=weight)
         for provider in providers:
@@ -96,6 +99,9 @@ def compose(robot: str, layer_names, layers: dict, schemas: dict, params: dict, 
         for source, weight in spec.sources:
             graph.connect(source, dname, weight=weight)
             graph.request(dname, source)
+        for memory in spec.memories:
+            need(memory)
+            graph.request(dname, memory)
         for competence in spec.competences:
             graph.connect(dname, competence, weight=1.0)
             graph.request(competence, dname)

@@ -22,6 +22,8 @@ from .shared import (
     ObstacleSense,
     PositionSense,
     TurnAway,
+    ObstacleMemory,
+    TurnMemory,
     TurnToward,
     bearing_from,
 )
@@ -83,11 +85,26 @@ class ApproachVisibleFeederPositionDrive(Drive):
 
 
 class ApproachGeneralFeederPositionDrive(Drive):
-    """With low energy, turn toward the remembered feeding position from anywhere."""
+    """With low energy, turn toward the remembered feeding position from anywhere.
+
+    Turning toward a place needs to know where one is: the drive fires with a position
+    fix, or shortly after one (the turn memory), and otherwise leaves control to the
+    exploration below, whose movement brings new views.
+    """
+
+    defaults = {"recall": 2.0, "give_way": 4.0}
 
     def evaluate(self, ctx):
         feeder = ctx.percept("feeder_position_memory")
         if not (ctx.percept("low_energy_sense") and feeder):
+            return None
+        blocked = ctx.percept("obstacle_memory")
+        if blocked and ctx.time - blocked["time"] < ctx.params["give_way"]:
+            return None  # just met an obstacle: let exploration lead the robot round it
+        position = ctx.percept("position_sense")
+        reckoned = ctx.percept("turn_memory")
+        fixed = bool(position and position["pose"])
+        if not fixed and not (reckoned and ctx.time - reckoned["fix_time"] <= ctx.params["recall"]):
             return None
         return {"x": feeder["x"], "y": feeder["y"]}
 
@@ -206,11 +223,13 @@ LAYERS = {
         own=["low_energy_sense", "feeder_position_memory"],
     ),
     "approach_general_feeder_position": LayerSpec(
-        drive=("approach_general_feeder_position_drive", ApproachGeneralFeederPositionDrive, None),
-        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0)],
+        drive=("approach_general_feeder_position_drive", ApproachGeneralFeederPositionDrive, "turn_toward"),
+        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 0.0)],
+        memories=["turn_memory", "obstacle_memory"],
         threshold=2.0,
         competences=["turn_toward"],
         inhibits=["structured_exploration_drive", "move_drive"],
+        own=["turn_memory", "obstacle_memory"],
     ),
 }
 
@@ -229,7 +248,12 @@ SCHEMAS = {
     "move_forward": (MoveForward, "move", [], 1.0, []),
     "turn_away": (TurnAway, "avoid_obstacles", [], 1.0, ["obstacle_sense"]),
     "approach_object": (ApproachObject, "approach_object", [], 1.0, []),
-    "turn_toward": (TurnToward, "turn_toward", [], 1.0, ["position_sense"]),
+    "turn_toward": (TurnToward, "turn_toward", [], 1.0, ["position_sense", "turn_memory"]),
+    # Follows turn_toward (so it reads this tick's command); turn_toward reads it back as of
+    # the tick before, which the framework allows for memories only.
+    "obstacle_memory": (ObstacleMemory, None, [("energy_sensor", 1.0), ("obstacle_sense", 0.0)], 1.0,
+                        ["obstacle_sense"]),
+    "turn_memory": (TurnMemory, None, [("energy_sensor", 1.0), ("turn_toward", 0.0)], 1.0, ["turn_toward"]),
 }
 
 # --------------------------------------------------------------------------- the tree
@@ -283,7 +307,8 @@ TREE = StrategyTree(
             description="With low energy, turn toward the remembered feeding position from anywhere.",
             skills=("turn toward a location",),
             layers=(Layer("approach_general_feeder_position", "approach_general_feeder_position_drive",
-                          tuple(LAYERS["approach_general_feeder_position"].inhibits), ("turn_toward",)),),
+                          tuple(LAYERS["approach_general_feeder_position"].inhibits),
+                          ("turn_toward", "turn_memory", "obstacle_memory")),),
             supporting=("approach_visible_feeder_position", "structured_exploration"),
             evaluation="orienting toward the feeder at once cuts the return path short",
         ),

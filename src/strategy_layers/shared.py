@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from schema_nodes import Competence, Memory, Sense
+from schema_nodes.codec import TICK_S
 from schema_nodes.schema import thaw
 
 from . import localization, vision
@@ -200,21 +201,62 @@ class ApproachObject(Competence):
 
 
 class TurnToward(Competence):
-    """Turn on the spot toward a location: the drive's percept {"x", "y"}.
+    """Turn toward a location (the drive's percept {"x", "y"}), moving on once facing it.
 
-    Needs the robot's own position; without a fix it keeps turning to bring landmarks
-    into view.
+    Needs the robot's own pose: the position sense's fix, or else the turn memory's
+    dead-reckoned pose since the last fix (for `recall` seconds), or else it turns to
+    bring landmarks into view. The percept carries the pose it used, for the memory.
     """
 
-    defaults = {"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5}
+    defaults = {"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5, "speed": 0.1, "recall": 2.0}
 
     def evaluate(self, ctx):
         order = active_command(ctx)
         if not order:
             return None
+        p = ctx.params
         position = ctx.percept("position_sense")
-        pose = position.get("pose") if position else None
+        pose, fix_time = (position.get("pose") if position else None), ctx.time
         if pose is None:
-            return {"linear": 0.0, "angular": ctx.params["search_turn"]}
+            reckoned = ctx.percept("turn_memory")
+            if not reckoned or ctx.time - reckoned["fix_time"] > p["recall"]:
+                return {"linear": 0.0, "angular": p["search_turn"], "pose": None}
+            pose, fix_time = reckoned["pose"], reckoned["fix_time"]
         bearing = bearing_from(pose, order["x"], order["y"])
-        return {"linear": 0.0, "angular": clip(ctx.params["gain"] * bearing, ctx.params["max_turn"])}
+        linear = p["speed"] * max(0.0, math.cos(bearing)) ** 8  # creep on only once nearly facing it
+        return {"linear": linear, "angular": clip(p["gain"] * bearing, p["max_turn"]),
+                "pose": {"x": pose["x"], "y": pose["y"], "yaw": pose["yaw"]}, "fix_time": fix_time}
+
+
+class ObstacleMemory(Memory):
+    """Echoes when the obstacle sense last fired: the robot remembers being blocked.
+
+    Lets a goal-directed layer give way for a while after an obstacle, instead of turning
+    straight back into it (a convex box between robot and goal is otherwise a trap).
+    """
+
+    def evaluate(self, ctx, state):
+        if ctx.percept("obstacle_sense"):
+            return {"time": ctx.time}
+        return None if state is None else thaw(state)
+
+
+class TurnMemory(Memory):
+    """Dead reckoning from the last landmark fix while turning toward a location.
+
+    Imprints the pose the turn-toward competence used and advances it by the command it
+    sent, one tick ahead; forgets it when the competence is not in use. A deictic variable
+    that carries the robot through the headings from which the landmarks give no fix.
+    """
+
+    def evaluate(self, ctx, state):
+        command = ctx.percept("turn_toward")
+        if not command or not command.get("pose"):
+            return Memory.FORGET if state is not None else None
+        pose, dt = command["pose"], TICK_S
+        yaw = pose["yaw"] + command["angular"] * dt
+        mid = pose["yaw"] + 0.5 * command["angular"] * dt
+        return {"pose": {"x": pose["x"] + command["linear"] * dt * math.cos(mid),
+                         "y": pose["y"] + command["linear"] * dt * math.sin(mid),
+                         "yaw": wrap(yaw)},
+                "fix_time": command["fix_time"]}
