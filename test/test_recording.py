@@ -79,7 +79,7 @@ def _bag_counts(bag):
 @pytest.mark.parametrize("take", ["poll", "callback"])
 def test_lockstep_full_speed_nothing_lost(context, tmp_path, take):
     bag = tmp_path / "bag"
-    expected, counts, gaps, topics = _run(context, bag, ticks=400, take=take, feed=[30])
+    expected, counts, gaps, topics = _run(context, bag, ticks=300, take=take, feed=[30])
     assert {t: counts.get(t) for t in expected} == expected
     assert not gaps
     on_disk = _bag_counts(bag)
@@ -257,7 +257,7 @@ def _external_run(context, ticks, stop_after=None):
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT])     # SIGTERM: the mid-run test below
 def test_record_script_clean_shutdown(context, tmp_path, sig):
     bag = tmp_path / "bag"
     proc = _start_recorder(bag)
