@@ -17,10 +17,21 @@ Embedded in a process that runs other nodes (one executor, e.g. EventsExecutor):
 
 Design (see also docs in scripts/record.py --help):
 
-- Subscriptions are ``raw=True``: the callback gets the CDR bytes and writes them as they
-  are, nothing is deserialized. The write happens in the callback (an MCAP write is a few
-  microseconds: appending to an in-memory chunk); there is no writer thread, so no queue
-  can grow and nothing depends on GIL scheduling.
+- Subscriptions are ``raw=True``: the CDR bytes are written as they are, nothing is
+  deserialized. ``take="poll"`` (default): the subscriptions belong to a second node
+  (``<name>_tap``) that no executor sees; a timer of the recorder node takes every pending
+  sample every ``drain_period`` (5 ms) in one batch, sorts the batch by DDS reception time
+  and appends it to the MCAP chunk - measured at about half the CPU of one executor
+  callback per message. ``take="callback"``: an ordinary subscription callback per
+  message. Either way the writing happens in the executor's thread (no writer thread, no
+  queue between threads): an MCAP write is an append to an in-memory chunk.
+- No message lost: in the same process as the publishers (embedded), DDS delivery is
+  synchronous and the reader history (``depth``, default 1000 per topic) holds whatever
+  arrives between two drains, so a full-speed lockstep run is recorded completely (tested).
+  A recorder in another process depends on the DDS transport: on a loaded machine a
+  sample can be dropped in transit and a KEEP_LAST(100) writer that has moved on cannot
+  resend it; the recorder then counts the hole from the publication sequence numbers
+  (``gaps``, a warning of record.py, ``custom_data["recorder_gaps"]``).
 - QoS: RELIABLE + TRANSIENT_LOCAL + KEEP_LAST(``depth``, default 1000) for topics whose
   publishers are all reliable/transient-local (the project's LOCKSTEP_QOS publishers);
   a topic with a volatile or best-effort publisher is subscribed volatile/best-effort so
@@ -251,6 +262,13 @@ class Recorder(Node):
         clock: "sim" (log time = newest sim stamp seen) or "wall".
         depth: reader history depth (KEEP_LAST).
         flush_period: wall seconds between chunk flushes (crash safety).
+        take: "poll" (batched takes from a node outside the executor, default) or
+            "callback" (one subscription callback per message).
+        context: the rclpy Context of the process's other nodes (None: default context).
+
+    Attributes: ``counts`` {topic: messages written}, ``gaps`` {topic: messages known to
+    be missing}, ``subscribed_topics``, ``closed``. Methods: ``close()`` (idempotent,
+    signal-safe), ``flush()``, ``drain()``, ``wait_for_topics(names, executor)``.
     """
 
     def __init__(self, out_dir, topics=None, all=False, storage="mcap", run_info=None, *,
