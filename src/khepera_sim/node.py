@@ -53,7 +53,7 @@ class KheperaSimNode(Node):
 
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
-                 node_name: str = "khepera_sim", **node_kwargs):
+                 end_when_dead=(), node_name: str = "khepera_sim", **node_kwargs):
         super().__init__(node_name, **node_kwargs)
         p = self.declare_parameter
         self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
@@ -75,6 +75,9 @@ class KheperaSimNode(Node):
         self.world = World(self.config, robots=n_robots, seed=int(self._seed_param.value), start_tick=0)
         self.trial = 0
         self.finished = False
+        # End a trial as soon as one of these robots is dead (the conflict metric's subject):
+        # nothing after that changes the trial's result.
+        self.end_when_dead = frozenset(end_when_dead or ())
         self.on_trial_end = []
         self.on_tick = []
         self.on_tick_start = []    # callables(world) before tick k is sensed and published (fault injection)
@@ -322,6 +325,8 @@ class KheperaSimNode(Node):
             self._end_trial("duration")
         elif not world.live_robots():
             self._end_trial("all_dead")
+        elif self.end_when_dead and any(not r.alive for r in world.robots if r.name in self.end_when_dead):
+            self._end_trial("robot_dead")
         elif self.rate is None:
             # No recursion: publishing only queues messages; the next cmd_vel arrives
             # through the executor after this callback has returned.

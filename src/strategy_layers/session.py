@@ -44,8 +44,12 @@ class Session:
         acks = sum(g.schema_count() for g in self.graphs)
         files = cfg["files"]
 
+        # Conflict: the trial is over once the weak robot (the metric's subject) is dead.
+        names = [r["name"] for r in cfg["world"]["robots"][:self.module.ROBOTS]]
+        end_when_dead = (weakest_robot(cfg["world"], names),) if tree == "conflict" else ()
+
         def simulator(context):
-            sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks,
+            sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks, end_when_dead=end_when_dead,
                                  robots=self.module.ROBOTS, world=runconfig.abs_path(files["world"]["path"]),
                                  robot_config=runconfig.abs_path(files["robot"]["path"]),
                                  robot_overrides=cfg.get("robot_overrides") or None, context=context)
