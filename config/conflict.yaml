@@ -3,7 +3,10 @@
 # Times in seconds, speeds in m/s, angles in radians, distances in metres.
 
 uncritical_fighting:
-  speed: 0.14                 # attack speed (the approach-object competence's forward speed)
+  # Attack speed (the approach-object competence's forward speed). Slower than the
+  # foraging layers' cruising speed (0.12): an attacker closes in carefully, so a robot
+  # that yields and drives away can break contact; a robot that fights back cannot.
+  speed: 0.10
 
 weak_sense:
   # The opponent counts as stronger when the injury it inflicts in one tick exceeds what

@@ -67,10 +67,13 @@ energy:
 
 # Conflict domain (paper 6.1): while the two robots' centres are within `proximity`, each
 # robot's injury grows every tick by rate * the other's strength; above threshold: dead.
-# With rate 0.0032 and the other's strength 1.0, continuous contact kills in 313 ticks (20 s).
+# With rate 0.0016 a continuous fight against the strong robot (1.0) kills the weak one
+# (0.6) in 625 ticks = 40 s, while the strong one takes 0.6 injury in that time (it would
+# need 67 s of fighting to die): together with the time to the first encounter this gives
+# the paper's ~60 s survival under uncritical fighting (paper 6.3: 63.4 +/- 25.0 s).
 injury:
   proximity: 0.09           # [m] centre distance (body gap of 35 mm)
-  rate: 0.0032
+  rate: 0.0016
   threshold: 1.0
 
 # ROS node details.
