@@ -91,6 +91,12 @@ class ProtocolSpec(NamedTuple):
                    tuple(inputs), silent_timeout, percept_timeout, topic_providers)
 
 
+# Reports more than this many ticks ahead of the last settled tick are refused: in lockstep a
+# source is at most one tick ahead, so such a stamp is hostile or corrupt; kept, it would be
+# settled by the silent timeout and make every real tick look stale.
+MAX_AHEAD = 64
+
+
 class _TickBuffer:
     """Everything received for one tick."""
 
@@ -132,12 +138,16 @@ class TickProtocol:
         self._buffers: Dict[int, _TickBuffer] = {}
         self._silent: set = set()       # sources currently logged as silent (log once)
         self._mute: set = set()         # providers currently logged as not answering
+        self._future = None             # latest refused far-future tick (to log)
 
     # ------------------------------------------------------------------ feeding
     def _buffer(self, tick: int, now: float) -> Optional[_TickBuffer]:
         if self.last_done is not None and tick <= self.last_done:
             return None                  # stale: an old trial or a tick we already settled
         if self.start_tick is not None and tick < self.start_tick:
+            return None
+        if self.last_done is not None and tick > self.last_done + MAX_AHEAD:
+            self._future = tick          # logged (rate-limited) by poll()
             return None
         buf = self._buffers.get(tick)
         if buf is None:
@@ -240,6 +250,10 @@ class TickProtocol:
     def poll(self, now: float) -> List:
         """Apply timeouts (silent sources, unanswered percept requests); returns actions."""
         out: List = []
+        if self._future is not None:
+            out.append(Log(("future",), f"{self.spec.name}: ignoring a report for tick {self._future}, more than "
+                                        f"{MAX_AHEAD} ticks ahead of tick {self.last_done}"))
+            self._future = None
         buf = self._lowest()
         if buf is None:
             return out
