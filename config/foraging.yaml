@@ -43,8 +43,9 @@ structured_exploration:
   search_bearing: -1.2        # target not visible: turn right, as at a corner
 
 low_energy:
-  threshold: 1.55             # the low-energy sense fires below this energy
+  threshold: 1.65             # the low-energy sense fires below this energy
 
 approach_visible_feeder_position:
   speed: 0.12
-  visible_margin: 0.1         # the remembered position must lie this far inside the field of view
+  visible_margin: 0.0         # the remembered position must lie this far inside the field of view
+  arrived: 0.15               # closer than this to the position counts as seeing it

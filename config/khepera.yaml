@@ -42,14 +42,15 @@ ir:
   max_value: 1023.0         # 10-bit ADC saturation (reached at d <= 11.8 mm)
   noise_sd: 0.03            # proportional: value *= 1 + N(0, noise_sd)
 
-# 1-D colour camera (the paper used a K6300, 160 x 120 pixels; we keep one row). 120 pixels
-# over 90 degrees: a WIDER field than the K6300's so that the position sense can see landmark
-# panel edges and the wall-shading step at a corner in one image. 120 rather than 60 pixels:
-# measured over 300 random poses (python test/test_localization.py 300 N), 60 px localise
-# 17% of poses (position error p90 4.7 cm), 120 px 43% (p90 4.5 cm, heading p90 1.8 deg).
+# 1-D colour camera (the paper used a K6300, 160 x 120 pixels; we keep one row of 120).
+# The field of view is 120 degrees, much WIDER than the K6300's: the position sense localises
+# from one image (a sense keeps no state), which needs three known landmark points in view.
+# Measured over 300 random poses (python test/test_localization.py 300 120): 90 deg / 60 px
+# localises 17% of poses, 90 deg / 120 px 43%, 120 deg / 120 px 58% (position error p50 1.9 cm,
+# p90 5 cm, heading p90 2.3 deg).
 camera:
   pixels: 120
-  fov_deg: 90.0
+  fov_deg: 120.0
   noise_sd: 3.0             # Gaussian pixel noise [rgb8 units], per channel
 
 # Paper 5.3: "At the start of each experiment the robot had an energy level of 1.0. Each

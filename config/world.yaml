@@ -24,7 +24,7 @@ feeder:
   colour_full: [30, 210, 60]
   colour_empty: [70, 90, 70]
   contact_distance: 0.01    # gap between robot body and feeder that counts as contact [m]
-  refill_time: 15.0         # [s]
+  refill_time: 30.0         # [s]
 
 # Two fixed box obstacles (centre, size, yaw).
 obstacles:

@@ -249,7 +249,10 @@ def test_real_renderer_matches_contract():
     assert {f[2] for f in feats} == {"left_end", "corner", "right_end"}
     r = L.localize(img, world, cam)
     assert r is not None and r["points"] == 3
-    assert _errors(r, pose)[0] < 0.05
+    # Three points, no redundancy: the error must lie within the fix's own predicted spread
+    # (which depends on the configured pixels and field of view), and under 8 cm.
+    error = _errors(r, pose)[0]
+    assert error < 3 * r["std_xy"] + 0.005 and error < 0.08
 
 
 def test_real_renderer_feeder_and_robot_bearings():
@@ -266,7 +269,10 @@ def test_real_renderer_feeder_and_robot_bearings():
         f = V.find_feeder(img, world, cam)
         assert f is not None and f["full"]
         if not f["clipped"]:
-            assert abs(f["bearing"] - true_bearing(pose, (fx, fy))) <= 0.5 * PIX + 1e-9
+            # Within one pixel of the configured camera (the run's two edges are each
+            # known to about half a pixel).
+            pixel = math.radians(cam["fov_deg"]) / cam["pixels"]
+            assert abs(f["bearing"] - true_bearing(pose, (fx, fy))) <= pixel + 1e-9
             checked += 1
     assert checked > 20
 

@@ -70,18 +70,22 @@ class ApproachFullFeedersDrive(Drive):
 class ApproachVisibleFeederPositionDrive(Drive):
     """With low energy, head for the remembered feeding position when it is in view."""
 
-    defaults = {"speed": 0.12, "visible_margin": 0.1, "camera": None}
+    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "camera": None}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
         feeder = ctx.percept("feeder_position_memory")
         if not (ctx.percept("low_energy_sense") and feeder and position and position["pose"]):
             return None
-        bearing = bearing_from(position["pose"], feeder["x"], feeder["y"])
-        half_fov = math.radians(ctx.params["camera"]["fov_deg"]) / 2.0
-        if abs(bearing) > half_fov - ctx.params["visible_margin"]:
+        pose, p = position["pose"], ctx.params
+        bearing = bearing_from(pose, feeder["x"], feeder["y"])
+        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0
+        # Standing at the position counts as seeing it: the robot stays there (turning on
+        # the spot) until the feeder shows up full, instead of exploring on.
+        here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
+        if abs(bearing) > half_fov - p["visible_margin"] and not here:
             return None
-        return {"bearing": bearing, "speed": ctx.params["speed"]}
+        return {"bearing": bearing, "speed": p["speed"]}
 
 
 class ApproachGeneralFeederPositionDrive(Drive):
@@ -159,8 +163,10 @@ class StructuredExplorationDrive(Drive):
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
+        if not position:
+            return None  # no landmark in view (or no position sense): let the move layer wander
         memory = ctx.percept("exploration_memory")
-        landmarks = position["landmarks"] if position else {}
+        landmarks = position["landmarks"]
         target = exploration_target(ctx.params["sequence"], memory and memory["reached"], landmarks)
         if target in landmarks:
             return {"bearing": landmarks[target]["bearing"], "speed": ctx.params["speed"], "target": target}
