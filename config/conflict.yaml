@@ -3,10 +3,14 @@
 # Times in seconds, speeds in m/s, angles in radians, distances in metres.
 
 uncritical_fighting:
-  # Attack speed (the approach-object competence's forward speed). Slower than the
-  # foraging layers' cruising speed (0.12): an attacker closes in carefully, so a robot
-  # that yields and drives away can break contact; a robot that fights back cannot.
-  speed: 0.10
+  # Attack speed (the approach-object competence's forward speed): the foraging layers'
+  # cruising speed. A pursuer cannot gain on a robot driving straight away from it, only
+  # where that robot turns (walls, corners: the paper's "cornering"); two robots that both
+  # attack push against each other and stay in contact until one dies. (Measured: 0.14
+  # pins a yielding robot for good - reactive yielding = uncritical fighting; 0.10 lets
+  # a robot that is attacked from behind outrun the attacker - uncritical fighting
+  # survival > 120 s.)
+  speed: 0.12
 
 weak_sense:
   # The opponent counts as stronger when the injury it inflicts in one tick exceeds what
@@ -14,7 +18,10 @@ weak_sense:
   margin: 0.05
 
 pecking_order_adherence:
-  speed: 0.14                 # speed when avoiding a remembered stronger opponent
+  # Flight from a remembered stronger opponent: a little faster than an attack (0.12), so
+  # that a robot fleeing straight gains on its pursuer, which still catches it at walls
+  # and corners.
+  speed: 0.14
 
 stylized_hierarchy_formation:
   # The display: remain motionless for seconds_per_strength * own strength after first

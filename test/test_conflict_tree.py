@@ -174,7 +174,7 @@ def test_weak_memory_is_imprinted_by_the_weak_sense_and_persists():
 
 
 def test_a_robot_that_remembers_being_weaker_avoids_the_opponent(cfg):
-    drive = AvoidOpponentDrive("avoid_opponent_drive", params={"speed": 0.14})
+    drive = AvoidOpponentDrive("avoid_opponent_drive", params={"speed": 0.16})
     memory = {"weaker": True, "learnt_by": "fight", "time": 3.0}
     # Long after the fight, the opponent comes into view again (left, bearing 0.2):
     # flee - head for the opposite bearing (to the right).
@@ -182,6 +182,14 @@ def test_a_robot_that_remembers_being_weaker_avoids_the_opponent(cfg):
     assert order["bearing"] == pytest.approx(0.2 - 3.141592653589793)
     assert drive.evaluate(ctx_for(drive, {"weak_memory": None, "khepera_sense": SEEN})) is None
     assert drive.evaluate(ctx_for(drive, {"weak_memory": memory, "khepera_sense": None})) is None
+    # Attacked by an opponent out of view (the weak sense fires): run straight on, faster
+    # than an attack; with an obstacle on the left, turn right instead.
+    weak = {"opponent_strength": 1.0, "own_strength": 0.6}
+    order = drive.evaluate(ctx_for(drive, {"weak_memory": memory, "khepera_sense": None, "weak_sense": weak}))
+    assert order["bearing"] == 0.0 and order["speed"] > conflict.FightDrive.defaults["speed"] - 0.01
+    blocked = {"left": 0.8, "right": 0.1, "min_range": 0.01}
+    order = drive.evaluate(ctx_for(drive, {"weak_memory": memory, "weak_sense": weak, "obstacle_sense": blocked}))
+    assert order["bearing"] < 0
     # ... and while it avoids, it does not fight.
     (graph, _) = runconfig.build_graphs("conflict", "pecking_order_adherence", cfg)
     assert "fight_drive" in suppressed(graph, {"avoid_opponent_drive", "fight_drive", "move_drive"})

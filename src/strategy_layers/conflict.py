@@ -155,7 +155,7 @@ class WeakMemory(Memory):
 class FightDrive(Drive):
     """Uncritical fighting: attack the other Khepera on sight (close proximity is the fight)."""
 
-    defaults = {"speed": 0.14}
+    defaults = {"speed": 0.12}
 
     def evaluate(self, ctx):
         seen = ctx.percept("khepera_sense")
@@ -174,15 +174,28 @@ class YieldDrive(Drive):
 
 
 class AvoidOpponentDrive(Drive):
-    """Pecking order adherence: a robot that remembers being weaker avoids the opponent."""
+    """Pecking order adherence: a robot that remembers being weaker avoids the opponent.
+
+    Opponent in view: turn away from it and run. Attacked by an opponent out of view (the
+    weak sense fires: it is behind or beside us): run straight on, or, with an obstacle
+    ahead, turn away from the obstacle. The flight is faster than an attack.
+    """
 
     defaults = {"speed": 0.14}
 
     def evaluate(self, ctx):
-        seen = ctx.percept("khepera_sense")
-        if not (seen and ctx.percept("weak_memory")):
+        if not ctx.percept("weak_memory"):
             return None
-        return {"bearing": wrap(seen["bearing"] + math.pi), "speed": ctx.params["speed"]}
+        seen = ctx.percept("khepera_sense")
+        if seen:
+            return {"bearing": wrap(seen["bearing"] + math.pi), "speed": ctx.params["speed"], "flee": "seen"}
+        if not ctx.percept("weak_sense"):
+            return None
+        obstacle = ctx.percept("obstacle_sense")
+        bearing = 0.0
+        if obstacle:
+            bearing = -math.pi / 2 if obstacle["left"] >= obstacle["right"] else math.pi / 2
+        return {"bearing": bearing, "speed": ctx.params["speed"], "flee": "attacked"}
 
 
 class DisplayDrive(Drive):
@@ -230,7 +243,8 @@ LAYERS = {
     ),
     "pecking_order_adherence": LayerSpec(
         drive=("avoid_opponent_drive", AvoidOpponentDrive, "pecking_order_adherence"),
-        sources=[("weak_memory", 1.0), ("khepera_sense", 1.0)],
+        # Fires with the memory and either the opponent in view or an attack felt.
+        sources=[("weak_memory", 1.0), ("khepera_sense", 1.0), ("weak_sense", 1.0), ("obstacle_sense", 0.0)],
         threshold=2.0,
         competences=["approach_object"],
         inhibits=["fight_drive"] + FORAGING_DRIVES,
