@@ -16,7 +16,7 @@ def test_a_fight_injures_both_in_proportion_to_the_other_and_the_weak_dies_first
     assert not weak["alive"] and strong["alive"]
     assert weak["injury"] > cfg["robot"]["injury"]["threshold"]
     # The trial ends with the weak robot's death (nothing after it changes the metric).
-    assert summary["sim_time"] == pytest.approx(weak["death_time"]) < 40.0
+    assert summary["sim_time"] == pytest.approx(weak["death_time"]) and weak["death_time"] < 40.0
     # Every contact tick: weak += rate * 1.0, strong += rate * 0.6, until the weak one died.
     assert strong["injury"] == pytest.approx(0.6 * weak["injury"], rel=1e-6)
 
