@@ -70,6 +70,11 @@ def make_parser() -> argparse.ArgumentParser:
                         help="all schema nodes in this process (default), one process per layer, or per node")
     parser.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
     parser.add_argument("--summary", metavar="FILE", help="write the run's summary JSON here at exit")
+    parser.add_argument("--record", metavar="DIR",
+                        help="record the run as a rosbag2 directory (MCAP): simulator topics, /clock, every "
+                             "schema's activation and percept, suppression, drive in control, and the run's "
+                             "configuration (for scripts/replay.py and scripts/analyze.py)")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage for --record")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="inject a fault (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
@@ -101,8 +106,22 @@ def main(argv=None) -> int:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
 
+    if args.record and os.path.exists(args.record):
+        print(f"bringup: --record {args.record}: already exists; choose a new directory", file=sys.stderr)
+        return 2
+
     robots = [r["name"] for r in cfg["world"]["robots"][:module.ROBOTS]]
     monitor = {}
+    extra = []
+    recorder = {}
+    if args.record:
+        from strategy_layers import recording_setup
+
+        def make_recorder(context):
+            recorder["node"] = recording_setup.recorder(args.record, cfg, args, strategy, duration, faults,
+                                                        storage=args.storage, context=context)
+            return recorder["node"]
+        extra.append(make_recorder)
 
     def make_monitor(context):
         monitor["node"] = ControlMonitor(robots, context=context)
@@ -118,7 +137,7 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
-                          seed=args.seed, extra_nodes=[make_monitor], record_poses=False, faults=faults)
+                          seed=args.seed, extra_nodes=[*extra, make_monitor], record_poses=False, faults=faults)
         if session.host.pids():
             # For supervisors and tests: every process this run started (stopped at exit).
             print(f"bringup: child pids {' '.join(map(str, session.host.pids()))}", flush=True)
@@ -147,6 +166,9 @@ def main(argv=None) -> int:
             summary = session.summary()
             summary["end"] = reason
             summary["drive_ticks"] = {r: dict(c) for r, c in monitor["node"].ticks.items()} if monitor else {}
+        if recorder.get("node") is not None:
+            recorder["node"].close()  # before the nodes go: the bag is complete and readable
+        if session is not None and session.sim is not None:
             status = session.close() or status
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)

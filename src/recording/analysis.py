@@ -71,7 +71,7 @@ def _event_tick(ev, start):
 
 
 def _strengths(run):
-    """{robot: strength} from the injury topic (y), else from the world config."""
+    """{robot: strength} from the injury topic (z), else from the world config."""
     out = {r: float(v["strength"][0]) for r, v in run.injury.items() if len(v["ticks"])}
     if out:
         return out

@@ -195,7 +195,8 @@ def load_run(bag):
             pass
     run.pose = {r: _columns(v, ("ticks", "x", "y", "yaw")) for r, v in pose.items()}
     run.energy = {r: _columns(v, ("ticks", "charge", "present")) for r, v in energy.items()}
-    run.injury = {r: _columns(v, ("ticks", "injury", "strength", "threshold"))
+    # Vector3Stamped: x = injury so far, y = injury received in the last tick, z = own strength.
+    run.injury = {r: _columns(v, ("ticks", "injury", "received", "strength"))
                   for r, v in injury.items()}
     run.activation = {r: {s: _columns(v, ("ticks", "levels")) for s, v in d.items()}
                       for r, d in act.items()}

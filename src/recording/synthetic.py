@@ -168,7 +168,8 @@ class SyntheticSim(Node):
             self.publish(f"/{r}/energy", bat)
             inj = Vector3Stamped()
             _stamp(inj.header.stamp, k)
-            inj.vector.x, inj.vector.y, inj.vector.z = 0.001 * i, self.strengths[r], 1.0
+            # x: injury so far, y: injury received in the last tick, z: own strength.
+            inj.vector.x, inj.vector.y, inj.vector.z = 0.001 * i, 0.001, self.strengths[r]
             self.publish(f"/{r}/injury", inj)
             stamp = k * TICK_NS / 1e9
             for s_i, s in enumerate(self.schemas):

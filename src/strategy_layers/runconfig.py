@@ -81,16 +81,20 @@ def check_tree_params(path: str, data, module, world: dict) -> dict:
 
 
 def load(tree: str, world_file: str | None = None, robot_file: str | None = None,
-         params_file: str | None = None, robot_overrides: dict | None = None) -> dict:
+         params_file: str | None = None, robot_overrides: dict | None = None,
+         base_param_files: list | None = None) -> dict:
     """Load and check everything a run of `tree` needs.
 
-    Returns {"world", "robot", "params", "files": {role: {"path", "text"}}}.
+    base_param_files replaces the parameter files of the trees this one is built on
+    (replay uses the recorded copies). Returns {"world", "robot", "params", "files":
+    {role: {"path", "text"}}, ...}.
     """
     module = tree_module(tree)
     world_file = world_file or default_path("world.yaml")
     robot_file = robot_file or default_path("khepera.yaml")
     # A tree's parameters: those of the trees it is built on, then its own file.
-    param_files = [default_path(f"{base}.yaml") for base in getattr(module, "BUILT_ON", ())]
+    param_files = list(base_param_files) if base_param_files is not None else [
+        default_path(f"{base}.yaml") for base in getattr(module, "BUILT_ON", ())]
     param_files.append(params_file or default_path(f"{tree}.yaml"))
     overrides = {**getattr(module, "ROBOT_OVERRIDES", {}), **(robot_overrides or {})}
     try:

@@ -60,7 +60,8 @@ class Session:
 
         # Fault injection (strategy_layers.faults): a killed node gets a process of its own.
         faults = fault_mod.validate(list(faults), self.graphs)
-        self.host = Host(self.graphs, mode=hosting, extra_nodes=[simulator, *extra_nodes],
+        # The simulator last: its wait for the trial acks starts once everything else exists.
+        self.host = Host(self.graphs, mode=hosting, extra_nodes=[*extra_nodes, simulator],
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
                          isolate=fault_mod.kill_targets(faults, self.graphs))
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
