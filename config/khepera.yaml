@@ -56,11 +56,13 @@ camera:
 # Paper 5.3: "At the start of each experiment the robot had an energy level of 1.0. Each
 # 64 ms the energy level decreased by 0.02." That cannot be right: 1.0 / 0.02 = 50 ticks,
 # so a robot would starve in 3.2 s, and even a robot fed to 2.0 would last 6.4 s - against
-# the reported ~1.5-3.6 feedings per 120 s, which need robots that survive tens of seconds
-# between feedings. We use 0.0016 per tick = 0.025 per s: a robot that starts at 1.0 and
-# never feeds dies at 625 ticks = 40 s, a robot fed to 2.0 lasts 80 s. Placeholder to be
-# retuned against the paper's feeding rates; keep it a parameter (the conflict experiment,
-# paper 6.1, sets it to 0.0 through an override).
+# the reported 1.5-3.6 feedings per 120 s, which need robots that survive tens of seconds
+# between feedings. We use 0.0016 per tick = 0.025 per s, chosen from the reported
+# behaviour: a random wanderer that starts at 1.0 and misses the feeder dies at 625 ticks
+# = 40 s, well within a 120 s trial (the paper: "turning left invariably meant that the
+# robot would not find the feeder before it ran out of energy"); a robot circling the
+# arena along the walls (one loop ~40 s here) survives a loop from 1.0 and two from 2.0.
+# The conflict experiment (paper 6.1) sets it to 0.0 through an override.
 energy:
   initial: 1.0
   max: 2.0

@@ -3,6 +3,8 @@
 
     python scripts/bench.py sim   [--json FILE]   simulator alone, two robots, all sensors
     python scripts/bench.py graph [--json FILE]   20-schema graph, one process vs one per node
+    python scripts/bench.py stack [--json FILE]   a foraging trial, without and with recording
+    python scripts/bench.py record [--json FILE]  recording cost on a synthetic lockstep loop
     python scripts/bench.py all   [--json FILE]
 
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
@@ -13,10 +15,15 @@ import importlib
 import json
 import os
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
 
 BENCHES = {
     "sim": "khepera_sim.bench",
     "graph": "schema_nodes.bench",
+    "stack": "strategy_layers.bench",
+    "record": "recording.bench",
 }
 
 
