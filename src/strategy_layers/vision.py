@@ -305,7 +305,16 @@ def colour_runs(image, world: dict, camera, min_pixels: int = 1, max_gap: int = 
     width, fov, noise = camera_params(camera, image)
     pal = palette(world, noise)
     cls, k, _, px = pal.classify(image)
-    return _runs_from(cls, k, px, pal, width, fov, min_pixels, max_gap)
+    # Memoised beside the classification: the feeder, landmark and robot finders all ask
+    # for the runs of the same image in one tick. Callers get their own dicts.
+    key = ("runs", cls.tobytes(), px.tobytes(), width, fov, min_pixels, max_gap)
+    runs = pal._memo.get(key)
+    if runs is None:
+        runs = _runs_from(cls, k, px, pal, width, fov, min_pixels, max_gap)
+        if len(pal._memo) >= 8:
+            pal._memo.pop(next(iter(pal._memo)))
+        pal._memo[key] = runs
+    return [dict(r) for r in runs]
 
 
 def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
