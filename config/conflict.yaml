@@ -20,7 +20,9 @@ weak_sense:
 pecking_order_adherence:
   # Flight from a remembered stronger opponent: a little faster than an attack (0.12), so
   # that a robot fleeing straight gains on its pursuer, which still catches it at walls
-  # and corners.
+  # and corners. Measured (evaluate.py, 20 trials, 2026-12-13): pecking order 173 +/- 44 s,
+  # about twice the paper's 95 s - a flight closer to the attack speed (e.g. 0.125) should
+  # bring it down; not yet measured.
   speed: 0.14
 
 stylized_hierarchy_formation:
