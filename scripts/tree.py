@@ -21,13 +21,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from strategy_layers import drawing, runconfig
-    from strategy_layers.trees import UnknownTree, tree_module
+    from strategy_layers.trees import UnknownTree, check_tree, tree_module
     from strategy_layers.tree import TreeError
 
     try:
         module = tree_module(args.tree)
         tree = module.TREE
-        tree.check()
+        check_tree(args.tree)
         print(tree.describe())
         if args.draw:
             drawing.draw_tree(tree, args.draw)

@@ -186,3 +186,20 @@ def test_turn_toward_dead_reckons_from_the_last_fix_through_headings_without_one
     # The memory forgets when the competence is not in use.
     from schema_nodes import Memory
     assert memory.evaluate(ctx_for(memory, {}, {}, tick=201), state) == Memory.FORGET
+
+
+def test_both_trees_check_and_print_and_draw(tmp_path):
+    import subprocess
+    import sys
+    from strategy_layers.trees import check_tree
+    check_tree("foraging")
+    check_tree("conflict")  # its layers inhibit foraging drives: known through BUILT_ON
+    png = tmp_path / "tree.png"
+    out = subprocess.run([sys.executable, "scripts/tree.py", "conflict", "--draw", str(png)],
+                         capture_output=True, text=True, timeout=120, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    assert out.returncode == 0, out.stderr
+    assert "stylized_hierarchy_formation" in out.stdout and "pecking_order_adherence" in out.stdout
+    assert png.stat().st_size > 10_000
+    bad = subprocess.run([sys.executable, "scripts/tree.py", "nonsense"], capture_output=True, text=True,
+                         timeout=120, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    assert bad.returncode == 2 and "valid trees: foraging, conflict" in bad.stderr and "Traceback" not in bad.stderr

@@ -91,8 +91,11 @@ class StrategyTree:
     def drives(self) -> set[str]:
         return {layer.drive for s in self.strategies for layer in s.layers}
 
-    def check(self) -> None:
-        """Raise TreeError unless every reference in the tree resolves."""
+    def check(self, base_drives=()) -> None:
+        """Raise TreeError unless every reference in the tree resolves.
+
+        base_drives: drives of the trees this one is built on (which its layers may inhibit).
+        """
         seen: set[str] = set()
         for s in self.strategies:
             for sup in s.supporting:
@@ -103,7 +106,7 @@ class StrategyTree:
                     )
             seen.add(s.name)
             self.closure(s.name)
-        drives = self.drives()
+        drives = self.drives() | set(base_drives)
         owners: dict[str, str] = {}
         for s in self.strategies:
             for layer in s.layers:
