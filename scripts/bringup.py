@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+from strategy_layers.cli import rate as parse_rate, seconds as positive  # noqa: E402
 from strategy_layers.trees import TREES, tree_module  # noqa: E402
 
 HOSTING = ("single", "per-layer", "per-node")
@@ -32,28 +33,6 @@ def strategies_help() -> str:
     for name in TREES:
         lines.append(f"  {name}: {', '.join(tree_module(name).TREE.names())}")
     return "\n".join(lines)
-
-
-def parse_rate(text: str):
-    if text == "max":
-        return "max"
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--rate must be 'max' or a positive number, not {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"--rate must be 'max' or a positive number, not {text!r}")
-    return value
-
-
-def positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
-    return value
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,36 @@
+"""Argument types shared by the scripts: a bad value is refused by argparse with one line."""
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def _positive_float(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return value
+
+
+def seconds(text: str) -> float:
+    """A positive, finite number of seconds."""
+    return _positive_float(text, "a positive number of seconds")
+
+
+def rate(text: str):
+    """'max' or a positive multiple of real time."""
+    return "max" if text == "max" else _positive_float(text, "'max' or a positive number for --rate")
+
+
+def positive_int(text: str) -> int:
+    """A whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
