@@ -98,7 +98,8 @@ def _write_bag(path, storage="mcap"):
                     header=header(k), charge=1.0 - 0.0004 * i, capacity=2.0,
                     percentage=0.5, present=robot not in dead, **battery_defaults))
                 put(f"/{robot}/injury", "geometry_msgs/msg/Vector3Stamped", k, V3S(
-                    header=header(k), vector=V3(x=0.0, y=1.0 - 0.4 * r_i, z=1.0)))
+                    # x: injury so far, y: received in the last tick, z: own strength.
+                    header=header(k), vector=V3(x=0.0, y=0.0, z=1.0 - 0.4 * r_i)))
                 js(f"/{robot}/drive_in_control", k, {
                     "tick": k, "stamp": k * 0.064,
                     "drive": "hunger" if (i // 50) % 2 else "wander", "competence": "c"})

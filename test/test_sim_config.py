@@ -22,7 +22,8 @@ def _world_with(tmp_path, edit):
 
 def test_shipped_config_is_valid():
     cfg = load_config()
-    assert cfg.robot["camera"]["pixels"] == 60 and cfg.robot["tick_period"] == 0.064
+    assert cfg.robot["camera"]["pixels"] == 120 and cfg.robot["camera"]["fov_deg"] == 120.0
+    assert cfg.robot["tick_period"] == 0.064
     assert len(cfg.world["landmarks"]) == 4 and len(cfg.world["obstacles"]) == 2
 
 
