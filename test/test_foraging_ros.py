@@ -1,0 +1,60 @@
+"""Foraging strategies running on their own (simulator + every schema a node, one process)."""
+import math
+
+import pytest
+
+from strategy_layers import runconfig
+from strategy_layers.monitor import ControlMonitor
+from strategy_layers.session import Session
+
+CLOCKWISE = ["north_west", "north_east", "south_east", "south_west"]
+
+
+def run(strategy, duration, seed, robot_overrides=None):
+    cfg = runconfig.load("foraging", robot_overrides=robot_overrides)
+    box = {}
+
+    def monitor(context):
+        box["m"] = ControlMonitor(["khepera1"], context=context)
+        return box["m"]
+
+    with Session("foraging", strategy, cfg, duration=duration, seed=seed, record_poses=True,
+                 extra_nodes=[monitor]) as session:
+        summary = session.run_trial(timeout=300)
+        return summary, list(session.poses), dict(box["m"].ticks["khepera1"]), cfg
+
+
+def test_random_wanderer_goes_forward_and_turns_away_at_walls():
+    summary, poses, drives, cfg = run("random_wandering", 25.0, 2)
+    half = cfg["world"]["arena"]["size"] / 2
+    assert drives.get("move_drive", 0) > drives.get("avoid_obstacles_drive", 0) > 0
+    # It met walls (within 6 cm) and never went through one.
+    assert any(max(abs(x), abs(y)) > half - 0.06 for _, _, x, y, _ in poses)
+    assert all(max(abs(x), abs(y)) < half for _, _, x, y, _ in poses)
+    # Turning away changed its heading by more than 90 degrees at least once.
+    yaws = [yaw for *_, yaw in poses]
+    turned = max(abs(math.remainder(a - b, 2 * math.pi)) for a in yaws[::10] for b in yaws[::10])
+    assert turned > math.pi / 2
+
+
+def test_structured_explorer_visits_the_corners_clockwise():
+    # No energy decay: the explorer must go round even if it misses the feeder.
+    summary, poses, drives, cfg = run("structured_exploration", 70.0, 1,
+                                      robot_overrides={"energy": {"decay_per_tick": 0.0}})
+    corners = {lm["name"]: lm["corner"] for lm in cfg["world"]["landmarks"]}
+    visits = []
+    for _, _, x, y, _ in poses:
+        for name, (cx, cy) in corners.items():
+            if math.hypot(x - cx, y - cy) < 0.5 and (not visits or visits[-1] != name):
+                visits.append(name)
+    assert len(visits) >= 4, visits
+    for a, b in zip(visits, visits[1:]):
+        assert CLOCKWISE[(CLOCKWISE.index(a) + 1) % 4] == b, visits  # a right turn at every corner
+    assert drives["structured_exploration_drive"] > drives.get("move_drive", 0)
+
+
+@pytest.mark.parametrize("strategy", ["approach_general_feeder_position"])
+def test_a_hungry_robot_with_a_remembered_feeder_turns_toward_it(strategy):
+    summary, poses, drives, cfg = run(strategy, 90.0, 5)
+    assert summary["feedings"] >= 2
+    assert drives.get("approach_general_feeder_position_drive", 0) > 0
