@@ -21,6 +21,7 @@ def run(strategy, duration, seed, robot_overrides=None):
     with Session("foraging", strategy, cfg, duration=duration, seed=seed, record_poses=True,
                  extra_nodes=[monitor]) as session:
         summary = session.run_trial(timeout=300)
+        run.history = list(box["m"].history["khepera1"])
         return summary, list(session.poses), dict(box["m"].ticks["khepera1"]), cfg
 
 
@@ -53,8 +54,27 @@ def test_structured_explorer_visits_the_corners_clockwise():
     assert drives["structured_exploration_drive"] > drives.get("move_drive", 0)
 
 
-@pytest.mark.parametrize("strategy", ["approach_general_feeder_position"])
-def test_a_hungry_robot_with_a_remembered_feeder_turns_toward_it(strategy):
-    summary, poses, drives, cfg = run(strategy, 90.0, 5)
+def test_a_hungry_robot_with_a_remembered_feeder_turns_toward_it():
+    summary, poses, drives, cfg = run("approach_general_feeder_position", 90.0, 5)
     assert summary["feedings"] >= 2
-    assert drives.get("approach_general_feeder_position_drive", 0) > 0
+    fx, fy = cfg["world"]["feeder"]["position"]
+    pose_at = {round(t / 0.064): (x, y, yaw) for t, _, x, y, yaw in poses}
+    general = [k for k, d in run.history if d == "approach_general_feeder_position_drive" and k in pose_at]
+    assert len(general) > 10
+    # Group the ticks in control into episodes; in each the robot ends up facing the feeder
+    # more squarely than it started.
+    episodes, current = [], [general[0]]
+    for k in general[1:]:
+        if k - current[-1] > 3:
+            episodes.append(current)
+            current = []
+        current.append(k)
+    episodes.append(current)
+
+    def off(k):
+        x, y, yaw = pose_at[k]
+        return abs(math.remainder(math.atan2(fy - y, fx - x) - yaw, 2 * math.pi))
+
+    long = [e for e in episodes if len(e) >= 5]
+    assert long
+    assert sum(off(e[-1]) < off(e[0]) for e in long) > len(long) / 2

@@ -18,6 +18,7 @@ class ControlMonitor(Node):
         super().__init__(node_name, context=context)
         self.latest: dict[str, str | None] = {r: None for r in robots}
         self.ticks: dict[str, Counter] = {r: Counter() for r in robots}
+        self.history: dict[str, list] = {r: [] for r in robots}  # (tick, drive) in arrival order
         self._subs = [
             self.create_subscription(String, f"/{r}/drive_in_control",
                                      lambda msg, r=r: self.on_control(r, msg.data), LOCKSTEP_QOS)
@@ -32,8 +33,10 @@ class ControlMonitor(Node):
             return
         self.latest[robot] = control.drive
         self.ticks[robot][control.drive or "none"] += 1
+        self.history[robot].append((control.tick, control.drive))
 
     def reset(self) -> None:
         for robot in self.ticks:
             self.latest[robot] = None
             self.ticks[robot].clear()
+            self.history[robot].clear()
