@@ -266,14 +266,7 @@ class TickProtocol:
                     self._silent.add(name)
                     out.append(Log(("silent", name), f"{spec.name}: source {label} silent for tick {buf.tick} "
                                                       f"(>{spec.silent_timeout:g} s), treating as not firing"))
-                if name.startswith("suppression:"):
-                    buf.reports[label] = (False, ())
-                elif name.startswith("input:"):
-                    buf.inputs.setdefault(label, None)
-                elif name in self._sources:
-                    buf.levels[name] = 0.0
-                else:
-                    buf.waits[name] = 0.0
+                self._settle_silent(buf, name)
         if buf.requesting and now - buf.request_time >= spec.percept_timeout:
             for prov in sorted(buf.pending):
                 if prov not in self._mute:
@@ -295,16 +288,20 @@ class TickProtocol:
         if not missing or not missing <= self._silent:
             return False
         for name in missing:
-            label = name.split(":", 1)[-1]
-            if name.startswith("suppression:"):
-                buf.reports[label] = (False, ())
-            elif name.startswith("input:"):
-                buf.inputs.setdefault(label, None)
-            elif name in self._sources:
-                buf.levels[name] = 0.0
-            else:
-                buf.waits[name] = 0.0
+            self._settle_silent(buf, name)
         return True
+
+    def _settle_silent(self, buf: _TickBuffer, name: str) -> None:
+        """Record a silent source's report for this tick as 'not firing'."""
+        label = name.split(":", 1)[-1]
+        if name.startswith("suppression:"):
+            buf.reports[label] = (False, ())
+        elif name.startswith("input:"):
+            buf.inputs.setdefault(label, None)
+        elif name in self._sources:
+            buf.levels[name] = 0.0
+        else:
+            buf.waits[name] = 0.0
 
     def _missing(self, buf: _TickBuffer) -> set:
         missing = (self._sources - set(buf.levels)) | (self._waits - set(buf.waits))
