@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from schema_nodes import Graph
 from schema_nodes.schemas import CameraSensor, EnergySensor, InjurySensor, RangeRingSensor, WheelActuator
 
+from .tree import Layer
+
 # The framework's sensor and actuator schemas, wrapping the simulator's topics.
 SENSORS = {
     "ir_sensor": RangeRingSensor,
@@ -42,6 +44,13 @@ class LayerSpec:
     threshold: float = 1.0
     own: list = field(default_factory=list)
     memories: list = field(default_factory=list)
+
+
+def tree_layer(layers: dict, name: str, schemas=()) -> Layer:
+    """The strategy tree's record of layer `name`: its drive and inhibitions come from the
+    LayerSpec, so the tree and the composed graphs cannot disagree."""
+    spec = layers[name]
+    return Layer(name, spec.drive[0], tuple(spec.inhibits), tuple(schemas))
 
 
 def compose(robot: str, layer_names, layers: dict, schemas: dict, params: dict, world: dict, camera: dict) -> Graph:

@@ -13,9 +13,9 @@ from schema_nodes import Competence, Drive, Memory, Sense
 from schema_nodes.schema import thaw
 
 from . import foraging, vision
-from .composition import LayerSpec, compose
+from .composition import LayerSpec, compose, tree_layer
 from .shared import image_of, wrap
-from .tree import Layer, Strategy, StrategyTree
+from .tree import Strategy, StrategyTree
 
 # ------------------------------------------------------------------- senses and memories
 
@@ -284,8 +284,7 @@ TREE = StrategyTree(
             name="uncritical_fighting",
             description="Attack the other robot on sight and keep fighting until one dies.",
             skills=("opponent recognition", "attack"),
-            layers=(Layer("uncritical_fighting", "fight_drive", tuple(LAYERS["uncritical_fighting"].inhibits),
-                          ("khepera_sense",)),),
+            layers=(tree_layer(LAYERS, "uncritical_fighting", ("khepera_sense",)),),
             shared_schemas=("khepera_sense", "approach_object"),
             evaluation="baseline: survival of the weak robot when everybody fights",
         ),
@@ -293,8 +292,7 @@ TREE = StrategyTree(
             name="reactive_yielding",
             description="Stop fighting while sensing directly that the opponent is stronger.",
             skills=("sense weakness", "escape"),
-            layers=(Layer("reactive_yielding", "yield_drive", tuple(LAYERS["reactive_yielding"].inhibits),
-                          ("weak_sense",)),),
+            layers=(tree_layer(LAYERS, "reactive_yielding", ("weak_sense",)),),
             supporting=("uncritical_fighting",),
             shared_schemas=("weak_sense",),
             evaluation="aborting fights shortens them",
@@ -303,8 +301,7 @@ TREE = StrategyTree(
             name="pecking_order_adherence",
             description="Remember being weaker and avoid the opponent instead of fighting it.",
             skills=("remember social position", "avoid opponent"),
-            layers=(Layer("pecking_order_adherence", "avoid_opponent_drive",
-                          tuple(LAYERS["pecking_order_adherence"].inhibits), ("weak_memory",)),),
+            layers=(tree_layer(LAYERS, "pecking_order_adherence", ("weak_memory",)),),
             supporting=("reactive_yielding",),
             shared_schemas=("weak_memory",),
             evaluation="fewer fights once the hierarchy is known",
@@ -314,9 +311,7 @@ TREE = StrategyTree(
             description="Display (stand still for a time proportional to strength) on meeting an unknown "
                         "robot; read the opponent's display and imprint the weak memory without a fight.",
             skills=("display", "display interpretation"),
-            layers=(Layer("stylized_hierarchy_formation", "display_drive",
-                          tuple(LAYERS["stylized_hierarchy_formation"].inhibits),
-                          ("opponent_memory", "stand_still")),),
+            layers=(tree_layer(LAYERS, "stylized_hierarchy_formation", ("opponent_memory", "stand_still")),),
             supporting=("pecking_order_adherence", "uncritical_fighting"),
             evaluation="no physical test of strength: the weak robot starts avoiding unhurt",
         ),

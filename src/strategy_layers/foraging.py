@@ -12,7 +12,7 @@ import math
 from schema_nodes import Drive, Memory
 from schema_nodes.schema import thaw
 
-from .composition import LayerSpec, compose
+from .composition import LayerSpec, compose, tree_layer
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
@@ -27,7 +27,7 @@ from .shared import (
     TurnToward,
     bearing_from,
 )
-from .tree import Layer, Strategy, StrategyTree
+from .tree import Strategy, StrategyTree
 
 # --------------------------------------------------------------------------- drives
 # Drives are listed from the highest priority down; each inhibits every drive below it
@@ -275,13 +275,10 @@ TREE = StrategyTree(
             description="Go forward until an obstacle, then turn away; approach and touch full feeders on sight.",
             skills=("obstacle avoidance", "feeder recognition", "approach object", "move"),
             layers=(
-                Layer("move", "move_drive", tuple(LAYERS["move"].inhibits), ("move_forward",)),
-                Layer("avoid_obstacles", "avoid_obstacles_drive", tuple(LAYERS["avoid_obstacles"].inhibits),
-                      ("obstacle_sense", "turn_away")),
-                Layer("approach_full_feeders", "approach_full_feeders_drive",
-                      tuple(LAYERS["approach_full_feeders"].inhibits), ("full_feeder_sense", "approach_object")),
-                Layer("touch_full_feeders", "touch_full_feeders_drive",
-                      tuple(LAYERS["touch_full_feeders"].inhibits)),
+                tree_layer(LAYERS, "move", ("move_forward",)),
+                tree_layer(LAYERS, "avoid_obstacles", ("obstacle_sense", "turn_away")),
+                tree_layer(LAYERS, "approach_full_feeders", ("full_feeder_sense", "approach_object")),
+                tree_layer(LAYERS, "touch_full_feeders"),
             ),
             shared_schemas=("obstacle_sense", "full_feeder_sense", "approach_object"),
             evaluation="baseline: feeding relies on chance",
@@ -290,9 +287,7 @@ TREE = StrategyTree(
             name="structured_exploration",
             description="Localise from the landmarks and follow a square along the boundary, right turn at every corner.",
             skills=("localisation", "follow a landmark sequence"),
-            layers=(Layer("structured_exploration", "structured_exploration_drive",
-                          tuple(LAYERS["structured_exploration"].inhibits),
-                          ("position_sense", "exploration_memory")),),
+            layers=(tree_layer(LAYERS, "structured_exploration", ("position_sense", "exploration_memory")),),
             supporting=("random_wandering",),
             shared_schemas=("position_sense",),
             evaluation="a structured search passes the feeder at regular intervals",
@@ -301,9 +296,7 @@ TREE = StrategyTree(
             name="approach_visible_feeder_position",
             description="With low energy, head for the remembered feeding position when it is in view.",
             skills=("sense low energy", "remember feeder positions"),
-            layers=(Layer("approach_visible_feeder_position", "approach_visible_feeder_position_drive",
-                          tuple(LAYERS["approach_visible_feeder_position"].inhibits),
-                          ("low_energy_sense", "feeder_position_memory")),),
+            layers=(tree_layer(LAYERS, "approach_visible_feeder_position", ("low_energy_sense", "feeder_position_memory")),),
             supporting=("structured_exploration", "random_wandering"),
             shared_schemas=("low_energy_sense", "feeder_position_memory"),
             evaluation="returning to a known feeder when energy is low beats exploring on",
@@ -312,9 +305,7 @@ TREE = StrategyTree(
             name="approach_general_feeder_position",
             description="With low energy, turn toward the remembered feeding position from anywhere.",
             skills=("turn toward a location",),
-            layers=(Layer("approach_general_feeder_position", "approach_general_feeder_position_drive",
-                          tuple(LAYERS["approach_general_feeder_position"].inhibits),
-                          ("turn_toward", "turn_memory", "obstacle_memory")),),
+            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory", "obstacle_memory")),),
             supporting=("approach_visible_feeder_position", "structured_exploration"),
             evaluation="orienting toward the feeder at once cuts the return path short",
         ),
