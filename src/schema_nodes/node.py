@@ -19,7 +19,7 @@ from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
-from .schema import Context, Memory, kind_of
+from .schema import Context, Memory, freeze, kind_of, thaw
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
 
 
@@ -118,6 +118,12 @@ class LocalBus:
             self._draining = False
 
 
+def _frozen(answer: codec.Percept) -> codec.Percept:
+    """A decoded percept answer with its values frozen (what in-process answers hold)."""
+    previous = None if answer.previous is None else (answer.previous[0], freeze(answer.previous[1]))
+    return answer._replace(percept=freeze(answer.percept), previous=previous)
+
+
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
@@ -206,6 +212,7 @@ class SchemaNode(Node):
         """Reset the percept answer (and memory state) for a new trial."""
         before = -1 if start_tick is None else start_tick - 1
         self._state = None                       # memory only: state at the end of _settled
+        self._state_frozen = None                # freeze(self._state), made once per change
         self._settled = before
         self._fired = False
         previous = (max(before - 1, 0), None) if self.kind == "memory" else None
@@ -216,8 +223,9 @@ class SchemaNode(Node):
     def _answer(self) -> str:
         """The percept answer as JSON (what get_percept and the percept topic send)."""
         if self._answer_text is None:
-            a = self._answer_obj
-            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, a.percept, a.previous)
+            a = self._answer_obj      # frozen values: thawed back to plain JSON data
+            previous = None if a.previous is None else (a.previous[0], thaw(a.previous[1]))
+            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, thaw(a.percept), previous)
         return self._answer_text
 
     @property
@@ -264,7 +272,7 @@ class SchemaNode(Node):
             self._log.warn(("bad-topic", provider), f"{self.schema.name}: ignoring malformed message on "
                                                     f"{percept_topic(self.robot, provider)}: {err}")
             return
-        self._run(self.protocol.on_published_percept(provider, answer, time.monotonic()))
+        self._run(self.protocol.on_published_percept(provider, _frozen(answer), time.monotonic()))
 
     def _on_answer(self, provider: str, tick: int, future) -> None:
         answer = None
@@ -274,6 +282,7 @@ class SchemaNode(Node):
             answer = codec.decode_percept(future.result().message)
             if answer.sender != provider:
                 raise codec.CodecError(f"answer names sender '{answer.sender}'")
+            answer = _frozen(answer)
         except codec.CodecError as err:
             self._log.warn(("bad-percept", provider), f"{self.schema.name}: ignoring percept of {provider}: {err}")
             answer = None
@@ -374,7 +383,7 @@ class SchemaNode(Node):
             ctx = Context(tick=ev.tick, start_tick=self.protocol.start_tick or 0, level=ev.level,
                           levels=ev.levels, weights=self.spec.sources, params=self.schema.params,
                           robot=self.robot, name=name, percepts=ev.percepts, inputs=ev.inputs,
-                          warn=partial(self._log.warn, ("schema", name)))
+                          warn=partial(self._log.warn, ("schema", name)), percepts_frozen=True)
             try:
                 if self.kind == "memory":
                     result = self.schema.evaluate(ctx, self._state)
@@ -389,6 +398,8 @@ class SchemaNode(Node):
             # An actuator "fires" when a competence is in control (a zero command is not firing).
             fired = isinstance(result, dict) and result.get("competence") is not None
         previous = (max(ev.tick - 1, 0), self._state) if self.kind == "memory" else None  # tick 0: initial
+        frozen_previous = None if previous is None else (previous[0], self._state_frozen)
+        state_before = self._state
         text = None
         try:
             if self.kind == "memory":
@@ -407,8 +418,15 @@ class SchemaNode(Node):
         except (codec.CodecError, TypeError, ValueError) as err:
             self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
             fired, value, text = False, (self._state if self.kind == "memory" else None), None
-        # The answer is kept decoded; its JSON is made on demand (service, percept topic).
-        self._answer_obj = codec.Percept(ev.tick, name, fired, value, previous)
+        # The answer is kept decoded and frozen once here: every in-process reader (local
+        # percept reads) shares it read-only; its JSON is made on demand (service, topic).
+        if self.kind == "memory":
+            if self._state is not state_before:
+                self._state_frozen = freeze(self._state)
+            frozen = self._state_frozen if value is not None else None
+        else:
+            frozen = None if value is None else freeze(value)
+        self._answer_obj = codec.Percept(ev.tick, name, fired, frozen, frozen_previous)
         self._answer_text = text
         self._fired, self._settled = fired, ev.tick
         # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).

@@ -24,11 +24,26 @@ class SchemaStateError(AttributeError):
     """Raised when code tries to store something on a (frozen) schema instance."""
 
 
+# Exact types that freeze() returns as they are; checked with ``type(v) in`` because
+# isinstance against typing.Mapping goes through a slow __subclasscheck__ (freeze runs on
+# every percept of every tick).
+_LEAF_TYPES = frozenset({str, int, float, bool, type(None)})
+
+
 def freeze(value):
     """Deep read-only copy of JSON-like data (dict -> mapping proxy, list -> tuple)."""
-    if isinstance(value, (str, int, float, bool)) or value is None:    # fast path: most leaves
+    t = type(value)
+    if t in _LEAF_TYPES:                                                # fast path: most leaves
         return value
-    if isinstance(value, (dict, MappingProxyType)) or isinstance(value, Mapping):
+    leaves = _LEAF_TYPES
+    if t is dict or t is MappingProxyType:
+        return MappingProxyType({k: v if type(v) in leaves else freeze(v) for k, v in value.items()})
+    if t is list or t is tuple:
+        return tuple([v if type(v) in leaves else freeze(v) for v in value])
+    # Subclasses (numpy floats, named tuples, other Mappings): the general rules.
+    if isinstance(value, (str, int, float, bool)):
+        return value
+    if isinstance(value, Mapping):
         return MappingProxyType({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):
         return tuple(freeze(v) for v in value)
@@ -37,7 +52,10 @@ def freeze(value):
 
 def thaw(value):
     """Inverse of :func:`freeze`: plain dicts and lists again (JSON-able)."""
-    if isinstance(value, Mapping):
+    t = type(value)
+    if t in _LEAF_TYPES:
+        return value
+    if t is MappingProxyType or t is dict or (t is not tuple and isinstance(value, Mapping)):
         return {k: thaw(v) for k, v in value.items()}
     if isinstance(value, tuple):
         return [thaw(v) for v in value]
@@ -64,14 +82,16 @@ class Context:
     time), ``level`` (summed weighted activation), ``levels`` (sender -> raw level),
     ``weights`` (sender -> edge weight), ``params``, ``robot``, ``name``, ``inputs``
     (sensors: key -> ROS message of this tick). :meth:`percept` returns a source's
-    percept (None if it did not fire or did not answer).
+    percept (None if it did not fire or did not answer). ``percepts_frozen=True`` promises
+    that every percept value is already the output of :func:`freeze`.
     """
 
     __slots__ = ("tick", "time", "stamp", "level", "levels", "weights", "params", "robot",
                  "name", "inputs", "warn", "_percepts", "_sealed")
 
     def __init__(self, *, tick: int, start_tick: int = 0, level: float = 0.0, levels=None, weights=None,
-                 params=None, robot: str = "", name: str = "", percepts=None, inputs=None, warn=None):
+                 params=None, robot: str = "", name: str = "", percepts=None, inputs=None, warn=None,
+                 percepts_frozen: bool = False):
         setter = object.__setattr__
         setter(self, "tick", int(tick))
         setter(self, "stamp", codec.stamp_s(tick))
@@ -85,7 +105,10 @@ class Context:
         setter(self, "inputs", MappingProxyType(dict(inputs or {})))
         # warn(message): rate-limited warning in the node's log (print outside ROS).
         setter(self, "warn", warn or (lambda message: print("warning:", message)))
-        setter(self, "_percepts", MappingProxyType({k: freeze(v) for k, v in (percepts or {}).items()}))
+        # percepts_frozen: the caller hands over values it froze once where they were made
+        # (SchemaNode does), so a percept read by several schemas is not copied for each.
+        setter(self, "_percepts", MappingProxyType(dict(percepts or {}) if percepts_frozen else
+                                                   {k: freeze(v) for k, v in (percepts or {}).items()}))
         setter(self, "_sealed", True)
 
     def __setattr__(self, key, value):

@@ -135,14 +135,19 @@ def _geometry_by_key(world):
 def _best_split(side):
     """Index m (0..n) minimising disagreements with 'first m pixels left (0), rest right (1)'.
 
-    Robust to single noisy pixels; returns (m, errors)."""
+    Robust to single noisy pixels; returns (m, errors) (the first m on ties)."""
+    side = [int(v) for v in side]
     n = len(side)
-    # errors(m) = #right among [0, m) + #left among [m, n)
-    right_before = np.concatenate(([0], np.cumsum(side)))
-    left_after = (n - np.arange(n + 1)) - (right_before[-1] - right_before)
-    err = right_before + left_after
-    m = int(np.argmin(err))
-    return m, int(err[m])
+    total = sum(side)
+    # errors(m) = #right among [0, m) + #left among [m, n); plain Python: n is a few pixels.
+    best_m, best_err = 0, n - total
+    right_before = 0
+    for m in range(1, n + 1):
+        right_before += side[m - 1]
+        err = right_before + (n - m) - (total - right_before)
+        if err < best_err:
+            best_m, best_err = m, err
+    return best_m, best_err
 
 
 def _grey_neighbour(cls, kwall, wall_idx, j, step, expected, tol, n):
@@ -178,23 +183,27 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
     kwall = K[:, wall_idx]
     wall_grey = pal.colours[wall_idx]
     tol = float(pal.level_tol[wall_idx])
+    # Python lists and the runs grouped by class once: the loops below touch single pixels,
+    # where numpy scalars cost more than the work.
+    cls_list = cls.tolist()
+    kwall_list = kwall.tolist()
     starts = np.flatnonzero(np.diff(cls) != 0) + 1
-    bounds = np.concatenate(([0], starts, [n]))
+    bounds = [0] + starts.tolist() + [n]
+    runs_of: dict = {}
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        runs_of.setdefault(cls_list[a], []).append((a, b - 1))
     for lm in geo.landmarks:
         j = pal.index.get(lm["label"])
         if j is None:
             continue
         k_lm = K[:, j]
         col = pal.colours[j]
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            if cls[a] != j:
-                continue
-            s, e = int(a), int(b) - 1
-            kr = k_lm[s:e + 1]
+        for s, e in runs_of.get(j, ()):
             distinct = abs(lm["s_left"] - lm["s_right"]) > 0.03
             if distinct:
                 # Which wall each panel pixel lies on: the nearer of the two shading levels.
-                side = (np.abs(kr - lm["s_right"]) < np.abs(kr - lm["s_left"])).astype(int)
+                s_left, s_right = lm["s_left"], lm["s_right"]
+                side = [abs(k - s_right) < abs(k - s_left) for k in k_lm[s:e + 1].tolist()]
                 m, err = _best_split(side)
                 if err > max(1, (e - s + 1) // 5):
                     continue        # no clean left|right pattern: not a panel we understand
@@ -203,12 +212,12 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
                 # Equal shading on both walls: no visible corner; assume both halves.
                 m, has_left, has_right = None, True, True
             if has_left:
-                i = _grey_neighbour(cls, kwall, wall_idx, s, -1, lm["s_left"], tol, n)
+                i = _grey_neighbour(cls_list, kwall_list, wall_idx, s, -1, lm["s_left"], tol, n)
                 if i is not None:
                     u = edge_u(px, i, s, wall_grey * lm["s_left"], col * lm["s_left"])
                     feats.append((u, lm["left_end"], "left_end", lm["name"]))
             if has_right:
-                i = _grey_neighbour(cls, kwall, wall_idx, e, +1, lm["s_right"], tol, n)
+                i = _grey_neighbour(cls_list, kwall_list, wall_idx, e, +1, lm["s_right"], tol, n)
                 if i is not None:
                     u = edge_u(px, e, i, col * lm["s_right"], wall_grey * lm["s_right"])
                     feats.append((u, lm["right_end"], "right_end", lm["name"]))
@@ -226,15 +235,21 @@ def _plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n, nee
     # An unmarked corner is a brightness step inside grey wall: `need` pixels on each side
     # at the two walls' shading levels (noise on one pixel must not fake a corner).
     out = []
+    if n < 2 * need:
+        return out
     for pc in geo.plain_corners:
         if abs(pc["s_left"] - pc["s_right"]) < 2 * tol:
             continue
         on_l = (cls == wall_idx) & (np.abs(kwall - pc["s_left"]) <= tol)
         on_r = (cls == wall_idx) & (np.abs(kwall - pc["s_right"]) <= tol)
-        for c in range(need, n - need + 1):
-            if on_l[c - need:c].all() and on_r[c:c + need].all():
-                u = edge_u(px, c - 1, c, wall_grey * pc["s_left"], wall_grey * pc["s_right"])
-                out.append((u, pc["corner"], "plain_corner", None))
+        # ok[c - need] for c in need .. n - need: `need` pixels left of c on the left
+        # wall's level and `need` from c on the right wall's (all windows at once).
+        ok = np.ones(n - 2 * need + 1, dtype=bool)
+        for d in range(need):
+            ok &= on_l[d:n - 2 * need + 1 + d] & on_r[need + d:n - need + 1 + d]
+        for c in (np.flatnonzero(ok) + need).tolist():
+            u = edge_u(px, c - 1, c, wall_grey * pc["s_left"], wall_grey * pc["s_right"])
+            out.append((u, pc["corner"], "plain_corner", None))
     return out
 
 
@@ -267,6 +282,18 @@ def _residuals(pose, beta, P):
     return (np.arctan2(d[:, 1], d[:, 0]) - pose[2] - beta + math.pi) % _TWO_PI - math.pi, d
 
 
+_EPS_EYE = 1e-12 * np.eye(3)
+
+
+def _jacobian(d, rho2):
+    """Rows (dy / rho^2, -dx / rho^2, -1): the same array np.stack(..., axis=1) builds."""
+    J = np.empty((len(d), 3))
+    J[:, 0] = d[:, 1] / rho2
+    J[:, 1] = -d[:, 0] / rho2
+    J[:, 2] = -1.0
+    return J
+
+
 def resect(beta, P, iterations: int = 8):
     """Least-squares pose (x, y, yaw) from bearings `beta` (N,) to world points `P` (N, 2).
 
@@ -284,10 +311,10 @@ def resect(beta, P, iterations: int = 8):
         r, d = _residuals(pose, beta, P)
         rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
         # d/dx atan2(dy, dx) with dx = Px - x: +dy/rho^2; d/dy: -dx/rho^2; d/dyaw: -1.
-        J = np.stack((d[:, 1] / rho2, -d[:, 0] / rho2, -np.ones(len(r))), axis=1)
+        J = _jacobian(d, rho2)
         JtJ = J.T @ J
         try:
-            step = np.linalg.solve(JtJ + 1e-12 * np.eye(3), -J.T @ r)
+            step = np.linalg.solve(JtJ + _EPS_EYE, -J.T @ r)
         except np.linalg.LinAlgError:
             return None
         pose = pose + step
@@ -295,7 +322,7 @@ def resect(beta, P, iterations: int = 8):
             break
     r, d = _residuals(pose, beta, P)
     rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
-    J = np.stack((d[:, 1] / rho2, -d[:, 0] / rho2, -np.ones(len(r))), axis=1)
+    J = _jacobian(d, rho2)
     pose[2] = _wrap(pose[2])
     return pose, r, J.T @ J
 

@@ -15,6 +15,7 @@ Percepts (JSON):
 from __future__ import annotations
 
 import math
+from types import MappingProxyType
 
 import numpy as np
 
@@ -25,12 +26,26 @@ from schema_nodes.schema import thaw
 from . import localization, vision
 
 
+# The last percept converted by image_of and its image. A camera percept is frozen once by
+# the framework and shared by every in-process reader of the tick (feeder, position and
+# Khepera senses), so they convert it once. Holding the percept keeps the identity check sound.
+_LAST_IMAGE: list = [None, None]
+
+
 def image_of(camera_percept) -> np.ndarray | None:
-    """The camera sensor's percept as an H=1 x W x 3 uint8 image."""
+    """The camera sensor's percept as an H=1 x W x 3 uint8 image (read-only)."""
     if not camera_percept:
         return None
-    pixels = np.asarray(camera_percept["pixels"], dtype=np.uint8)
-    return pixels.reshape(1, -1, 3)
+    last = _LAST_IMAGE
+    if last[0] is camera_percept:
+        return last[1]
+    pixels = np.asarray(camera_percept["pixels"], dtype=np.uint8).reshape(1, -1, 3)
+    pixels.setflags(write=False)
+    # Only frozen percepts (a mapping proxy over tuples) are remembered: a plain dict may be
+    # changed in place by its owner between two calls.
+    if type(camera_percept) is MappingProxyType and type(camera_percept["pixels"]) is tuple:
+        last[0], last[1] = camera_percept, pixels
+    return pixels
 
 
 def wrap(angle: float) -> float:

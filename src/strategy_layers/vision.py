@@ -155,11 +155,17 @@ class Palette:
             if lv is not None:
                 self.levels[j, : len(lv)] = lv
         self.is_discrete = np.array([lv is not None for lv in discrete])
+        # For _classify: the discrete classes' columns and their levels with the padding as
+        # +inf (|k - inf| = inf never wins a min, as nanmin skips the NaN padding).
+        self._disc = np.flatnonzero(self.is_discrete)
+        self._disc_levels = np.where(np.isnan(self.levels), np.inf, self.levels)[self._disc]
         # Half-width of a discrete level window in k: 4.5 noise sigmas of k* (k* noise is
         # noise_sd / |C|), at least 0.03 and at most half the closest level gap.
         norm = np.sqrt(self.cc)
         gap = np.min(np.diff(levels)) if len(levels) > 1 else 1.0
         self.level_tol = np.clip(4.5 * self.noise_sd / norm, 0.03, max(gap / 2.0, 0.03))
+        self._disc_tol = self.level_tol[self._disc]
+        self._thr0 = 4.0 * self.noise_sd * 1.4143
         self.index = {lab: j for j, lab in enumerate(labels)}
 
     def classify(self, image):
@@ -191,19 +197,20 @@ class Palette:
         # Orthogonal residual |p - k* C|^2 = |p|^2 - (p.C)^2 / |C|^2.
         r2 = np.maximum(pp - dot * k, 0.0)
         ok = (k >= self.kmin) & (k <= self.kmax)
-        if self.is_discrete.any():
-            dk = np.abs(k[:, :, None] - self.levels[None, :, :])
-            near = np.nanmin(np.where(np.isnan(dk), np.inf, dk), axis=2) <= self.level_tol
-            ok &= near | ~self.is_discrete
+        disc = self._disc
+        if len(disc):
+            # Discrete classes only: k* must lie near one of their levels.
+            dk = np.abs(k[:, disc, None] - self._disc_levels[None, :, :])
+            ok[:, disc] &= dk.min(axis=2) <= self._disc_tol
         # Threshold: noise of the 2-D orthogonal residual (sigma * sqrt(2)) times 4, plus 6%
         # of the brightness for renderer colour quirks (clipping at 255, mixed pixels).
-        thr = 4.0 * self.noise_sd * 1.4143 + 0.06 * np.sqrt(pp)
+        thr = self._thr0 + 0.06 * np.sqrt(pp)
         ok &= r2 <= thr * thr
         cost = np.where(ok, r2 + self.priority, np.inf)
         cls = np.argmin(cost, axis=1)
         w = np.arange(len(cls))
         kk = k[w, cls]
-        cls = np.where(np.isfinite(cost[w, cls]), cls, -1)
+        cls = np.where(ok.any(axis=1), cls, -1)   # the minimum is finite iff any class fits
         return cls, kk, k, p
 
 
@@ -253,7 +260,11 @@ def classify(image, world: dict, camera=None):
 def _mix_fraction(p, a, b):
     """Fraction t of colour b in pixel p modelled as (1 - t) a + t b, clipped to [0, 1]."""
     d = b - a
-    dd = float(d @ d)
+    return _mix_of(p, a, d, float(d @ d))
+
+
+def _mix_of(p, a, d, dd: float) -> float:
+    """:func:`_mix_fraction` with d = b - a and dd = d @ d already computed (per edge)."""
     if dd < 1e-9:
         return 0.5
     t = float((p - a) @ d) / dd
@@ -275,8 +286,10 @@ def edge_u(pixels, last_left: int, first_right: int, colour_left, colour_right) 
     a mixed (area-sampled) pixel moves it inside that pixel by its mixture fraction.
     """
     u = float(last_left)
+    d = colour_right - colour_left      # the same for every pixel of the edge
+    dd = float(d @ d)
     for j in range(last_left, first_right + 1):
-        u += 1.0 - _mix_fraction(pixels[j], colour_left, colour_right)
+        u += 1.0 - _mix_of(pixels[j], colour_left, d, dd)
     return min(max(u, last_left + 0.0), first_right + 1.0)
 
 
@@ -317,12 +330,42 @@ def colour_runs(image, world: dict, camera, min_pixels: int = 1, max_gap: int = 
     return [dict(r) for r in runs]
 
 
+def _median(values: list) -> float:
+    """np.median of a short list of floats, bit for bit ((a + b) / 2 for an even count)."""
+    v = sorted(values)
+    n = len(v)
+    half = n // 2
+    return v[half] if n % 2 else (v[half - 1] + v[half]) / 2
+
+
+def _run_colours(px, segments, keep):
+    """Mean rgb of each segment [s, e] with keep[i] (= px[s:e+1].mean(axis=0)).
+
+    ``segments`` must cover the image left to right without gaps (as _segments gives).
+    """
+    if not any(keep):
+        return []
+    if np.all(px == np.trunc(px)):
+        # Integer-valued pixels (every rgb8 image): the sums are exact in any order, so one
+        # vectorised reduction gives exactly the per-segment means.
+        starts = np.fromiter((a for a, _ in segments), dtype=np.intp, count=len(segments))
+        sums = np.add.reduceat(px, starts, axis=0)
+        counts = np.diff(np.append(starts, len(px)))
+        means = sums / counts[:, None]
+        return [means[i] for i in range(len(segments)) if keep[i]]
+    return [px[a:b + 1].mean(axis=0) for (a, b), k in zip(segments, keep) if k]
+
+
 def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
-    raw = [(s, e) for s, e in _segments(cls) if cls[s] >= 0]
+    cls_list = cls.tolist()
+    segments = _segments(cls)
+    keep = [cls_list[a] >= 0 for a, _ in segments]
+    raw = [seg for seg, k_ in zip(segments, keep) if k_]
+    k_list = k.tolist()
     runs = []
-    for s, e in raw:
-        runs.append({"label": pal.labels[cls[s]], "start": s, "end": e,
-                     "colour": px[s:e + 1].mean(axis=0), "brightness": float(np.median(k[s:e + 1])),
+    for (s, e), colour in zip(raw, _run_colours(px, segments, keep)):
+        runs.append({"label": pal.labels[cls_list[s]], "start": s, "end": e,
+                     "colour": colour, "brightness": _median(k_list[s:e + 1]),
                      "start_u": float(s), "end_u": float(e + 1)})
     # Sub-pixel edges between neighbouring runs (adjacent or one mixed pixel apart).
     for a, b in zip(runs, runs[1:]):
@@ -344,10 +387,14 @@ def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
 
 
 def _edge_colour(px, run, at_start: bool):
-    # Reference colour of a run next to an edge: mean of up to 2 pixels at that end.
+    # Reference colour of a run next to an edge: mean of up to 2 pixels at that end
+    # (written out: a two-row mean is one addition and a division, exactly as numpy's).
+    s, e = run["start"], run["end"]
+    if s == e:
+        return px[s] / 1
     if at_start:
-        return px[run["start"]:min(run["start"] + 2, run["end"] + 1)].mean(axis=0)
-    return px[max(run["end"] - 1, run["start"]):run["end"] + 1].mean(axis=0)
+        return (px[s] + px[s + 1]) / 2
+    return (px[e - 1] + px[e]) / 2
 
 
 # ---------------------------------------------------------------- object finders
