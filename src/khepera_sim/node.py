@@ -12,6 +12,8 @@ import json
 import math
 import time
 
+import numpy as np
+
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -26,6 +28,14 @@ from .config import load_config
 from .markers import build_markers
 from .qos import LOCKSTEP_QOS
 from .world import World
+
+
+def f32(value) -> float:
+    """``value`` as the float32 a message field carries (what a subscriber reads back).
+
+    Float32 fields are rounded when the message is written, so an in-process reader of
+    the very message object must see the rounded value too (see attach_local_inputs)."""
+    return float(np.float32(value))
 
 
 def parse_rate(rate) -> float | None:
@@ -48,7 +58,8 @@ class KheperaSimNode(Node):
     Raises config.ConfigError for bad config files.
 
     Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
-    finished, on_trial_end (list of callables(stats dict)), on_tick (callables(world)).
+    finished, on_trial_end (list of callables(stats dict)), on_tick (callables(world)),
+    attach_local_inputs(sink) (in-process delivery of the sensor topics, see there).
     """
 
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
@@ -92,6 +103,7 @@ class KheperaSimNode(Node):
         self._ack_deadline = 0.0
         self._pace_t0 = 0.0
         self._pace_k0 = 0
+        self._local = None         # attach_local_inputs: (sink, topics it takes)
         self._build_ros_interfaces()
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
         self._pacer = None
@@ -124,8 +136,8 @@ class KheperaSimNode(Node):
                 m.header.frame_id = f"{name}/ir_{i}"
                 m.radiation_type = Range.INFRARED
                 m.field_of_view = 0.0  # single ray
-                m.min_range = float(ir.min_range)
-                m.max_range = float(ir.max_range)
+                m.min_range = f32(ir.min_range)
+                m.max_range = f32(ir.max_range)
                 ranges.append(m)
             img = Image()
             img.header.frame_id = f"{name}/camera"
@@ -135,7 +147,7 @@ class KheperaSimNode(Node):
             pose.header.frame_id = "arena"
             bat = BatteryState()
             bat.header.frame_id = name
-            bat.capacity = bat.design_capacity = float(self.world.metabolism.max)
+            bat.capacity = bat.design_capacity = f32(self.world.metabolism.max)
             bat.voltage = bat.current = bat.temperature = float("nan")
             bat.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_UNKNOWN
             inj = Vector3Stamped()
@@ -152,6 +164,25 @@ class KheperaSimNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
         self.create_subscription(String, "/sim/trial_ack", self._on_ack, q)
         self.create_service(Trigger, "~/reset", self._on_reset_srv)
+
+    def local_topics(self) -> set:
+        """The per-robot sensor topics of this run (what attach_local_inputs can deliver)."""
+        n_ir = len(self.world.ir.angles)
+        return {f"/{name}/{t}" for name in self.world.names
+                for t in [f"ir_{i}" for i in range(n_ir)] + ["camera/image_raw", "pose", "energy", "injury"]}
+
+    def attach_local_inputs(self, sink) -> None:
+        """Also hand each tick's sensor messages to ``sink`` in-process (single hosting).
+
+        ``sink.local_input_topics(topics)`` says which of our topics it takes (its sensors
+        then stop subscribing to them over DDS); ``sink.deliver_inputs([(topic, msg), ...])``
+        gets them, in publishing order, once the tick is published. Every topic is still
+        published as before, so what is observable on the wire is unchanged. The message
+        objects are reused next tick: the sink must be done with them by then (lockstep
+        sensors settle within the tick). Attach before the first tick is published.
+        """
+        topics = sink.local_input_topics(self.local_topics())
+        self._local = (sink, frozenset(topics)) if topics else None
 
     def _stamp(self) -> Time:
         ns = self.world.stamp_ns
@@ -239,11 +270,12 @@ class KheperaSimNode(Node):
             hook(world)
         readings = world.sense()
         stamp = self._stamp()
+        local = [] if self._local is not None else None
         for name, r in readings.items():
             pubs, msgs = self._pub[name], self._msgs[name]
-            for i, m in enumerate(msgs["ir"]):
+            for i, (m, value) in enumerate(zip(msgs["ir"], r.ir_range.tolist())):
                 m.header.stamp = stamp
-                m.range = float(r.ir_range[i])
+                m.range = f32(value)
                 pubs["ir"][i].publish(m)
             img = msgs["camera"]
             img.header.stamp = stamp
@@ -257,6 +289,11 @@ class KheperaSimNode(Node):
             # x: injury so far, y: injury received in the last tick, z: own strength.
             inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
             pubs["injury"].publish(inj)
+            if local is not None:
+                wanted = self._local[1]
+                for topic, msg in self._tick_messages(name, msgs):
+                    if topic in wanted:
+                        local.append((topic, msg))
         self._clock_pub.publish(Clock(clock=stamp))
         if world.trial_tick % self._markers_every == 0:
             self._markers_pub.publish(build_markers(world, stamp))
@@ -266,6 +303,19 @@ class KheperaSimNode(Node):
         self._cmds = {}
         self._tick_wall = time.monotonic()
         self._state = "wait_cmd"
+        if local:
+            # Last, as the DDS callbacks ran after this method: the tick is fully published
+            # and we wait for its commands when the sensors see it.
+            self._local[0].deliver_inputs(local)
+
+    def _tick_messages(self, name, msgs):
+        """(topic, message) of one robot's sensor topics, in publishing order."""
+        for i, m in enumerate(msgs["ir"]):
+            yield f"/{name}/ir_{i}", m
+        yield f"/{name}/camera/image_raw", msgs["camera"]
+        yield f"/{name}/pose", msgs["pose"]
+        yield f"/{name}/energy", msgs["energy"]
+        yield f"/{name}/injury", msgs["injury"]
 
     @staticmethod
     def _fill_pose(msg, pose, stamp):
@@ -276,8 +326,8 @@ class KheperaSimNode(Node):
     def _publish_energy(self, name, energy, alive, charging, stamp):
         bat = self._msgs[name]["energy"]
         bat.header.stamp = stamp
-        bat.charge = float(energy)
-        bat.percentage = float(energy) / bat.capacity
+        bat.charge = f32(energy)
+        bat.percentage = f32(float(energy) / float(self.world.metabolism.max))
         bat.present = alive
         bat.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
                                    else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
@@ -321,6 +371,9 @@ class KheperaSimNode(Node):
                 # Last energy message: present = False (the robot left the arena).
                 robot = world.robots[world.names.index(ev["robot"])]
                 self._publish_energy(robot.name, robot.energy, False, False, self._stamp())
+                topic = f"/{robot.name}/energy"
+                if self._local is not None and topic in self._local[1]:
+                    self._local[0].deliver_inputs([(topic, self._msgs[robot.name]["energy"])])
         if self.duration is not None and world.time >= self.duration - 1e-9:
             self._end_trial("duration")
         elif not world.live_robots():

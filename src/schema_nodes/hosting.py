@@ -185,13 +185,16 @@ class Host:
     every SchemaNode. ``only`` (single mode): host just these "robot/schema" names.
     ``local_bus`` (single mode): hand activation and suppression between the hosted
     schema nodes in-process (see node.LocalBus); the topics are still published whenever
-    anyone else subscribes. Use as a context manager or call :meth:`shutdown`.
+    anyone else subscribes. ``local_inputs`` (single mode, with the local bus): an extra
+    node with ``attach_local_inputs(bus)`` (the simulator) feeds the sensors in-process;
+    sensor inputs it does not deliver are subscribed over DDS. Use as a context manager or
+    call :meth:`shutdown`.
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
-                 local_bus: bool = True, isolate: Iterable = ()):
+                 local_bus: bool = True, isolate: Iterable = (), local_inputs: bool = False):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         if not silent_timeout > percept_timeout > 0:
@@ -219,7 +222,7 @@ class Host:
                 only = None if only is None else set(only)
                 hosted = {(g.robot, n) for g in self.graphs for n in g.schemas
                           if only is None or f"{g.robot}/{n}" in only}
-                self.bus = LocalBus(hosted) if local_bus else None
+                self.bus = LocalBus(hosted, local_inputs=local_inputs) if local_bus else None
                 for graph in self.graphs:
                     for name in graph.schemas:
                         if only is not None and f"{graph.robot}/{name}" not in only:
@@ -230,6 +233,14 @@ class Host:
                 self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
             for factory in extra_nodes:
                 self._add(factory(self.context))
+            if self.bus is not None and self.bus.local_inputs:
+                # An in-process simulator hands its sensor topics to our sensors directly
+                # (it still publishes them): see LocalBus.local_input_topics.
+                for node in self.nodes:
+                    attach = getattr(node, "attach_local_inputs", None)
+                    if callable(attach) and not isinstance(node, SchemaNode):
+                        attach(self.bus)
+                self.bus.inputs_settled()
         except BaseException:
             self.shutdown()
             raise

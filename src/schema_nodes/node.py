@@ -13,6 +13,9 @@ from collections import deque
 from functools import partial
 from typing import Optional
 
+from types import MappingProxyType
+
+from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -58,15 +61,25 @@ class LocalBus:
     order as publishing). The ROS topics are still published whenever anything outside
     subscribes (``ros2 topic echo``, other processes), so what is observable is unchanged.
     ``hosted`` = the (robot, schema) pairs that will be on this bus.
+
+    ``local_inputs``: an in-process simulator will feed the sensors' input topics the same
+    way (it still publishes them; see :meth:`local_input_topics`), so sensors on this bus
+    do not subscribe to them. Whatever it turns out not to deliver is subscribed over DDS
+    (:meth:`inputs_settled`). Why: a DDS hop of a sensor message costs ~40 us in-process.
     """
 
-    def __init__(self, hosted):
+    def __init__(self, hosted, local_inputs: bool = False):
         self.hosted = set(hosted)
         self.nodes = {}
         self._queue = deque()
         self._draining = False
         self._act_listeners = {}
         self._sup_listeners = {}
+        # Sensor input topics delivered in-process: all of them until a source says which
+        # it delivers (None: no in-process source, sensors subscribe over DDS).
+        self.local_inputs = bool(local_inputs)
+        self.input_topics = None
+        self._inputs = {}                  # topic -> [(node, callable(msg))]
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -84,6 +97,51 @@ class LocalBus:
         self.hosted.discard((node.robot, node.schema.name))
         self._act_listeners.clear()
         self._sup_listeners.clear()
+        for topic, listeners in self._inputs.items():
+            self._inputs[topic] = [(n, fn) for n, fn in listeners if n is not node]
+
+    # ------------------------------------------------------------------ simulator inputs
+    def takes_local(self, topic: str) -> bool:
+        """Whether a sensor on this bus reads ``topic`` from :meth:`deliver_inputs`."""
+        if not self.local_inputs:
+            return False
+        return self.input_topics is None or topic in self.input_topics
+
+    def local_input_topics(self, offered) -> set:
+        """An in-process source (the simulator) delivers ``offered`` topics; returns those
+        the sensors on this bus read. Sensor inputs it does not offer get DDS subscriptions."""
+        if not self.local_inputs:
+            return set()
+        offered = set(offered) if self.input_topics is None else set(offered) & self.input_topics
+        wanted = set()
+        for node in self.nodes.values():
+            wanted |= set(node.input_topic_names()) & offered
+        self._settle_inputs(frozenset(wanted))
+        return wanted
+
+    def inputs_settled(self) -> None:
+        """No (further) in-process source: sensor inputs nobody delivers go back to DDS."""
+        if self.local_inputs and self.input_topics is None:
+            self._settle_inputs(frozenset())
+
+    def _settle_inputs(self, topics) -> None:
+        self.input_topics = topics
+        for topic in list(self._inputs):
+            if topic not in topics:
+                del self._inputs[topic]
+        for node in list(self.nodes.values()):
+            node.subscribe_missing_inputs()
+
+    def listen_input(self, node, topic: str, fn) -> None:
+        """``fn(msg)`` is called for every message of ``topic`` the source delivers."""
+        self._inputs.setdefault(topic, []).append((node, fn))
+
+    def deliver_inputs(self, messages) -> None:
+        """Hand ``[(topic, msg), ...]`` to the listening sensors, in order; each delivery is
+        drained before the next one, as when each was its own DDS callback."""
+        for topic, msg in messages:
+            for _, fn in self._inputs.get(topic, ()):
+                self.post(fn, msg)
 
     def activation_listeners(self, robot: str, name: str) -> list:
         """Nodes on this bus that wait for ``name``'s activation."""
@@ -116,6 +174,44 @@ class LocalBus:
                     traceback.print_exc()
         finally:
             self._draining = False
+
+
+class CountedPublisher:
+    """A publisher that knows its subscription count without asking DDS on every write.
+
+    Why: a schema node decides three times per tick whether anyone outside listens
+    (asking DDS costs ~2 us each). The count follows the publisher's *matched* events,
+    which the executor delivers as soon as a subscription comes or goes, and
+    :meth:`refresh` re-reads it from DDS (the node does so at each trial start and on its
+    timer), so a subscriber that appears later (``ros2 topic echo``, a recorder) gets the
+    messages published once it is matched, as before.
+    """
+
+    __slots__ = ("pub", "count", "__weakref__")
+
+    def __init__(self, node: Node, msg_type, topic: str, qos):
+        self.count = 0
+        ref = weakref.ref(self)
+
+        def on_matched(info, ref=ref):     # weak: the publisher must not keep us alive
+            me = ref()
+            if me is not None:
+                me.count = info.current_count
+        try:
+            self.pub = node.create_publisher(msg_type, topic, qos,
+                                             event_callbacks=PublisherEventCallbacks(matched=on_matched))
+        except UnsupportedEventTypeError:   # an RMW without matched events: the timer refresh only
+            self.pub = node.create_publisher(msg_type, topic, qos)
+        self.refresh()
+
+    def refresh(self) -> int:
+        """Re-read the subscription count from DDS; returns it."""
+        self.count = self.pub.get_subscription_count()
+        return self.count
+
+    def publish(self, msg) -> None:
+        """Write ``msg`` (whether or not anyone listens: the caller checks :attr:`count`)."""
+        self.pub.publish(msg)
 
 
 def _frozen(answer: codec.Percept) -> codec.Percept:
@@ -153,6 +249,8 @@ class SchemaNode(Node):
         self._local_key = (id(self.context), graph.robot, name)
         _LOCAL[self._local_key] = self
         self.protocol = TickProtocol(self.spec)
+        self._weights_view = MappingProxyType(dict(self.spec.sources))
+        self._warn = partial(self._log.warn, ("schema", name))
         self._subs = []
         self._futures = {}
         self._trial = None
@@ -161,12 +259,12 @@ class SchemaNode(Node):
         self._init_state(None)
 
         # Outputs.
-        self._act_pub = self.create_publisher(String, activation_topic(self.robot, name), LOCKSTEP_QOS)
-        self._percept_pub = self.create_publisher(String, percept_topic(self.robot, name), LOCKSTEP_QOS)
+        self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS)
+        self._percept_pub = CountedPublisher(self, String, percept_topic(self.robot, name), LOCKSTEP_QOS)
         self._service = self.create_service(Trigger, percept_service(self.robot, name), self._on_get_percept)
         self._supp_pub = None
         if self.kind == "drive":
-            self._supp_pub = self.create_publisher(String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
+            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
             self._suppresses = graph.suppresses(name)
         self._out_pubs = {}
         if self.kind == "actuator":
@@ -187,9 +285,12 @@ class SchemaNode(Node):
         if any(not local(d) for d in self.spec.suppressors):
             self._subs.append(self.create_subscription(
                 String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
+        self._input_subs = {}
         for key, (topic, mtype) in inputs.items():
-            self._subs.append(self.create_subscription(
-                mtype, f"/{self.robot}/{topic}", partial(self._on_input, key), LOCKSTEP_QOS))
+            if local_bus is not None and local_bus.takes_local(f"/{self.robot}/{topic}"):
+                local_bus.listen_input(self, f"/{self.robot}/{topic}", partial(self._on_input, key))
+            else:
+                self._subscribe_input(key, topic, mtype)
         for prov in self.spec.topic_providers:
             self._subs.append(self.create_subscription(
                 String, percept_topic(self.robot, prov), partial(self._on_published, prov), LOCKSTEP_QOS))
@@ -202,10 +303,36 @@ class SchemaNode(Node):
         listeners = set(graph.receivers(name)) | {
             a for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits}
         self._listeners = len([n for n in listeners if not local(n)])    # remote subscribers to expect
+        # Whether a schema in another process waits for this drive's suppression reports:
+        # then they are always written (as when the subscription count was asked each tick).
+        self._supp_remote = self.kind == "drive" and any(
+            not local(n) for n in graph.schemas
+            if (graph.kind(n) == "drive" and name in graph.suppressors(n))
+            or (graph.kind(n) == "actuator" and n in graph.descendants(name)))
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
         self._timer = self.create_timer(period, self._on_timer)
+
+    # ------------------------------------------------------------------ simulator inputs
+    def input_topic_names(self) -> list:
+        """Absolute topic names of this sensor's inputs (empty for other kinds)."""
+        if self.kind != "sensor":
+            return []
+        return [f"/{self.robot}/{topic}" for topic, _ in self.schema.input_topics().values()]
+
+    def _subscribe_input(self, key: str, topic: str, mtype) -> None:
+        sub = self.create_subscription(mtype, f"/{self.robot}/{topic}", partial(self._on_input, key), LOCKSTEP_QOS)
+        self._input_subs[key] = sub
+        self._subs.append(sub)
+
+    def subscribe_missing_inputs(self) -> None:
+        """Subscribe over DDS to the inputs our bus turned out not to deliver in-process."""
+        if self.kind != "sensor" or self._bus is None:
+            return
+        for key, (topic, mtype) in self.schema.input_topics().items():
+            if key not in self._input_subs and not self._bus.takes_local(f"/{self.robot}/{topic}"):
+                self._subscribe_input(key, topic, mtype)
 
     # ------------------------------------------------------------------ state
     def _init_state(self, start_tick: Optional[int]) -> None:
@@ -304,6 +431,7 @@ class SchemaNode(Node):
         if trial["trial"] == self._trial and trial["start_tick"] == self.protocol.start_tick:
             return                                   # the same trial again (transient local)
         self._trial = trial["trial"]
+        self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
         self._init_state(trial["start_tick"])
         for (tick, prov), future in list(self._futures.items()):
@@ -312,7 +440,13 @@ class SchemaNode(Node):
         self._ack_pending = trial["trial"]
         self._try_ack()
 
+    def _refresh_counts(self) -> None:
+        for pub in (self._act_pub, self._percept_pub, self._supp_pub):
+            if pub is not None:
+                pub.refresh()
+
     def _on_timer(self) -> None:
+        self._refresh_counts()   # a safety net: matched events keep the counts up to date
         if self._ack_pending is not None:
             self._try_ack()
         self._run(self.protocol.poll(time.monotonic()))
@@ -324,7 +458,7 @@ class SchemaNode(Node):
             return False
         if not all(client.service_is_ready() for client in self._percept_clients.values()):
             return False
-        if self._act_pub.get_subscription_count() < self._listeners:
+        if self._act_pub.refresh() < self._listeners:
             return False
         return all(pub.get_subscription_count() >= 1 for pub in self._out_pubs.values())
 
@@ -350,15 +484,16 @@ class SchemaNode(Node):
         if self._dead:
             return
         for action in actions:
-            if isinstance(action, Evaluate):
+            kind = type(action)
+            if kind is Evaluate:
                 self._evaluate(action)
-            elif isinstance(action, Request):
+            elif kind is Request:
                 self._request(action)
-            elif isinstance(action, Log):
+            elif kind is Log:
                 self._log.warn(action.key, action.message)
 
     def _request(self, action: Request) -> None:
-        req = Trigger.Request()
+        req = None
         local = []
         for prov in action.providers:
             node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
@@ -367,6 +502,8 @@ class SchemaNode(Node):
                 continue
             if self.protocol.muted(prov) and any(k[1] == prov for k in self._futures):
                 continue                 # known not to answer: one outstanding probe is enough
+            if req is None:
+                req = Trigger.Request()
             future = self._percept_clients[prov].call_async(req)
             self._futures[(action.tick, prov)] = future
             future.add_done_callback(partial(self._on_answer, prov, action.tick))
@@ -375,15 +512,17 @@ class SchemaNode(Node):
 
     def _evaluate(self, ev: Evaluate) -> None:
         name = self.schema.name
-        for key in [k for k in self._futures if k[0] <= ev.tick]:     # timed-out requests
-            if not self.protocol.muted(key[1]):    # a muted provider's probe stays out
-                self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
+        if self._futures:
+            for key in [k for k in self._futures if k[0] <= ev.tick]:     # timed-out requests
+                if not self.protocol.muted(key[1]):    # a muted provider's probe stays out
+                    self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
         result = None
         if ev.run:
+            # The protocol hands over the settled tick's own dicts: views, not copies.
             ctx = Context(tick=ev.tick, start_tick=self.protocol.start_tick or 0, level=ev.level,
-                          levels=ev.levels, weights=self.spec.sources, params=self.schema.params,
-                          robot=self.robot, name=name, percepts=ev.percepts, inputs=ev.inputs,
-                          warn=partial(self._log.warn, ("schema", name)), percepts_frozen=True)
+                          levels=MappingProxyType(ev.levels), weights=self._weights_view,
+                          params=self.schema.params, robot=self.robot, name=name, percepts=ev.percepts,
+                          inputs=MappingProxyType(ev.inputs), warn=self._warn, percepts_frozen=True)
             try:
                 if self.kind == "memory":
                     result = self.schema.evaluate(ctx, self._state)
@@ -429,15 +568,17 @@ class SchemaNode(Node):
         self._answer_obj = codec.Percept(ev.tick, name, fired, frozen, frozen_previous)
         self._answer_text = text
         self._fired, self._settled = fired, ev.tick
-        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
-        if fired and self._percept_pub.get_subscription_count() > 0:
-            self._percept_pub.publish(String(data=self._answer))
         bus = self._bus
+        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us). On a
+        # local bus only observers can listen: the count kept by matched events will do.
+        # Elsewhere receivers may read it (percept topics), so DDS is asked at once.
+        if fired and (self._percept_pub.count if bus is not None else self._percept_pub.refresh()) > 0:
+            self._percept_pub.publish(String(data=self._answer))
         if self._supp_pub is not None:
             if bus is not None:
                 for node in bus.suppression_listeners(self.robot, name):
                     bus.post(node._local_suppression, name, ev.tick, fired, self._suppresses)
-            if bus is None or self._supp_pub.get_subscription_count() > 0:
+            if bus is None or self._supp_remote or self._supp_pub.count > 0:
                 self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
         if self.kind == "actuator":
             self._actuate(ev, result)
@@ -446,7 +587,8 @@ class SchemaNode(Node):
             for node in bus.activation_listeners(self.robot, name):
                 bus.post(node._local_activation, name, ev.tick, level)
         # Published for remote receivers and observers; a DDS write nobody reads is skipped.
-        if bus is None or self._act_pub.get_subscription_count() > 0:
+        # With remote receivers the count is >= 1 anyway (the trial ack waits for them).
+        if bus is None or self._listeners or self._act_pub.count > 0:
             self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, level)))
 
     def _local_activation(self, source: str, tick: int, level: float) -> None:

@@ -97,12 +97,14 @@ class Context:
         setter(self, "stamp", codec.stamp_s(tick))
         setter(self, "time", (int(tick) - int(start_tick)) * codec.TICK_S)
         setter(self, "level", float(level))
-        setter(self, "levels", MappingProxyType(dict(levels or {})))
-        setter(self, "weights", MappingProxyType(dict(weights or {})))
+        # A mapping proxy is taken as it is (the framework hands over views of dicts nobody
+        # changes any more); anything else is copied into one.
+        setter(self, "levels", levels if type(levels) is MappingProxyType else MappingProxyType(dict(levels or {})))
+        setter(self, "weights", weights if type(weights) is MappingProxyType else MappingProxyType(dict(weights or {})))
         setter(self, "params", params if isinstance(params, MappingProxyType) else freeze(params or {}))
         setter(self, "robot", robot)
         setter(self, "name", name)
-        setter(self, "inputs", MappingProxyType(dict(inputs or {})))
+        setter(self, "inputs", inputs if type(inputs) is MappingProxyType else MappingProxyType(dict(inputs or {})))
         # warn(message): rate-limited warning in the node's log (print outside ROS).
         setter(self, "warn", warn or (lambda message: print("warning:", message)))
         # percepts_frozen: the caller hands over values it froze once where they were made

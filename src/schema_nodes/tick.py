@@ -128,6 +128,10 @@ class TickProtocol:
         self._suppressors = set(spec.suppressors)
         self._inputs = set(spec.inputs)
         self._topic_providers = set(spec.topic_providers)
+        # Fixed per schema; _advance runs for every report, so read these once here.
+        self._counts = (len(self._sources), len(self._waits), len(self._suppressors), len(self._inputs))
+        self._weights = tuple(spec.sources.items())
+        self._provider_modes = tuple(spec.providers.items())
         self.reset(None)
 
     # ------------------------------------------------------------------ trial
@@ -316,17 +320,22 @@ class TickProtocol:
     def _advance(self, now: float, out: List) -> List:
         """Settle as many ticks, in order, as the received reports allow."""
         spec = self.spec
+        n_sources, n_waits, n_suppressors, n_inputs = self._counts
         while True:
-            buf = self._lowest()
-            if buf is None:
+            buffers = self._buffers
+            if not buffers:
                 return out
+            buf = buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
             if not buf.requesting:
                 # Only known names are ever stored, so equal sizes mean complete (cheap check).
-                if (len(buf.levels) < len(self._sources) or len(buf.waits) < len(self._waits)
-                        or len(buf.reports) < len(self._suppressors) or len(buf.inputs) < len(self._inputs)):
+                if (len(buf.levels) < n_sources or len(buf.waits) < n_waits
+                        or len(buf.reports) < n_suppressors or len(buf.inputs) < n_inputs):
                     if not self._silent or not self._fill_known_silent(buf):
                         return out
-                level = sum(spec.sources[s] * buf.levels.get(s, 0.0) for s in spec.sources)
+                levels = buf.levels
+                level = 0                 # summed in the sources' order, as sum() would
+                for s, weight in self._weights:
+                    level += weight * levels.get(s, 0.0)
                 suppressed = spec.kind == "drive" and any(
                     active and spec.name in targets for active, targets in buf.reports.values())
                 if spec.kind == "sensor":
@@ -338,7 +347,7 @@ class TickProtocol:
                 wanted = []
                 awaited = []
                 if run:
-                    for prov, mode in spec.providers.items():
+                    for prov, mode in self._provider_modes:
                         # Skip requests to direct sources that reported level 0: they did
                         # not fire, so their percept is None anyway (saves a round trip).
                         if mode == PRECEDING and prov in buf.levels and buf.levels[prov] == 0.0:
@@ -367,5 +376,6 @@ class TickProtocol:
             run, level, suppressed = buf.decision
             del self._buffers[buf.tick]
             self.last_done = buf.tick
-            out.append(Evaluate(buf.tick, run, level, dict(buf.levels), dict(buf.percepts), dict(buf.inputs),
-                                suppressed, dict(buf.reports)))
+            # The buffer is gone: its dicts are handed over as they are (no copies).
+            out.append(Evaluate(buf.tick, run, level, buf.levels, buf.percepts, buf.inputs,
+                                suppressed, buf.reports))

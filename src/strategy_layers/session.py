@@ -61,9 +61,11 @@ class Session:
         # Fault injection (strategy_layers.faults): a killed node gets a process of its own.
         faults = fault_mod.validate(list(faults), self.graphs)
         # The simulator last: its wait for the trial acks starts once everything else exists.
+        # Single hosting: the simulator hands the sensor messages to the sensor nodes
+        # in-process (still publishing them), saving a DDS hop per message.
         self.host = Host(self.graphs, mode=hosting, extra_nodes=[*extra_nodes, simulator],
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
-                         isolate=fault_mod.kill_targets(faults, self.graphs))
+                         isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=True)
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
         self.wall_start = time.monotonic()
 
