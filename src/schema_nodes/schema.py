@@ -39,7 +39,10 @@ def freeze(value):
     if t is dict or t is MappingProxyType:
         return MappingProxyType({k: v if type(v) in leaves else freeze(v) for k, v in value.items()})
     if t is list or t is tuple:
-        return tuple([v if type(v) in leaves else freeze(v) for v in value])
+        # An exact tuple of leaves is already read-only: kept as it is (camera pixels).
+        return tuple([v if type(v) in leaves
+                      else v if type(v) is tuple and leaves.issuperset(map(type, v))
+                      else freeze(v) for v in value])
     # Subclasses (numpy floats, named tuples, other Mappings): the general rules.
     if isinstance(value, (str, int, float, bool)):
         return value

@@ -49,8 +49,9 @@ class CameraSensor(Sensor):
             return None
         data = bytes(img.data)
         width = int(img.width)
-        row = data[:3 * width]
-        return {"width": width, "pixels": [list(row[i:i + 3]) for i in range(0, len(row) - 2, 3)]}
+        row = iter(data[:3 * width])
+        # (r, g, b) tuples (JSON lists), grouped at C speed; a trailing partial pixel is dropped.
+        return {"width": width, "pixels": list(zip(row, row, row))}
 
 
 class EnergySensor(Sensor):

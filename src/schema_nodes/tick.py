@@ -146,6 +146,10 @@ class TickProtocol:
 
     # ------------------------------------------------------------------ feeding
     def _buffer(self, tick: int, now: float) -> Optional[_TickBuffer]:
+        buf = self._buffers.get(tick)
+        if buf is not None:              # exists only if it passed the checks below
+            buf.first_seen = now
+            return buf
         if self.last_done is not None and tick <= self.last_done:
             return None                  # stale: an old trial or a tick we already settled
         if self.start_tick is not None and tick < self.start_tick:
@@ -167,19 +171,36 @@ class TickProtocol:
             out.append(Log(("back", source), f"{self.spec.name}: source {source.split(':', 1)[-1]} "
                                              "reports again; waiting for it again"))
 
+    def _incomplete(self, buf: _TickBuffer) -> bool:
+        """True if ``buf`` still misses a report and no known-silent source could fill it:
+        then a report to it cannot let any tick settle (the lower ones are waiting for
+        their own reports or percepts), so _advance need not run."""
+        if self._silent:
+            return False
+        n_sources, n_waits, n_suppressors, n_inputs = self._counts
+        return (len(buf.levels) < n_sources or len(buf.waits) < n_waits
+                or len(buf.reports) < n_suppressors or len(buf.inputs) < n_inputs)
+
     def on_activation(self, sender: str, tick: int, level: float, now: float) -> List:
         """An activation report; returns actions."""
         out: List = []
-        if sender not in self._sources and sender not in self._waits:
+        if sender in self._sources:
+            is_source = True
+        elif sender in self._waits:
+            is_source = False
+        else:
             return out
-        self._heard(sender, out)         # even a stale report shows the source is alive
+        if self._silent:
+            self._heard(sender, out)     # even a stale report shows the source is alive
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        if sender in self._sources:
+        if is_source:
             buf.levels.setdefault(sender, float(level))
         else:
             buf.waits.setdefault(sender, float(level))
+        if self._incomplete(buf):
+            return out
         return self._advance(now, out)
 
     def on_suppression(self, sender: str, tick: int, active: bool, suppresses, now: float) -> List:
@@ -187,11 +208,14 @@ class TickProtocol:
         out: List = []
         if sender not in self._suppressors:
             return out
-        self._heard("suppression:" + sender, out)
+        if self._silent:
+            self._heard("suppression:" + sender, out)
         buf = self._buffer(tick, now)
         if buf is None:
             return out
         buf.reports.setdefault(sender, (bool(active), tuple(suppresses)))
+        if self._incomplete(buf):
+            return out
         return self._advance(now, out)
 
     def on_input(self, key: str, tick: int, message, now: float) -> List:
@@ -204,6 +228,8 @@ class TickProtocol:
         if buf is None:
             return out
         buf.inputs[key] = message        # latest wins: a sensor keeps only its latest reading
+        if self._incomplete(buf):
+            return out
         return self._advance(now, out)
 
     def on_percept(self, provider: str, tick: int, answer: Optional[codec.Percept], now: float) -> List:
