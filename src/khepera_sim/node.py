@@ -117,6 +117,7 @@ class KheperaSimNode(Node):
         q = LOCKSTEP_QOS
         ir = self.world.ir
         self._pub = {}
+        self._write = {}
         self._msgs = {}
         for name in self.world.names:
             # docs/interfaces.md says ir/<i>, but ROS 2 refuses name tokens starting with a
@@ -129,6 +130,10 @@ class KheperaSimNode(Node):
                 "injury": self.create_publisher(Vector3Stamped, f"/{name}/injury", q),
             }
             self._pub[name] = pubs
+            # The raw publish of each (skips rclpy's per-call wrapper: type check and handle
+            # guard; ~11 writes per robot and tick, and the types are ours).
+            self._write[name] = {key: ([p.handle.publish for p in pub] if isinstance(pub, list) else pub.handle.publish)
+                                 for key, pub in pubs.items()}
             # Messages are reused tick after tick (publish serialises at once); static fields once.
             ranges = []
             for i in range(len(ir.angles)):
@@ -272,23 +277,23 @@ class KheperaSimNode(Node):
         stamp = self._stamp()
         local = [] if self._local is not None else None
         for name, r in readings.items():
-            pubs, msgs = self._pub[name], self._msgs[name]
-            for i, (m, value) in enumerate(zip(msgs["ir"], r.ir_range.tolist())):
+            write, msgs = self._write[name], self._msgs[name]
+            for publish, m, value in zip(write["ir"], msgs["ir"], r.ir_range.tolist()):
                 m.header.stamp = stamp
                 m.range = f32(value)
-                pubs["ir"][i].publish(m)
+                publish(m)
             img = msgs["camera"]
             img.header.stamp = stamp
             img.data = r.image.tobytes()
-            pubs["camera"].publish(img)
+            write["camera"](img)
             self._fill_pose(msgs["pose"], r.pose, stamp)
-            pubs["pose"].publish(msgs["pose"])
+            write["pose"](msgs["pose"])
             self._publish_energy(name, r.energy, True, r.charging, stamp)
             inj = msgs["injury"]
             inj.header.stamp = stamp
             # x: injury so far, y: injury received in the last tick, z: own strength.
             inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
-            pubs["injury"].publish(inj)
+            write["injury"](inj)
             if local is not None:
                 wanted = self._local[1]
                 for topic, msg in self._tick_messages(name, msgs):
@@ -331,7 +336,7 @@ class KheperaSimNode(Node):
         bat.present = alive
         bat.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
                                    else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
-        self._pub[name]["energy"].publish(bat)
+        self._write[name]["energy"](bat)
 
     def _on_cmd(self, name: str, msg: TwistStamped):
         tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / self.world.tick_ns)

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
-from .schema import Context, Memory, freeze, kind_of, thaw
+from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of, thaw
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
 
 
@@ -211,7 +211,14 @@ class CountedPublisher:
 
     def publish(self, msg) -> None:
         """Write ``msg`` (whether or not anyone listens: the caller checks :attr:`count`)."""
-        self.pub.publish(msg)
+        self.pub.handle.publish(msg)     # rclpy's wrapper only re-checks the type we made
+
+
+_new_tuple = tuple.__new__      # NamedTuple(...) without its Python-level __new__
+
+# Longest percept message around the percept itself: {"tick":..,"stamp":..,"sender":"",
+# "fired":false,"percept":} with the largest tick and stamp (the sender is added apart).
+_ENVELOPE = 120
 
 
 def _frozen(answer: codec.Percept) -> codec.Percept:
@@ -540,6 +547,8 @@ class SchemaNode(Node):
         frozen_previous = None if previous is None else (previous[0], self._state_frozen)
         state_before = self._state
         text = None
+        frozen = None
+        checked = False              # frozen holds freeze(value), found JSON-able on the way
         try:
             if self.kind == "memory":
                 if result is None:
@@ -552,20 +561,29 @@ class SchemaNode(Node):
             else:
                 value = result if fired or self.kind == "actuator" else None
             if value is not None:
-                # Encoding now also checks the percept is JSON-able and not too large.
-                text = codec.encode_percept(ev.tick, name, fired, value, previous)
+                if previous is None:
+                    # Plain JSON data well under the size limit: frozen and checked in one
+                    # walk; the JSON is made only if someone asks (service, percept topic).
+                    try:
+                        frozen, bound = freeze_json(value)
+                        checked = bound + _ENVELOPE + 12 * len(name) <= codec.MAX_PERCEPT_CHARS
+                    except NotSure:
+                        pass
+                if not checked:
+                    # Encoding checks the percept is JSON-able and not too large.
+                    text = codec.encode_percept(ev.tick, name, fired, value, previous)
         except (codec.CodecError, TypeError, ValueError) as err:
             self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
-            fired, value, text = False, (self._state if self.kind == "memory" else None), None
+            fired, value, text, checked = False, (self._state if self.kind == "memory" else None), None, False
         # The answer is kept decoded and frozen once here: every in-process reader (local
         # percept reads) shares it read-only; its JSON is made on demand (service, topic).
         if self.kind == "memory":
             if self._state is not state_before:
                 self._state_frozen = freeze(self._state)
             frozen = self._state_frozen if value is not None else None
-        else:
+        elif not checked:
             frozen = None if value is None else freeze(value)
-        self._answer_obj = codec.Percept(ev.tick, name, fired, frozen, frozen_previous)
+        self._answer_obj = _new_tuple(codec.Percept, (ev.tick, name, fired, frozen, frozen_previous))
         self._answer_text = text
         self._fired, self._settled = fired, ev.tick
         bus = self._bus
@@ -616,5 +634,5 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            self._out_pubs[topic].publish(msg)
-        self._dic_pub.publish(String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))
+            self._out_pubs[topic].publish(msg)          # checked: the schema made it
+        self._dic_pub.handle.publish(String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))

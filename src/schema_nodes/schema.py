@@ -12,6 +12,7 @@ context each tick, so no other kind can carry anything from one tick to the next
 import importlib
 import json
 import math
+from itertools import chain
 from types import MappingProxyType
 from typing import Any, Mapping, Optional
 
@@ -51,6 +52,87 @@ def freeze(value):
     if isinstance(value, (list, tuple)):
         return tuple(freeze(v) for v in value)
     return value
+
+
+class NotSure(Exception):
+    """freeze_json cannot tell cheaply that json.dumps would accept the value."""
+
+
+_INF = float("inf")
+_KEY_TYPES = frozenset({str, int, float, bool, type(None)})
+
+
+def freeze_json(value):
+    """``(freeze(value), bound)`` for plain JSON data, where ``bound`` is an upper bound of
+    the length of ``json.dumps(value)``; raises :class:`NotSure` for anything that is not
+    certainly accepted by ``json.dumps(value, allow_nan=False)`` (other types, subclasses,
+    non-finite floats, odd keys, very deep or circular data).
+
+    Why: the framework must refuse percepts that are not JSON-able, but encoding each one
+    only to check it costs more than the freeze walk, which can check on the way.
+    """
+    try:
+        return _freeze_json(value)
+    except RecursionError:
+        raise NotSure() from None
+
+
+def _freeze_json(value):
+    t = type(value)
+    if t is str:
+        return value, 12 * len(value) + 2          # worst case: every char a \uXXXX pair
+    if t is int:
+        return value, value.bit_length() // 3 + 3
+    if t is float:
+        if value != value or value == _INF or value == -_INF:
+            raise NotSure()
+        return value, 25
+    if t is bool or value is None:
+        return value, 5
+    if t is dict:
+        out, bound = {}, 2 + len(value)
+        for k, v in value.items():
+            kt = type(k)
+            if kt is str:
+                bound += 12 * len(k) + 3
+            elif kt is int:
+                bound += k.bit_length() // 3 + 5
+            elif kt is float and k == k and k != _INF and k != -_INF:
+                bound += 27
+            elif kt is bool or k is None:
+                bound += 7
+            else:
+                raise NotSure()
+            out[k], b = _freeze_json(v)
+            bound += b
+        return MappingProxyType(out), bound
+    if t is list or t is tuple:
+        n = len(value)
+        if n and _TUPLE_ONLY.issuperset(map(type, value)):
+            # All exact tuples; of ints only (camera pixels): checked in a few C passes.
+            flat = list(chain.from_iterable(value))
+            if _LEAF_INTS.issuperset(map(type, flat)):
+                top = max(max(flat), -min(flat)) if flat else 0
+                return tuple(value), 2 + 3 * n + len(flat) * (top.bit_length() // 3 + 4)
+        items, bound = [], 2 + n
+        for v in value:
+            vt = type(v)
+            if vt is int:
+                items.append(v)
+                bound += v.bit_length() // 3 + 3
+            elif vt is tuple and _LEAF_INTS.issuperset(map(type, v)):
+                items.append(v)                      # e.g. (r, g, b): ints only, read-only
+                bound += 2 + len(v) * (max(map(int.bit_length, v), default=0) // 3 + 4)
+            else:
+                f, b = _freeze_json(v)
+                items.append(f)
+                bound += b
+        return tuple(items), bound
+    raise NotSure()
+
+
+_LEAF_INTS = frozenset({int})
+_TUPLE_ONLY = frozenset({tuple})
 
 
 def thaw(value):

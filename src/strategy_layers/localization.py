@@ -272,7 +272,7 @@ def _linear_guess(beta, P):
     # Sign: the points must lie in front of the rays, not behind.
     qx = c * px + s * py - m
     qy = -s * px + c * py - nn
-    if np.sum(qx * cb + qy * sb) < 0:
+    if np.add.reduce(qx * cb + qy * sb) < 0:        # = np.sum, minus the wrapper
         c, s, m, nn = -c, -s, -m, -nn
     return np.array([c * m - s * nn, s * m + c * nn, math.atan2(s, c)])
 
@@ -309,7 +309,7 @@ def resect(beta, P, iterations: int = 8):
     JtJ = None
     for _ in range(iterations):
         r, d = _residuals(pose, beta, P)
-        rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
+        rho2 = np.maximum(np.add.reduce(d * d, axis=1), 1e-12)
         # d/dx atan2(dy, dx) with dx = Px - x: +dy/rho^2; d/dy: -dx/rho^2; d/dyaw: -1.
         J = _jacobian(d, rho2)
         JtJ = J.T @ J
@@ -321,7 +321,7 @@ def resect(beta, P, iterations: int = 8):
         if abs(step[0]) + abs(step[1]) < 1e-7 and abs(step[2]) < 1e-7:
             break
     r, d = _residuals(pose, beta, P)
-    rho2 = np.maximum((d * d).sum(axis=1), 1e-12)
+    rho2 = np.maximum(np.add.reduce(d * d, axis=1), 1e-12)
     J = _jacobian(d, rho2)
     pose[2] = _wrap(pose[2])
     return pose, r, J.T @ J

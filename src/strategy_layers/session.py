@@ -27,11 +27,13 @@ class Session:
     hosting: "single" (every node in this process, one executor), "per-layer" or
     "per-node" (schema nodes in child processes, the simulator here). extra_nodes:
     factories f(context) -> Node added to this process's executor (monitors, recorders).
+    local_inputs (single hosting): the simulator hands its sensor messages to the sensor
+    nodes in-process (still publishing them) instead of a DDS hop each; False: over DDS.
     """
 
     def __init__(self, tree: str, strategy: str, cfg: dict, *, hosting: str = "single", rate="max",
                  duration: float = 120.0, seed: int = 0, extra_nodes=(), record_poses: bool = False,
-                 child_log=None, install_signal_handlers: bool = False, faults=()):
+                 child_log=None, install_signal_handlers: bool = False, faults=(), local_inputs: bool = True):
         self.tree, self.strategy, self.cfg = tree, strategy, cfg
         self.module = tree_module(tree)
         self.graphs = runconfig.build_graphs(tree, strategy, cfg)
@@ -65,7 +67,7 @@ class Session:
         # in-process (still publishing them), saving a DDS hop per message.
         self.host = Host(self.graphs, mode=hosting, extra_nodes=[*extra_nodes, simulator],
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
-                         isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=True)
+                         isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs)
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
         self.wall_start = time.monotonic()
 

@@ -15,6 +15,7 @@ Percepts (JSON):
 from __future__ import annotations
 
 import math
+from itertools import chain
 from types import MappingProxyType
 
 import numpy as np
@@ -39,8 +40,18 @@ def image_of(camera_percept) -> np.ndarray | None:
     last = _LAST_IMAGE
     if last[0] is camera_percept:
         return last[1]
-    pixels = np.asarray(camera_percept["pixels"], dtype=np.uint8).reshape(1, -1, 3)
-    pixels.setflags(write=False)
+    rows = camera_percept["pixels"]
+    pixels = None
+    if type(rows) is tuple:
+        # Frozen (r, g, b) triples: one C pass through bytes (anything odd: the general way).
+        try:
+            if set(map(len, rows)) <= {3}:
+                pixels = np.frombuffer(bytes(chain.from_iterable(rows)), dtype=np.uint8).reshape(1, -1, 3)
+        except (TypeError, ValueError):
+            pixels = None
+    if pixels is None:
+        pixels = np.asarray(rows, dtype=np.uint8).reshape(1, -1, 3)
+        pixels.setflags(write=False)
     # Only frozen percepts (a mapping proxy over tuples) are remembered: a plain dict may be
     # changed in place by its owner between two calls.
     if type(camera_percept) is MappingProxyType and type(camera_percept["pixels"]) is tuple:

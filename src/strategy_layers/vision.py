@@ -193,7 +193,7 @@ class Palette:
         p = np.asarray(image, dtype=float).reshape(-1, 3)
         dot = p @ self.colours.T                      # (W, K)
         k = dot / self.cc
-        pp = (p * p).sum(axis=1)[:, None]
+        pp = np.add.reduce(p * p, axis=1)[:, None]     # = .sum(axis=1), minus the wrapper
         # Orthogonal residual |p - k* C|^2 = |p|^2 - (p.C)^2 / |C|^2.
         r2 = np.maximum(pp - dot * k, 0.0)
         ok = (k >= self.kmin) & (k <= self.kmax)

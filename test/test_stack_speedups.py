@@ -1,0 +1,377 @@
+"""The caches and shortcuts that make the stack fast must not change what anyone sees.
+
+- freeze_json: frozen and checked in one walk; it may only say "JSON-able" when json.dumps
+  agrees, and its length bound must hold.
+- Percepts frozen once and shared; the camera image converted once per frozen percept.
+- Vision/localisation fast paths: bit-identical to the straightforward numpy code.
+- Subscription counts kept by matched events: a subscriber that appears later still gets
+  the messages published after it matched.
+- Sensor inputs handed over in-process by the simulator: the same trial as over DDS, the
+  topics still published; no in-process source -> DDS subscriptions as before.
+"""
+from __future__ import annotations
+
+import json
+import math
+from types import MappingProxyType
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from schema_nodes.schema import Context, NotSure, freeze, freeze_json, thaw
+from strategy_layers import localization, shared, vision
+
+# ----------------------------------------------------------------------------- freeze
+
+_leaf = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text())
+_key = st.one_of(st.text(), st.integers(), st.floats(), st.booleans(), st.none())
+_data = st.recursive(_leaf, lambda c: st.one_of(st.lists(c), st.dictionaries(_key, c), st.tuples(c, c),
+                                                st.lists(st.tuples(st.integers(), st.integers()))),
+                     max_leaves=40)
+
+
+@settings(max_examples=600, deadline=None)
+@given(_data)
+def test_freeze_json_agrees_with_json_dumps(value):
+    try:
+        text = json.dumps(value, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):
+        text = None
+    try:
+        frozen, bound = freeze_json(value)
+    except NotSure:
+        return
+    assert text is not None, "freeze_json accepted what json.dumps refuses"
+    assert len(text) <= bound
+    assert frozen == freeze(value)
+    assert json.dumps(thaw(frozen), separators=(",", ":")) == text
+
+
+def test_freeze_json_refuses_what_json_refuses_or_cannot_bound():
+    for bad in (math.nan, [1, math.inf], {"a": MappingProxyType({})}, {(1, 2): 3}, np.float64(1.0),
+                {math.nan: 1}):
+        with pytest.raises(NotSure):
+            freeze_json(bad)
+    loop = []
+    loop.append(loop)
+    with pytest.raises(NotSure):
+        freeze_json(loop)
+
+
+def test_freeze_keeps_leaf_tuples_and_copies_the_rest():
+    pixel = (1, 2, 3)
+    data = {"pixels": [pixel, [4, 5, 6]], "nested": ((1, [2]),)}
+    frozen = freeze(data)
+    assert frozen["pixels"][0] is pixel                 # immutable already: shared
+    assert frozen["pixels"][1] == (4, 5, 6)
+    assert frozen["nested"] == ((1, (2,)),)
+    assert thaw(frozen) == {"pixels": [[1, 2, 3], [4, 5, 6]], "nested": [[1, [2]]]}
+    assert freeze(np.float64(2.5)) == 2.5 and freeze(True) is True
+
+
+def test_context_takes_frozen_percepts_and_views_as_they_are():
+    percept = freeze({"a": [1, 2]})
+    levels = MappingProxyType({"s": 1.0})
+    ctx = Context(tick=3, percepts={"p": percept}, levels=levels, percepts_frozen=True)
+    assert ctx.percept("p") is percept and ctx.levels is levels
+    plain = {"a": [1]}
+    ctx = Context(tick=3, percepts={"p": plain}, levels={"s": 1.0})
+    assert ctx.percept("p") == {"a": (1,)} and ctx.percept("p") is not plain
+    with pytest.raises(TypeError):
+        ctx.percept("p")["b"] = 1
+
+
+# ----------------------------------------------------------------------------- image_of
+
+def test_image_of_converts_a_frozen_percept_once_and_plain_ones_each_time():
+    rows = [(10, 20, 30), (40, 50, 60)]
+    frozen = freeze({"width": 2, "pixels": rows})
+    a = shared.image_of(frozen)
+    assert a is shared.image_of(frozen)
+    b = shared.image_of(freeze({"width": 2, "pixels": rows}))
+    assert shared.image_of(freeze({"pixels": (1, 2, 3)})).shape == (1, 1, 3)   # odd: the general way
+    assert a.shape == (1, 2, 3) and a.dtype == np.uint8 and not a.flags.writeable
+    assert np.array_equal(a, b)
+    plain = {"width": 2, "pixels": [[1, 2, 3], [4, 5, 6]]}
+    first = shared.image_of(plain)
+    plain["pixels"][0][0] = 9                            # a plain dict may change in place
+    assert shared.image_of(plain)[0, 0, 0] == 9 and first[0, 0, 0] == 1
+    with pytest.raises((OverflowError, ValueError)):
+        shared.image_of(freeze({"pixels": [(300, 0, 0)]}))
+
+
+# ----------------------------------------------------------------------------- vision
+
+def _world_and_images(n=150):
+    from khepera_sim.config import load_config
+    from khepera_sim.world import World
+    from strategy_layers import runconfig
+    cfg = runconfig.load("foraging")
+    world = World(load_config(), robots=1, seed=4)
+    rng = np.random.default_rng(11)
+    images = []
+    for i in range(n):
+        x, y = rng.uniform(-0.45, 0.45, 2)
+        world.set_pose(world.names[0], float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
+        images.append(world.sense()[world.names[0]].image.copy())
+        if i % 10 == 0:
+            images.append(rng.integers(0, 256, size=(1, 120, 3)).astype(np.uint8))
+    return freeze(cfg["world"]), freeze(cfg["robot"]["camera"]), images
+
+
+def _reference_classify(pal, image):
+    # The straightforward form of Palette._classify (NaN-padded levels, nanmin, isfinite).
+    p = np.asarray(image, dtype=float).reshape(-1, 3)
+    dot = p @ pal.colours.T
+    k = dot / pal.cc
+    pp = (p * p).sum(axis=1)[:, None]
+    r2 = np.maximum(pp - dot * k, 0.0)
+    ok = (k >= pal.kmin) & (k <= pal.kmax)
+    dk = np.abs(k[:, :, None] - pal.levels[None, :, :])
+    near = np.nanmin(np.where(np.isnan(dk), np.inf, dk), axis=2) <= pal.level_tol
+    ok &= near | ~pal.is_discrete
+    thr = 4.0 * pal.noise_sd * 1.4143 + 0.06 * np.sqrt(pp)
+    ok &= r2 <= thr * thr
+    cost = np.where(ok, r2 + pal.priority, np.inf)
+    cls = np.argmin(cost, axis=1)
+    w = np.arange(len(cls))
+    return np.where(np.isfinite(cost[w, cls]), cls, -1), k[w, cls]
+
+
+def test_vision_fast_paths_are_bit_identical_to_plain_numpy():
+    world, camera, images = _world_and_images()
+    pal = vision.palette(world, 3.0)
+    for image in images:
+        cls, kk, _, px = pal._classify(image)
+        ref_cls, ref_k = _reference_classify(pal, image)
+        assert np.array_equal(cls, ref_cls) and np.array_equal(kk, ref_k)
+        runs = vision._runs_from(cls, kk, px, pal, 120, math.radians(120))
+        for r in runs:
+            s, e = r["start"], r["end"]
+            assert r["brightness"] == float(np.median(kk[s:e + 1]))
+            assert np.array_equal(r["colour"], px[s:e + 1].mean(axis=0))
+        for r in range(len(px) - 1):
+            for at_start in (True, False):
+                run = {"start": r, "end": r + (1 if at_start else 0)}
+                ref = (px[run["start"]:min(run["start"] + 2, run["end"] + 1)] if at_start else
+                       px[max(run["end"] - 1, run["start"]):run["end"] + 1]).mean(axis=0)
+                assert np.array_equal(vision._edge_colour(px, run, at_start), ref)
+
+
+def test_run_colours_of_non_integer_pixels_fall_back_to_means():
+    px = np.array([[0.5, 1.25, 2.0], [0.1, 0.2, 0.3], [7.0, 8.0, 9.0]])
+    segments, keep = [(0, 1), (2, 2)], [True, True]
+    got = vision._run_colours(px, segments, keep)
+    assert np.array_equal(got[0], px[0:2].mean(axis=0)) and np.array_equal(got[1], px[2:3].mean(axis=0))
+
+
+def test_best_split_matches_the_cumsum_form():
+    rng = np.random.default_rng(3)
+    for n in range(0, 30):
+        for _ in range(20):
+            side = rng.integers(0, 2, size=n)
+            right_before = np.concatenate(([0], np.cumsum(side)))
+            err = right_before + (n - np.arange(n + 1)) - (right_before[-1] - right_before)
+            assert localization._best_split(side) == (int(np.argmin(err)), int(err[np.argmin(err)]))
+
+
+def test_plain_corner_windows_match_the_pixel_loop():
+    world, camera, images = _world_and_images(60)
+    world = thaw(world)
+    world["landmarks"] = world["landmarks"][:1]        # unmarked corners to find
+    pal = vision.palette(world, 3.0)
+    geo = localization.LandmarkGeometry(world)
+    assert geo.plain_corners
+    wall = pal.index[vision.WALL]
+    tol = float(pal.level_tol[wall])
+    rng = np.random.default_rng(5)
+    for image in images:
+        cls, _, K, px = pal.classify(image)
+        kwall = K[:, wall].copy()
+        for i in rng.integers(0, len(kwall), size=20):       # force plain-corner patterns
+            kwall[i] = geo.plain_corners[0]["s_left"] if i % 2 else geo.plain_corners[0]["s_right"]
+        for need in (1, 2, 3):
+            got = localization._plain_corner_features(cls, kwall, px, wall, pal.colours[wall], geo, tol,
+                                                      len(cls), need)
+            ref = []
+            for pc in geo.plain_corners:
+                if abs(pc["s_left"] - pc["s_right"]) < 2 * tol:
+                    continue
+                on_l = (cls == wall) & (np.abs(kwall - pc["s_left"]) <= tol)
+                on_r = (cls == wall) & (np.abs(kwall - pc["s_right"]) <= tol)
+                for c in range(need, len(cls) - need + 1):
+                    if on_l[c - need:c].all() and on_r[c:c + need].all():
+                        u = vision.edge_u(px, c - 1, c, pal.colours[wall] * pc["s_left"],
+                                          pal.colours[wall] * pc["s_right"])
+                        ref.append((u, pc["corner"], "plain_corner", None))
+            assert got == ref
+
+
+# ----------------------------------------------------------------------------- ROS
+
+
+@pytest.mark.timeout(60)
+def test_counted_publisher_follows_subscribers_that_come_and_go():
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from schema_nodes.node import CountedPublisher
+    from schema_nodes.qos import LOCKSTEP_QOS
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        executor = SingleThreadedExecutor(context=context)
+        pub_node = rclpy.create_node("counted_pub", context=context)
+        sub_node = rclpy.create_node("late_sub", context=context)
+        executor.add_node(pub_node)
+        executor.add_node(sub_node)
+        pub = CountedPublisher(pub_node, String, "/counted/topic", LOCKSTEP_QOS)
+        assert pub.count == 0
+        got = []
+        sub = sub_node.create_subscription(String, "/counted/topic", lambda m: got.append(m.data), LOCKSTEP_QOS)
+        deadline = __import__("time").monotonic() + 10
+        while pub.count < 1 and __import__("time").monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)    # the matched event, no refresh()
+        assert pub.count == 1
+        pub.publish(String(data="hello"))
+        while not got and __import__("time").monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert got == ["hello"]
+        sub_node.destroy_subscription(sub)
+        while pub.count > 0 and __import__("time").monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert pub.count == 0 and pub.refresh() == 0
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.timeout(90)
+def test_a_late_observer_gets_the_activations_of_later_ticks():
+    """Single hosting with the local bus: nobody listens at first, so nothing is written;
+    an observer that subscribes mid-run gets every activation from then on."""
+    import time
+
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from schema_nodes.examples import FREE, LockstepDriver, toy_graph
+    from schema_nodes.hosting import Host
+    from schema_nodes.qos import LOCKSTEP_QOS
+
+    graph = toy_graph()
+    ticks = 400
+    holder = {}
+
+    def driver(ctx):
+        holder["d"] = LockstepDriver(ctx, graph.robot, [FREE] * ticks, start_tick=1,
+                                     expected_acks=graph.schema_count())
+        return holder["d"]
+
+    with Host(graph, mode="single", extra_nodes=[driver]) as host:
+        d = holder["d"]
+        assert host.spin_until(lambda: len(d.commands) >= 50, 60)
+        seen = []
+        late = Node("late_observer", context=host.context, start_parameter_services=False, enable_rosout=False)
+        late.create_subscription(String, f"/{graph.robot}/move_drive/activation",
+                                 lambda m: seen.append(json.loads(m.data)["tick"]), LOCKSTEP_QOS)
+        host.executor.add_node(late)
+        joined = len(d.commands)
+        assert host.spin_until(lambda: d.done, 60)
+        time.sleep(0.1)
+        host.spin_until(lambda: False, 0.3)
+        host.executor.remove_node(late)
+        late.destroy_node()
+    assert seen, "the late subscriber got nothing"
+    first = seen[0]
+    assert first <= joined + 60                       # matched within a few ticks
+    assert seen == list(range(first, ticks + 1))      # and from then on every tick
+
+
+@pytest.mark.timeout(90)
+def test_local_inputs_without_an_in_process_source_fall_back_to_dds():
+    from schema_nodes.examples import LockstepDriver, toy_expected, toy_graph, toy_script
+    from schema_nodes.hosting import Host
+    from schema_nodes.node import SchemaNode
+
+    graph = toy_graph()
+    holder = {}
+
+    def driver(ctx):   # publishes the IR topics over DDS and has no attach_local_inputs
+        holder["d"] = LockstepDriver(ctx, graph.robot, toy_script(), start_tick=5,
+                                     expected_acks=graph.schema_count())
+        return holder["d"]
+
+    with Host(graph, mode="single", extra_nodes=[driver], local_inputs=True) as host:
+        sensors = [n for n in host.nodes if isinstance(n, SchemaNode) and n.kind == "sensor"]
+        assert sensors and all(n._input_subs for n in sensors)
+        assert host.bus.input_topics == frozenset()
+        assert host.spin_until(lambda: holder["d"].done, 60)
+    got = [(round(lin, 9), round(ang, 9)) for _, lin, ang in holder["d"].commands]
+    assert got == [(lin, ang) for lin, ang, _, _ in toy_expected()]
+
+
+@pytest.mark.timeout(120)
+def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
+    import time
+
+    from rclpy.node import Node
+    from sensor_msgs.msg import BatteryState, Range
+
+    from khepera_sim.qos import LOCKSTEP_QOS
+    from schema_nodes.node import SchemaNode
+    from strategy_layers import runconfig
+    from strategy_layers.session import Session
+
+    cfg = runconfig.load("foraging")
+    results = {}
+    for local in (True, False):
+        seen = {"ir": {}, "energy": {}}
+
+        def watcher(ctx, seen=seen):
+            node = Node("input_watcher", context=ctx, start_parameter_services=False, enable_rosout=False)
+            node.create_subscription(Range, "/khepera1/ir_0",
+                                     lambda m: seen["ir"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                                     m.range), LOCKSTEP_QOS)
+            node.create_subscription(BatteryState, "/khepera1/energy",
+                                     lambda m: seen["energy"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                                         m.charge), LOCKSTEP_QOS)
+            return node
+
+        with Session("foraging", "approach_general_feeder_position", cfg, duration=4.0, seed=2,
+                     extra_nodes=[watcher], local_inputs=local) as session:
+            sensors = [n for n in session.host.nodes if isinstance(n, SchemaNode) and n.kind == "sensor"]
+            delivered = {"ir": {}, "energy": {}}
+            if local:
+                assert all(not n._input_subs for n in sensors)        # no DDS subscriptions
+                assert "/khepera1/ir_0" in session.host.bus.input_topics
+                bus = session.host.bus
+                real = bus.deliver_inputs
+
+                def spy(messages, real=real):
+                    for topic, msg in messages:
+                        ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+                        if topic == "/khepera1/ir_0":
+                            delivered["ir"].setdefault(ns, msg.range)
+                        elif topic == "/khepera1/energy":
+                            delivered["energy"].setdefault(ns, msg.charge)
+                    real(messages)
+                bus.deliver_inputs = spy
+            else:
+                assert all(n._input_subs for n in sensors)
+            summary = session.run_trial()
+            session.host.spin_until(lambda: False, 0.3)
+            time.sleep(0.05)
+            session.host.spin_until(lambda: False, 0.2)
+        assert summary["command_timeouts"] == 0
+        results[local] = (summary["trajectory_sha256"], summary["feedings"])
+        assert len(seen["ir"]) >= 60 and len(seen["energy"]) >= 60   # still published on DDS
+        if local:
+            common = set(seen["ir"]) & set(delivered["ir"])
+            assert len(common) >= 60
+            # what the sensors got in-process is what a DDS subscriber reads (float32 fields)
+            assert all(seen["ir"][k] == delivered["ir"][k] for k in common)
+            assert all(seen["energy"][k] == delivered["energy"][k] for k in set(seen["energy"]) & set(delivered["energy"]))
+    assert results[True] == results[False]
