@@ -20,11 +20,23 @@ Design (see also docs in scripts/record.py --help):
 - Subscriptions are ``raw=True``: the CDR bytes are written as they are, nothing is
   deserialized. ``take="poll"`` (default): the subscriptions belong to a second node
   (``<name>_tap``) that no executor sees; a timer of the recorder node takes every pending
-  sample every ``drain_period`` (5 ms) in one batch, sorts the batch by DDS reception time
+  sample every ``drain_period`` (20 ms) in one batch, sorts the batch by DDS reception time
   and appends it to the MCAP chunk - measured at about half the CPU of one executor
   callback per message. ``take="callback"``: an ordinary subscription callback per
   message. Either way the writing happens in the executor's thread (no writer thread, no
   queue between threads): an MCAP write is an append to an in-memory chunk.
+- In-process taps (``local_taps=True``, the default): an embedded recorder also attaches
+  to the :class:`schema_nodes.node.LocalBus` of the schema nodes of its context. A topic
+  whose publishers are all nodes on such a bus and whose type is std_msgs/String
+  (activation, percept, suppression, drive in control, trial acks in single-process
+  hosting) is then recorded from the bus: every message a node publishes - or would
+  publish over DDS if anything outside subscribed - is serialised here (the same CDR
+  bytes DDS delivers: a String's CDR has no padding) and stamped
+  with the wall clock DDS uses for ``received_timestamp``, and merged with the DDS
+  samples in reception order at the next drain. No DDS subscription, hence no DDS write
+  for those topics (the bus skips a write nobody outside reads); the other topics
+  (simulator, other processes) are subscribed as usual. A publisher that appears later
+  outside the bus on a tapped topic is not recorded (a warning says so).
 - No message lost: in the same process as the publishers (embedded), DDS delivery is
   synchronous and the reader history (``depth``, default 1000 per topic) holds whatever
   arrives between two drains, so a full-speed lockstep run is recorded completely (tested).
@@ -60,7 +72,9 @@ from __future__ import annotations
 import atexit
 import fnmatch
 import importlib
+import io
 import json
+import operator
 import os
 import platform
 import re
@@ -71,6 +85,8 @@ import sys
 import threading
 import time
 import weakref
+from collections import deque
+from functools import lru_cache, partial
 from io import StringIO
 from pathlib import Path
 
@@ -93,8 +109,109 @@ _MSG_HEADER = struct.Struct("<BQHIQQ").pack    # MCAP Message: opcode, length, c
 _STAMP_LE = struct.Struct("<iI").unpack_from     # header stamp at CDR offset 4 (little endian)
 _CHUNK_SIZE = 2 ** 20                            # as rosbags: close a chunk past 1 MiB
 _FAST_VERSION = "0.11.9"                         # the rosbags whose McapWriter we inline
+_CDR_LE = b"\x00\x01\x00\x00"                     # CDR encapsulation header, little endian
+_U32_LE = struct.Struct("<I").pack
+_first = operator.itemgetter(0)
+# Only std_msgs/String topics are tapped: their CDR has no padding, so the bytes made here
+# are exactly DDS's (rclpy's serialize_message leaves padding bytes uninitialised, e.g. in a
+# TwistStamped; the actuators' outputs go over DDS anyway, the simulator subscribes them).
+_TAPPED_TYPE = "std_msgs/msg/String"
+_now_ns = time.time_ns                             # the clock of DDS received_timestamp
 
 
+def string_cdr(text):
+    """The CDR bytes of ``std_msgs/String(data=text)``, as rmw/DDS serialises them (what
+    ``rclpy.serialization.serialize_message`` returns, about 8x faster)."""
+    raw = text.encode()
+    return b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))
+
+
+def _close_chunk(st):
+    """rosbags 0.11.9 ``McapWriter.close_chunk`` with the message indexes packed in one
+    ``struct.pack`` each instead of two ``write_uint64`` per message (about 10x cheaper);
+    the bytes written are the same."""
+    from collections import defaultdict
+
+    from rosbags.rosbag2.storage_mcap import PendingChunk
+    chunk = st.chunk
+    body = chunk.bio.getvalue()
+    compressed = st.compressor(body)
+    comp = st.compression.encode()
+    rec = b"".join((struct.pack("<QQQI", chunk.message_start_time, chunk.message_end_time,
+                                len(body), 0),
+                    struct.pack("<I", len(comp)), comp, struct.pack("<Q", len(compressed)),
+                    compressed))
+    bio = st.bio
+    chunk_start = bio.tell()
+    bio.write(struct.pack("<BQ", 0x06, len(rec)))
+    bio.write(rec)
+    chunk_end = bio.tell()
+    offsets = []
+    parts = []
+    pos = chunk_end
+    for cid, msgs in chunk.msgs.items():
+        offsets.append((cid, pos))
+        n = len(msgs)
+        flat = [x for pair in msgs for x in pair]
+        parts.append(struct.pack(f"<BQHI{2 * n}Q", 0x07, 6 + 16 * n, cid, 16 * n, *flat))
+        pos += 15 + 16 * n
+    bio.write(b"".join(parts))
+    flat = [x for pair in offsets for x in pair]
+    st.chunks.append(io.BytesIO(b"".join((
+        struct.pack(f"<QQQQI{'HQ' * len(offsets)}", chunk.message_start_time,
+                    chunk.message_end_time, chunk_start, chunk_end - chunk_start,
+                    len(offsets) * 10, *flat),
+        struct.pack("<QI", pos - chunk_end, len(comp)), comp,
+        struct.pack("<QQ", len(compressed), len(body))))))
+    # BytesIO positioned at its end, as rosbags' own index records are when it reads .tell()
+    st.chunks[-1].seek(0, io.SEEK_END)
+    st.chunk = PendingChunk(2**63 - 1, 0, io.BytesIO(), defaultdict(list))
+
+
+_QOS_YAML = {}
+
+
+def _add_connection(writer, topic, msgtype, msgdef, rihs01, offered):
+    """rosbags 0.11.9 ``Writer.add_connection`` with the QoS YAML cached per profile list:
+    rosbags dumps it with a new ruamel.yaml emitter per topic (~5-10 ms each, paid during
+    the run for every topic that appears late); same records, same bytes."""
+    from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
+                                    MessageDefinitionFormat)
+    from rosbags.rosbag2.metadata import dump_qos_v9
+    from ruamel.yaml import YAML
+    from rosbags.rosbag2.errors import WriterError
+
+    key = repr(offered)
+    dumped = _QOS_YAML.get(key)
+    if dumped is None:
+        dumped = dump_qos_v9(list(offered))
+        if not isinstance(dumped, str):         # what rosbags does
+            stream = StringIO()
+            yaml = YAML(typ="safe")
+            yaml.default_flow_style = False
+            yaml.dump(dumped, stream)
+            dumped = stream.getvalue().strip()
+        _QOS_YAML[key] = dumped
+    fmt = MessageDefinitionFormat.IDL if msgdef.startswith("=" * 80 + "\nIDL: ") \
+        else MessageDefinitionFormat.MSG
+    conn = Connection(id=len(writer.connections) + 1, topic=topic, msgtype=msgtype,
+                      msgdef=MessageDefinition(fmt, msgdef), digest=rihs01, msgcount=0,
+                      ext=ConnectionExtRosbag2(serialization_format="cdr",
+                                               offered_qos_profiles=list(offered)),
+                      owner=writer)
+    if any(c.topic == topic and c.msgtype == msgtype and c.ext == conn.ext
+           for c in writer.connections):
+        raise WriterError(f"Connection can only be added once: {conn!r}.")
+    if msgtype not in writer.added_types:
+        writer.storage.add_msgtype(conn)
+        writer.added_types.add(msgtype)
+    writer.storage.add_connection(conn, dumped)
+    writer.connections.append(conn)
+    writer.counts[conn.id] = 0
+    return conn
+
+
+@lru_cache(maxsize=None)
 def _rosbags_version():
     from importlib.metadata import version
     return version("rosbags")
@@ -265,6 +382,8 @@ class Recorder(Node):
         take: "poll" (batched takes from a node outside the executor, default) or
             "callback" (one subscription callback per message).
         context: the rclpy Context of the process's other nodes (None: default context).
+        local_taps: record the topics of this process's schema-node LocalBuses from the
+            bus instead of over DDS (see the module docstring); False: all over DDS.
 
     Attributes: ``counts`` {topic: messages written}, ``gaps`` {topic: messages known to
     be missing}, ``subscribed_topics``, ``closed``. Methods: ``close()`` (idempotent,
@@ -274,7 +393,8 @@ class Recorder(Node):
     def __init__(self, out_dir, topics=None, all=False, storage="mcap", run_info=None, *,
                  node_name="recorder", namespace=None, clock="sim", depth=1000,
                  flush_period=0.5, discovery_period=0.25, exclude=DEFAULT_EXCLUDE,
-                 context=None, compression=None, take="poll", drain_period=0.005):
+                 context=None, compression=None, take="poll", drain_period=0.02,
+                 local_taps=True):
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.rosbag2.errors import WriterError
 
@@ -316,6 +436,12 @@ class Recorder(Node):
         self.counts = {}                   # topic -> messages written
         self._conns = {}                   # topic -> rosbags Connection
         self._subs = {}                    # topic -> Subscription
+        self._use_taps = bool(local_taps)
+        self._buses = []                   # LocalBuses whose taps we are in
+        self._tapped = {}                  # topic -> tap entry (as in _taps) or False: not ours
+        self._tap_pubs = {}                # tapped topic -> publishers seen at the last check
+        self._pending = deque()            # (wall ns, entry, CDR) from the taps, until drain
+        self._discoveries = 0
         self._wanted = {}                  # explicit topic -> type or None
         self._patterns = []                # fnmatch patterns ("/*/pose")
         self._warned = set()
@@ -348,6 +474,7 @@ class Recorder(Node):
         if (storage == "mcap" and not compression and _rosbags_version() == _FAST_VERSION
                 and hasattr(st, "chunk") and hasattr(st, "channel_stats")):
             self._fast = st
+            st.close_chunk = partial(_close_chunk, st)     # also used by rosbags' close()
         self._write_metadata_snapshot()
 
         if self.run_info is not None:
@@ -372,6 +499,7 @@ class Recorder(Node):
         for name, msgtype in list(self._wanted.items()):
             if msgtype:
                 self._subscribe(name, msgtype, None)
+        self._attach_buses()
         self._discover()
         self._discovery_timer = self.create_timer(discovery_period, self._discover)
         self._flush_timer = self.create_timer(flush_period, self.flush)
@@ -383,6 +511,11 @@ class Recorder(Node):
     def subscribed_topics(self):
         """Names of the topics the recorder is subscribed to (or writes itself)."""
         return sorted(set(self._subs) | set(self._conns))
+
+    @property
+    def tapped_topics(self):
+        """Names of the topics recorded from an in-process LocalBus (not over DDS)."""
+        return sorted(t for t, e in self._tapped.items() if e)
 
     def wait_for_topics(self, names, executor, timeout=10.0):
         """Spin ``executor`` until every topic in ``names`` is subscribed and matched."""
@@ -413,7 +546,14 @@ class Recorder(Node):
             graph = self.get_topic_names_and_types()
         except Exception:  # noqa: BLE001 - context shutting down
             return
+        self._attach_buses()
+        self._discoveries += 1
+        check = self._discoveries % 8 == 1          # foreign publishers on tapped topics: rarely
         for name, types in graph:
+            if self._tapped.get(name):
+                if check:
+                    self._check_tapped(name)
+                continue
             if name in self._subs or not self._want(name):
                 continue
             if len(types) != 1:
@@ -429,7 +569,111 @@ class Recorder(Node):
             self._warned.add(key)
             self.get_logger().warning(text)
 
+    # ---------------------------------------------------------------- in-process taps
+    def _attach_buses(self):
+        """Join the taps of every LocalBus of our context not joined yet."""
+        if not self._use_taps or self.closed:
+            return
+        try:
+            from schema_nodes.node import local_buses
+        except ImportError:
+            self._use_taps = False
+            return
+        for bus in local_buses(self.context):
+            if not any(b is bus for b in self._buses):
+                bus.taps.append(self._on_tap)
+                self._buses.append(bus)
+
+    def _detach_buses(self):
+        for bus in self._buses:
+            try:
+                bus.taps.remove(self._on_tap)
+            except ValueError:
+                pass
+        self._buses = []
+
+    def _bus_nodes(self):
+        return {(n.get_namespace(), n.get_name()) for bus in self._buses for n in list(bus.nodes.values())}
+
+    def _covered(self, pubs):
+        """True if every publisher in ``pubs`` is a node on one of our buses."""
+        if not pubs or not self._buses:
+            return False
+        local = self._bus_nodes()
+        return all((p.node_namespace, p.node_name) in local for p in pubs)
+
+    def _check_tapped(self, name):
+        """Warn if a publisher outside our buses appeared on tapped topic ``name``."""
+        count = self.count_publishers(name)
+        if count <= self._tap_pubs.get(name, 0):
+            return
+        self._tap_pubs[name] = count
+        local = self._bus_nodes()
+        foreign = [f"{p.node_namespace.rstrip('/')}/{p.node_name}"
+                   for p in self.get_publishers_info_by_topic(name)
+                   if (p.node_namespace, p.node_name) not in local]
+        if foreign:
+            self._warn_once(name + "#foreign", f"{name} is recorded from this process's schema bus: "
+                            f"messages of {', '.join(foreign)} (outside it) are not recorded")
+
+    def _tap_entry(self, name, msgtype, pubs):
+        """Record ``name`` from the taps from now on; the entry is shaped as in _taps."""
+        try:
+            _, _, stamped = type_info(msgtype)
+        except KeyError:
+            self._warn_once(name, f"{msgtype} unknown to the Jazzy typestore: {name} not recorded")
+            self._tapped[name] = False
+            return False
+        with self._lock:
+            if self.closed:
+                return False
+            conn = self._conns.get(name) or self._add_connection(name, msgtype, pubs[0].qos_profile)
+        entry = [name, None, None, conn, stamped, False, 0, conn.id]
+        self._tapped[name] = entry
+        self._tap_pubs[name] = len(pubs)
+        return entry
+
+    def _decide_tap(self, topic):
+        """First tap message on ``topic`` before discovery saw it: tap it if wanted and covered.
+
+        Also a graph discovery: the first trial ack (a tapped topic) comes before the
+        simulator's first tick, so its topics are subscribed before anything is published
+        on them (later they would arrive as TRANSIENT_LOCAL history, received late)."""
+        self._discover()
+        entry = self._tapped.get(topic)
+        if entry is not None:
+            return entry
+        if topic not in self._subs and self._want(topic):
+            try:
+                pubs = self.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - context shutting down
+                pubs = []
+            if self._covered(pubs) and {p.topic_type for p in pubs} == {_TAPPED_TYPE}:
+                entry = self._tap_entry(topic, _TAPPED_TYPE, pubs)
+        if not entry:
+            self._tapped[topic] = False
+        return entry
+
+    def _on_tap(self, topic, msg):
+        """LocalBus tap: a message a schema node on the bus published (or would have)."""
+        entry = self._tapped.get(topic)
+        if entry is None:
+            if self.closed:
+                return
+            entry = self._decide_tap(topic)
+        if not entry:
+            return
+        raw = msg.data.encode()
+        data = b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))   # = string_cdr(msg.data)
+        if self._tap is None:                  # callback mode: written at once, like DDS samples
+            self._write(topic, entry[3], entry[4], data)
+            return
+        self._pending.append((_now_ns(), entry, data))
+
     def _subscribe(self, name, msgtype, pubs):
+        if msgtype == _TAPPED_TYPE and pubs and self._use_taps and self._covered(pubs):
+            if self._tap_entry(name, msgtype, pubs):
+                return
         cls = message_class(msgtype)
         if cls is None:
             self._warn_once(name, f"cannot import {msgtype}: {name} not recorded")
@@ -465,7 +709,7 @@ class Recorder(Node):
             sub = self._tap.create_subscription(cls, name, _never_called, qos, raw=True)
             self._subs[name] = sub
             single = pubs is not None and len(pubs) == 1
-            self._taps.append([name, sub, cls, conn, stamped, single, 0])
+            self._taps.append([name, sub, cls, conn, stamped, single, 0, conn.id])
             return
         write = self._write
 
@@ -475,8 +719,12 @@ class Recorder(Node):
 
     def _add_connection(self, name, msgtype, offered):
         msgdef, rihs01, _ = type_info(msgtype)
-        conn = self._writer.add_connection(name, msgtype, msgdef=msgdef, rihs01=rihs01,
-                                           offered_qos_profiles=[_rosbags_qos(offered)])
+        qos = [_rosbags_qos(offered)]
+        if self._writer.version == BAG_VERSION and _rosbags_version() == _FAST_VERSION:
+            conn = _add_connection(self._writer, name, msgtype, msgdef, rihs01, qos)
+        else:
+            conn = self._writer.add_connection(name, msgtype, msgdef=msgdef, rihs01=rihs01,
+                                               offered_qos_profiles=qos)
         self._conns[name] = conn
         self.counts[name] = 0
         self._dirty = True
@@ -498,9 +746,10 @@ class Recorder(Node):
 
     def drain(self):
         """Poll mode: take every pending sample of every subscription, write them in
-        reception order (DDS ``received_timestamp``). Called by a timer every
-        ``drain_period`` s, by flush() and by close()."""
-        if self.closed or not self._taps:
+        reception order (DDS ``received_timestamp``), together with the messages from
+        the in-process taps. Called by a timer every ``drain_period`` s, by flush() and
+        by close()."""
+        if self.closed or not (self._taps or self._pending):
             return
         if not self._lock.acquire(blocking=False):
             return
@@ -517,7 +766,7 @@ class Recorder(Node):
         append = batch.append
         depth = self.depth
         for tap in self._taps:
-            # tap: [topic, subscription, class, conn, stamped, single_publisher, last_seq]
+            # tap: [topic, subscription, class, conn, stamped, single_publisher, last_seq, cid]
             handle = tap[1].handle
             cls = tap[2]
             n = 0
@@ -529,7 +778,7 @@ class Recorder(Node):
                         if got is None:
                             break
                         info = got[1]
-                        append((info["received_timestamp"], len(batch), tap, got[0]))
+                        append((info["received_timestamp"], tap, got[0]))
                         n += 1
                         if tap[5]:
                             seq = info["publication_sequence_number"]
@@ -540,25 +789,35 @@ class Recorder(Node):
                 pass
             if n:
                 self.counts[tap[0]] += n
+        pending = self._pending
+        if pending:
+            counts = self.counts
+            popleft = pending.popleft
+            for _ in range(len(pending)):      # (deque: a tap in another thread may append)
+                item = popleft()
+                append(item)
+                counts[item[1][0]] += 1
         if not batch:
             return
-        batch.sort()
+        batch.sort(key=_first)                 # stable: ties keep the take / tap order
         fast = self._fast
         if fast is None or self.clock_mode != "sim":
             counts = self.counts
-            for recv, _, tap, data in batch:
+            for recv, tap, data in batch:
                 counts[tap[0]] -= 1              # _write_locked counts it again
                 self._write_locked(tap[0], tap[3], tap[4], data, recv)
             return
-        # the hot path: sim-time log stamps into the pending MCAP chunk (see _write_locked)
+        # The hot path: sim-time log stamps into the pending MCAP chunk (see _write_locked),
+        # one write for the whole batch; log times never decrease within it.
         pack = _MSG_HEADER
         unpack = _STAMP_LE
-        now = self._sim_now
+        first = now = self._sim_now
         chunk = fast.chunk
         bio, index = chunk.bio, chunk.msgs
-        lo, hi = chunk.message_start_time, chunk.message_end_time
-        tmin = self._tmin
-        for _recv, _, tap, data in batch:
+        pos = bio.tell()
+        parts = []
+        add = parts.append
+        for _recv, tap, data in batch:
             if tap[4]:
                 if data[1] == 1:
                     sec, nsec = unpack(data, 4)
@@ -567,27 +826,26 @@ class Recorder(Node):
                     t = stamp_ns(data)
                 if t > now:
                     now = t
-            cid = tap[3].id
-            index[cid].append((now, bio.tell()))
-            bio.write(pack(5, 22 + len(data), cid, 0, now, now))
-            bio.write(data)
-            if now < lo:
-                lo = now
-            if now > hi:
-                hi = now
-            if now < tmin:
-                tmin = now
-            if bio.tell() > _CHUNK_SIZE:
-                chunk.message_start_time, chunk.message_end_time = lo, hi
-                fast.close_chunk()
-                chunk = fast.chunk
-                bio, index = chunk.bio, chunk.msgs
-                lo, hi = chunk.message_start_time, chunk.message_end_time
-        chunk.message_start_time, chunk.message_end_time = lo, hi
+                    if len(parts) == 0:
+                        first = now
+            cid = tap[7]
+            index[cid].append((now, pos))
+            size = len(data)
+            add(pack(5, 22 + size, cid, 0, now, now))
+            add(data)
+            pos += 31 + size                   # opcode, length, channel, sequence, 2 times
+        bio.write(b"".join(parts))
+        if first < chunk.message_start_time:
+            chunk.message_start_time = first
+        if now > chunk.message_end_time:
+            chunk.message_end_time = now
+        if first < self._tmin:
+            self._tmin = first
         self._sim_now = now
-        self._tmin = tmin
         if now > self._tmax:
             self._tmax = now
+        if pos > _CHUNK_SIZE:
+            fast.close_chunk()
 
     def _write_locked(self, topic, conn, stamped, data, recv_ns):
         if self.clock_mode == "sim":
@@ -732,6 +990,7 @@ class Recorder(Node):
             except Exception:  # noqa: BLE001 - context already shut down: keep what we have
                 pass
             self.closed = True
+            self._detach_buses()
             self._sync()
             if self.gaps:   # messages that never reached us (publisher sequence numbers)
                 self._writer.set_custom_data("recorder_gaps", yaml_safe_json(self.gaps))

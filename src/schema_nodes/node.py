@@ -49,6 +49,13 @@ class _Dead:
 _DEAD = _Dead()
 
 
+def local_buses(context) -> list:
+    """The LocalBuses of this process's schema nodes in rclpy ``context`` (for in-process taps)."""
+    buses = {id(n._bus): n._bus for (ctx, _, _), n in list(_LOCAL.items())
+             if ctx == id(context) and getattr(n, "_bus", None) is not None}
+    return list(buses.values())
+
+
 class LocalBus:
     """In-process delivery of activation and suppression between schema nodes of one process.
 
@@ -58,6 +65,10 @@ class LocalBus:
     order as publishing). The ROS topics are still published whenever anything outside
     subscribes (``ros2 topic echo``, other processes), so what is observable is unchanged.
     ``hosted`` = the (robot, schema) pairs that will be on this bus.
+
+    ``taps``: in-process observers (an embedded recorder), each called as ``tap(topic, msg)``
+    with every message a node on this bus publishes - or would publish if anything outside
+    subscribed - so they see every message without a DDS write.
     """
 
     def __init__(self, hosted):
@@ -67,6 +78,8 @@ class LocalBus:
         self._draining = False
         self._act_listeners = {}
         self._sup_listeners = {}
+        self.taps = []
+        self.topics = {}          # publisher -> topic name (Publisher.topic_name costs ~1.5 us)
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -323,7 +336,7 @@ class SchemaNode(Node):
         if self.matched():
             out = String()
             out.data = codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}")
-            self._ack_pub.publish(out)
+            self._send(self._ack_pub, out)
             self._ack_pending = None
 
     # ------------------------------------------------------------------ actions
@@ -411,16 +424,21 @@ class SchemaNode(Node):
         self._answer_obj = codec.Percept(ev.tick, name, fired, value, previous)
         self._answer_text = text
         self._fired, self._settled = fired, ev.tick
-        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
-        if fired and self._percept_pub.get_subscription_count() > 0:
-            self._percept_pub.publish(String(data=self._answer))
         bus = self._bus
+        taps = bus.taps if bus is not None else ()
+        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us).
+        if fired:
+            dds = self._percept_pub.get_subscription_count() > 0
+            if dds or taps:
+                self._send(self._percept_pub, String(data=self._answer), dds)
         if self._supp_pub is not None:
             if bus is not None:
                 for node in bus.suppression_listeners(self.robot, name):
                     bus.post(node._local_suppression, name, ev.tick, fired, self._suppresses)
-            if bus is None or self._supp_pub.get_subscription_count() > 0:
-                self._supp_pub.publish(String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)))
+            dds = bus is None or self._supp_pub.get_subscription_count() > 0
+            if dds or taps:
+                self._send(self._supp_pub, String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)),
+                           dds)
         if self.kind == "actuator":
             self._actuate(ev, result)
         level = self.schema.weight if fired else 0.0
@@ -428,8 +446,18 @@ class SchemaNode(Node):
             for node in bus.activation_listeners(self.robot, name):
                 bus.post(node._local_activation, name, ev.tick, level)
         # Published for remote receivers and observers; a DDS write nobody reads is skipped.
-        if bus is None or self._act_pub.get_subscription_count() > 0:
-            self._act_pub.publish(String(data=codec.encode_activation(ev.tick, name, level)))
+        dds = bus is None or self._act_pub.get_subscription_count() > 0
+        if dds or taps:
+            self._send(self._act_pub, String(data=codec.encode_activation(ev.tick, name, level)), dds)
+
+    def _send(self, pub, msg, dds: bool = True) -> None:
+        """Publish ``msg`` on ``pub`` if ``dds``; show it to the bus's taps either way."""
+        if dds:
+            pub.publish(msg)
+        if self._bus is not None and self._bus.taps:
+            topic = self._bus.topics.get(pub) or self._bus.topics.setdefault(pub, pub.topic_name)
+            for tap in self._bus.taps:
+                tap(topic, msg)
 
     def _local_activation(self, source: str, tick: int, level: float) -> None:
         self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))
@@ -456,5 +484,5 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            self._out_pubs[topic].publish(msg)
-        self._dic_pub.publish(String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))
+            self._send(self._out_pubs[topic], msg)
+        self._send(self._dic_pub, String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))

@@ -2,17 +2,42 @@
 recording (issue 6: recording may cost at most 20% of the real-time factor).
 
 Runs the top foraging strategy (simulator + every schema node, single-process hosting)
-for `duration` simulated seconds per run, alternating runs without and with a recorder
-of every topic `bringup.py --record` records, and reports the best of `repeats` each.
+for `duration` simulated seconds per run, alternating runs without recording, with the
+recorder `bringup.py --record` embeds (every topic it records; schema topics from the
+in-process bus taps) and - for comparison - with the same recorder taking everything
+over DDS (``local_taps=False``), and reports the best of `repeats` each.
 """
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
+import time
 from types import SimpleNamespace
 
+STEADY_FROM = 20        # ticks: the steady-state per-tick costs leave out the start-up
 
-def _trial(cfg, duration: float, seed: int, bag: str | None) -> float:
+
+class _Clock:
+    """Wall and CPU time at every simulator tick (for the steady-state per-tick cost)."""
+
+    def __init__(self):
+        self.first = self.last = None
+        self.ticks = 0
+
+    def __call__(self, world) -> None:
+        self.ticks += 1
+        if self.ticks == STEADY_FROM:
+            self.first = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
+        self.last = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
+
+    def per_tick(self):
+        """(wall s, process CPU s, main-thread CPU s) per tick after the first STEADY_FROM ticks."""
+        n = self.last[3] - self.first[3]
+        return tuple((self.last[i] - self.first[i]) / n for i in range(3))
+
+
+def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = True) -> dict:
     from . import recording_setup
     from .session import Session
     box = {}
@@ -22,31 +47,79 @@ def _trial(cfg, duration: float, seed: int, bag: str | None) -> float:
 
         def make(context):
             box["rec"] = recording_setup.recorder(bag, cfg, args, "approach_general_feeder_position",
-                                                  duration, context=context)
+                                                  duration, context=context, local_taps=local_taps)
             return box["rec"]
         extra.append(make)
     session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
                       extra_nodes=extra)
+    clock = _Clock()
+    session.sim.on_tick.append(clock)
     try:
+        cpu0 = time.process_time()
         summary = session.run_trial()
+        cpu = time.process_time() - cpu0
+        wall_tick, cpu_tick, thread_tick = clock.per_tick()
     finally:
         if "rec" in box:
             box["rec"].close()
         session.close()
-    return summary["rtf"]
+    return {"rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
+            "cpu_tick": cpu_tick, "thread_tick": thread_tick, "sha": summary["trajectory_sha256"],
+            "timeouts": summary["command_timeouts"],
+            "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
-def run(duration: float = 30.0, repeats: int = 2, seed: int = 1) -> dict:
+def run(duration: float = 30.0, repeats: int = 3, seed: int = 1, dds: bool = True) -> dict:
+    """Best of ``repeats`` alternating runs per mode: ``rtf_*`` (simulated s / wall s of
+    the trial, start-up included: the issue's measure), ``cpu_rtf_*`` (the same from
+    process CPU time, less sensitive to load), ``cost``/``cpu_cost`` = 1 - with/without,
+    and the steady-state recording cost per tick in microseconds (``tick_us``: wall,
+    ``tick_cpu_us``: CPU). ``dds``: also run the all-over-DDS recorder (``dds_*``)."""
     from . import runconfig
     cfg = runconfig.load("foraging")
-    without, with_ = [], []
+    modes = {"without": None, "with": True}
+    if dds:
+        modes["dds"] = False
+    runs = {m: [] for m in modes}
+    _trial(cfg, 3.0, seed, None)                          # warm-up: imports, caches
     for _ in range(repeats):
-        without.append(_trial(cfg, duration, seed, None))
-        tmp = tempfile.mkdtemp(prefix="bench_bag_")
-        try:
-            with_.append(_trial(cfg, duration, seed, tmp + "/bag"))
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    best_without, best_with = max(without), max(with_)
-    return {"rtf_without": round(best_without, 2), "rtf_with": round(best_with, 2),
-            "cost": round(1.0 - best_with / best_without, 3), "duration": duration, "repeats": repeats}
+        for mode, taps in modes.items():
+            if taps is None:
+                runs[mode].append(_trial(cfg, duration, seed, None))
+                continue
+            tmp = tempfile.mkdtemp(prefix="bench_bag_")
+            try:
+                runs[mode].append(_trial(cfg, duration, seed, tmp + "/bag", local_taps=taps))
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+    best = {m: {"rtf": max(r["rtf"] for r in rs), "cpu_rtf": max(r["cpu_rtf"] for r in rs),
+                "wall_tick": min(r["wall_tick"] for r in rs), "cpu_tick": min(r["cpu_tick"] for r in rs),
+                "thread_tick": min(r["thread_tick"] for r in rs)}
+            for m, rs in runs.items()}
+    base = best["without"]
+    out = {"duration": duration, "repeats": repeats, "loadavg": [round(x, 2) for x in os.getloadavg()],
+           # the same trajectory in every run, unless a command timed out (a loaded machine)
+           "same_trajectory": len({r["sha"] for rs in runs.values() for r in rs}) == 1,
+           "command_timeouts": sum(sum(r["timeouts"].values()) if isinstance(r["timeouts"], dict)
+                                   else r["timeouts"] for rs in runs.values() for r in rs),
+           "messages_per_tick": round(runs["with"][0]["messages"] / (duration / 0.064), 1),
+           "tick_us_without": round(base["wall_tick"] * 1e6), "tick_cpu_us_without": round(base["cpu_tick"] * 1e6),
+           "tick_thread_us_without": round(base["thread_tick"] * 1e6)}
+    for mode in modes:
+        if mode == "without":
+            continue
+        b = best[mode]
+        key = "" if mode == "with" else mode + "_"
+        out.update({
+            f"{key}rtf_without" if key else "rtf_without": round(base["rtf"], 2),
+            f"{key}rtf_with": round(b["rtf"], 2),
+            f"{key}cost": round(1.0 - b["rtf"] / base["rtf"], 3),
+            f"{key}cpu_rtf_with": round(b["cpu_rtf"], 2),
+            f"{key}cpu_cost": round(1.0 - b["cpu_rtf"] / base["cpu_rtf"], 3),
+            f"{key}tick_us": round((b["wall_tick"] - base["wall_tick"]) * 1e6),
+            f"{key}tick_cpu_us": round((b["cpu_tick"] - base["cpu_tick"]) * 1e6),
+            f"{key}tick_thread_us": round((b["thread_tick"] - base["thread_tick"]) * 1e6),
+        })
+    out["cpu_rtf_without"] = round(base["cpu_rtf"], 2)
+    out.pop("dds_rtf_without", None)
+    return out

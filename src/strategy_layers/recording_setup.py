@@ -30,10 +30,12 @@ def describe_run(cfg: dict, tree: str, strategy: str, seed: int, hosting: str, d
 
 
 def recorder(out_dir: str, cfg: dict, args, strategy: str, duration: float, faults=(), storage="mcap",
-             context=None) -> Recorder:
-    """A Recorder for a bringup run (args: the parsed bringup options)."""
+             context=None, local_taps=True) -> Recorder:
+    """A Recorder for a bringup run (args: the parsed bringup options). ``local_taps``: record
+    the schema topics of this process from the in-process bus (see recording.recorder)."""
     fields = describe_run(cfg, args.tree, strategy, args.seed, args.hosting, duration, args.rate, faults)
     info = run_info(config_files=[abs_path(e["path"]) for e in cfg["files"].values()], **fields)
     # Keys by role as well as by path: replay rebuilds the files under the same roles.
     info["config_by_role"] = {role: entry["text"] for role, entry in cfg["files"].items()}
-    return Recorder(out_dir, topics=list(RUN_TOPICS), storage=storage, run_info=info, context=context)
+    return Recorder(out_dir, topics=list(RUN_TOPICS), storage=storage, run_info=info, context=context,
+                    local_taps=local_taps)

@@ -1,0 +1,130 @@
+"""Recording from the in-process schema bus (Recorder local_taps) gives the bag recording
+over DDS gives, and the recorder's fast MCAP helpers write the bytes rosbags writes."""
+import tempfile
+from functools import partial
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+from rclpy.serialization import serialize_message  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from recording import recorder as rec_mod  # noqa: E402
+from recording.recorder import Recorder, string_cdr, type_info  # noqa: E402
+
+STRATEGY = "approach_general_feeder_position"
+needs_fast = pytest.mark.skipif(rec_mod._rosbags_version() != rec_mod._FAST_VERSION,
+                                reason="the fast paths are only used with the pinned rosbags")
+
+
+@pytest.mark.parametrize("text", ["", "a", "ab", "abc", "abcd", '{"tick":3,"level":0.5}', "é€" * 7])
+def test_string_cdr_is_what_rclpy_serializes(text):
+    assert string_cdr(text) == serialize_message(String(data=text))
+
+
+def _bag_bytes(path, fast):
+    """An MCAP bag written by rosbags' Writer, with or without the recorder's helpers."""
+    w = Writer(path, version=rec_mod.BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    if fast:
+        w.storage.close_chunk = partial(rec_mod._close_chunk, w.storage)
+    qos = [rec_mod._rosbags_qos(rec_mod.PROJECT_QOS)]
+    conns = []
+    for i, msgtype in enumerate(["std_msgs/msg/String", "geometry_msgs/msg/TwistStamped",
+                                 "std_msgs/msg/String"]):
+        msgdef, rihs01, _ = type_info(msgtype)
+        if fast:
+            conns.append(rec_mod._add_connection(w, f"/t{i}", msgtype, msgdef, rihs01, qos))
+        else:
+            conns.append(w.add_connection(f"/t{i}", msgtype, msgdef=msgdef, rihs01=rihs01,
+                                          offered_qos_profiles=qos))
+    for k in range(3000):
+        w.write(conns[k % 3], 1000 + k, string_cdr("x" * (k % 50)))
+        if k % 777 == 0:
+            w.storage.close_chunk()
+    w.close()
+    return (Path(path) / "bag.mcap").read_bytes(), (Path(path) / "metadata.yaml").read_text()
+
+
+@needs_fast
+def test_fast_chunk_and_connection_writing_is_byte_identical_to_rosbags():
+    plain = _bag_bytes(tempfile.mkdtemp() + "/bag", fast=False)
+    fast = _bag_bytes(tempfile.mkdtemp() + "/bag", fast=True)
+    assert fast == plain
+
+
+def _record(tmp_path, name, local_taps, topics, seed=2, duration=4.0):
+    """A seeded foraging trial, single-process hosting, recorded by an embedded Recorder.
+    Returns (bag path, recorder, {topic: messages the schema nodes sent}, trajectory hash)."""
+    from schema_nodes.node import local_buses
+    from strategy_layers import recording_setup, runconfig
+    from strategy_layers.session import Session
+    cfg = runconfig.load("foraging")
+    bag = tmp_path / name
+    box = {}
+
+    def make(context):
+        box["rec"] = Recorder(bag, topics=topics or list(recording_setup.RUN_TOPICS), context=context,
+                              run_info={"test": name}, local_taps=local_taps,
+                              node_name=f"rec_{name}")
+        return box["rec"]
+    sent = {}
+
+    def count(topic, msg):
+        sent[topic] = sent.get(topic, 0) + 1
+    with Session("foraging", STRATEGY, cfg, duration=duration, seed=seed, extra_nodes=[make]) as session:
+        buses = local_buses(session.host.context)
+        assert len(buses) == 1
+        buses[0].taps.append(count)          # an independent count of what the nodes sent
+        summary = session.run_trial()
+        box["rec"].close()
+    return bag, box["rec"], sent, summary["trajectory_sha256"]
+
+
+def _messages(bag):
+    out = {}
+    with AnyReader([Path(bag)]) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, bytes(raw)))
+    return out
+
+
+@pytest.mark.timeout(240)
+def test_tapped_bag_has_the_counts_and_bytes_of_the_dds_bag(tmp_path):
+    bag_tap, rec_tap, sent_tap, sha_tap = _record(tmp_path, "tap", True, None)
+    # The DDS recorder subscribes every topic of the first bag (with its type) at once, so
+    # that it receives the first ticks live too: a topic it discovered only after the
+    # simulator started would arrive as TRANSIENT_LOCAL history, logged late.
+    with AnyReader([Path(bag_tap)]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections if c.topic != "/run/config"}
+    bag_dds, rec_dds, sent_dds, sha_dds = _record(tmp_path, "dds", False, types)
+    assert sha_tap == sha_dds                    # recording does not change the run
+    assert sent_tap == sent_dds
+    # the tap recorder took the schema topics from the bus, the other one everything over DDS
+    tapped = set(rec_tap.tapped_topics)
+    assert rec_dds.tapped_topics == []
+    assert {"/khepera1/drive_in_control", "/khepera1/suppression", "/khepera1/wheels/activation",
+            "/khepera1/camera_sensor/percept"} <= tapped
+    # simulator topics and non-String outputs (cmd_vel: padded CDR) stay on DDS
+    assert not any(t.startswith("/sim/") or t == "/clock" or t.endswith(("/pose", "/cmd_vel"))
+                   for t in tapped)
+    a, b = _messages(bag_tap), _messages(bag_dds)
+    a.pop("/run/config"), b.pop("/run/config")   # the run information names the recorder
+    assert set(a) == set(b)
+    for topic in a:
+        # same messages, same CDR bytes, same order
+        assert [m for _, m in a[topic]] == [m for _, m in b[topic]], topic
+        # and the same log times (the sim time of the message's tick) - except for what the
+        # simulator publishes before the trial begins (/sim/trial, the first markers): each
+        # recorder gets that as TRANSIENT_LOCAL history whenever it subscribed
+        if topic not in ("/sim/trial", "/sim/markers"):
+            assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]], topic
+    # every message a schema node sent is in the bag once; the metadata counts agree
+    for topic in set(sent_tap) & set(a):
+        assert len(a[topic]) == sent_tap[topic] == rec_tap.counts[topic], topic
+    for topic, msgs in a.items():
+        assert rec_tap.counts[topic] == len(msgs)
+    assert sum(len(m) for m in a.values()) > 2000
