@@ -28,6 +28,10 @@ class IRModel:
         # value = exp(_k_value - d / scale), distance = _k_range - scale * log(value).
         self._k_value = math.log(self.amplitude) + self.offset / self.scale
         self._k_range = self.offset + self.scale * math.log(self.amplitude)
+        # Compiled kernels, imported here rather than at module level: importing numba
+        # costs ~0.5 s, which processes that only read the config should not pay.
+        from . import raycast
+        self._kernels = raycast
 
     def value(self, distance):
         """Noise-free reading for true distances [m] (inf/beyond max_range -> 0)."""
@@ -41,16 +45,23 @@ class IRModel:
         v = self.value(distance) * (1.0 + self.noise_sd * std_normal)
         return np.minimum(np.maximum(v, 0.0), self.max_value)
 
-    def read(self, distance, std_normal):
-        """(noisy value, range) for true distances: noisy_value() and distance() in one go."""
-        v = np.minimum(np.exp(self._k_value - distance / self.scale), self.max_value)
-        v *= distance <= self.max_range
-        v *= 1.0 + self.noise_sd * std_normal
-        np.minimum(np.maximum(v, 0.0, out=v), self.max_value, out=v)
-        d = self._k_range - self.scale * np.log(np.maximum(v, 1e-300))
-        np.minimum(np.maximum(d, self.min_range, out=d), self.max_range, out=d)
-        d[v <= 0.0] = np.inf
-        return v, d
+    def read_rays(self, t, first: int, radius: float, std_normal):
+        """(noisy value, range, true distance), each (n, S), of the IR rays t[:, first:].
+
+        t (n, K): hit distances from the robot centres (raycast.cast); the sensors sit on the
+        rim, `radius` from the centre. Same numbers as noisy_value() and distance() of the
+        rim distances (compiled passes around numpy's exp and log, see raycast).
+        """
+        k = self._kernels
+        shape = (t.shape[0], t.shape[1] - first)
+        dist, value, rng = np.empty(shape), np.empty(shape), np.empty(shape)
+        work = np.empty(shape)
+        k.ir_exponent(t, first, radius, self._k_value, self.scale, dist, work)
+        np.exp(work, out=work)
+        k.ir_noisy(dist, work, std_normal, self.max_range, self.max_value, self.noise_sd, value, work)
+        np.log(work, out=work)
+        k.ir_range(value, work, self._k_range, self.scale, self.min_range, self.max_range, rng)
+        return value, rng, dist
 
     def distance(self, value):
         """Invert the curve: reading -> distance [m], clipped to [min_range, max_range]; 0 -> inf."""

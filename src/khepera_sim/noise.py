@@ -24,3 +24,34 @@ class NoiseStream:
         out = self._buf[self._i]
         self._i += 1
         return out
+
+
+class NoiseStreams:
+    """Several NoiseStreams of one shape (one seeded generator each) read together.
+
+    Row j of next() is exactly what NoiseStream(rngs[j], shape, block).next() would give
+    at the same call count: each generator fills its own slab of one (streams, block,
+    *shape) array, so one tick's draws of all streams are a single view, not a stack.
+    """
+
+    def __init__(self, rngs, shape, block: int = 256):
+        self.rngs, self.shape, self.block = list(rngs), tuple(shape), block
+        self._buf = np.empty((len(self.rngs), block) + self.shape)
+        self._all = list(range(len(self.rngs)))
+        self._i = block
+
+    def next(self, streams) -> np.ndarray:
+        """(len(streams), *shape) draws for one tick of the given stream indices.
+
+        Every stream advances, also those not asked for: a caller asks for a subset only
+        when the others are finished (a dead robot), so their draws are never needed again.
+        """
+        if self._i >= self.block:
+            for j, rng in enumerate(self.rngs):
+                rng.standard_normal(out=self._buf[j])  # the same draws as a new array, no copy
+            self._i = 0
+        i = self._i
+        self._i += 1
+        if streams == self._all:
+            return self._buf[:, i]
+        return self._buf[streams, i]

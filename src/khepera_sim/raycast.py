@@ -1,69 +1,176 @@
-"""Vectorised 2-D ray casting against line segments and circles (numpy, no pymunk queries).
+"""Compiled (numba) kernels for one tick of sensing: ray casting, camera pixels, IR curve.
 
-The camera and the IR sensors of all robots are cast in ONE batch per tick, all rays of a
-robot starting at its centre (IR sensors look radially, so the distance from the rim is
-the distance from the centre minus the radius). Layout: objects x origins x rays, rays on
-the last (contiguous) axis: numpy broadcasting is several times faster with a long inner
-axis, terms that depend only on the origin are computed on the small (objects x origins)
-arrays, and few large calls beat many small ones.
+All rays of a robot start at its centre (IR sensors look radially, so the distance from
+the rim is the distance from the centre minus the radius). Per robot: the camera's pixel
+rays, then the IR rays. Each ray is tested against every static segment (wall faces,
+obstacle edges) and every circle (the feeder, the live robots) in a plain loop; the
+nearest hit wins, ties going to the first object in that order.
+
+Why numba: a tick is 64 ms simulated and the target is >= 1000x real time, so sensing two
+robots (252 rays x 15 objects, 240 noisy pixels, 12 IR readings) has a budget of a few
+tens of microseconds; numpy spends that on the overhead of its ~40 calls alone. The
+kernels are compiled once per machine (`cache=True`, eagerly from explicit signatures)
+and loaded from the cache by every later process.
+
+Bit-identity with the former numpy implementation is deliberate: every float expression
+is written in the same order as before (no fused multiply-add, no fastmath), cos/sin are
+the C library's as numpy's are, and the IR curve's exp and log are left to numpy
+(`ir.IRModel.read`) because numpy's SIMD exp/log differ from the C library's in the last
+bit for some inputs.
+
+Ray/segment: o + t d = a + s e  ->  t = (w x e)/(d x e), s = (w x d)/(d x e), w = a - o;
+a hit needs t > 0 and s in [0, 1]. Ray/circle: |o + t d - c|^2 = r^2, entry point
+t = -b - sqrt(b^2 - (|f|^2 - r^2)), f = o - c, b = f.d; a hit needs t > 0, so a circle that
+contains the origin (a robot's own body) is never hit.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
+
+# Object index of "nothing hit".
+MISS = -1
+
+_CAST_SIG = ("void(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64,"
+             " float64[:, ::1], int64[:, ::1], float64[:, ::1])")
+# error_model="numpy": x/0 gives inf/NaN as in numpy (a ray parallel to a segment), not an
+# exception; it also lets LLVM vectorise the inner loops over rays.
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
-class SegmentSet:
-    """Static segments a + s*e, s in [0, 1], stored as (M, 1, 1) for broadcasting."""
+@njit(_CAST_SIG, **_JIT)
+def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
+    """Nearest hits of the rays `bearings` (K,) from each robot pose (n, 3) = (x, y, yaw).
 
-    def __init__(self, starts, ends):
-        starts = np.asarray(starts, dtype=float).reshape(-1, 2)
-        ends = np.asarray(ends, dtype=float).reshape(-1, 2)
-        e = ends - starts
-        self.ax, self.ay = starts[:, 0].reshape(-1, 1, 1), starts[:, 1].reshape(-1, 1, 1)
-        self.ex, self.ey = e[:, 0].reshape(-1, 1, 1), e[:, 1].reshape(-1, 1, 1)
-
-    def __len__(self):
-        return len(self.ax)
-
-
-def cast(ox, oy, dx, dy, segments: SegmentSet, cx, cy, cr):
-    """Nearest hits of K rays from each of O origins on segments or circles.
-
-    ox, oy: (O,) origins; dx, dy: (O, K) unit directions; circles cx, cy, cr: (C,).
-    Returns (t, hit, s), each (O, K): the distance along the ray (inf if nothing is hit);
-    the hit object (segment j, or len(segments) + j for circle j, -1 for nothing); and the
-    segment parameter s in [0, 1] of the hit point (meaningless for circles and misses).
-    A circle containing the origin is not hit (a robot does not see itself).
+    segments (M, 4): rows (ax, ay, ex, ey) for a + s e, s in [0, 1]. Circles: the feeder
+    (x, y, r) and every robot of `poses` with `radius`. Writes (n, K) arrays: t_out the
+    distance along the ray (inf: nothing hit); hit_out the object (segment j, M for the
+    feeder, M + 1 + i for robot i, MISS for nothing); s_out the segment parameter of the
+    hit point (meaningless for circles and misses).
     """
-    o_x = ox[:, None]
-    o_y = oy[:, None]
-    ax, ay, ex, ey = segments.ax, segments.ay, segments.ex, segments.ey
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # Ray/segment: o + t d = a + s e  ->  t = (w x e)/(d x e), s = (w x d)/(d x e), w = a - o.
-        wx = ax - o_x                              # (M, O, 1): per origin, not per ray
-        wy = ay - o_y
-        wxe = wx * ey - wy * ex
-        inv = 1.0 / (dx * ey - dy * ex)            # (M, O, K)
-        t_seg = wxe * inv
-        s = (wx * dy - wy * dx) * inv
-        # Parallel rays give inf/NaN and fail the tests; t > 0: in front of the origin.
-        t_seg[~((t_seg > 0.0) & (np.abs(s - 0.5) <= 0.5))] = np.inf
-        if len(cr):
-            # Ray/circle: |o + t d - c|^2 = r^2, entry point t = -b - sqrt(b^2 - (|f|^2 - r^2)).
-            fx = o_x - cx[:, None, None]            # (C, O, 1)
-            fy = o_y - cy[:, None, None]
-            c = fx * fx + fy * fy - (cr * cr)[:, None, None]
-            b = fx * dx + fy * dy                   # (C, O, K)
-            t_circ = -b - np.sqrt(b * b - c)
-            t_circ[~(t_circ > 0.0)] = np.inf        # NaN (miss), behind or inside -> inf
-            t_all = np.concatenate((t_seg, t_circ), axis=0)
-        else:
-            t_all = t_seg
-    n_obj = t_all.shape[0]
-    flat = t_all.reshape(n_obj, -1)
-    hit = flat.argmin(axis=0)
-    rays = np.arange(hit.size)
-    t = flat[hit, rays]
-    s_hit = s.reshape(len(ax), -1)[np.minimum(hit, len(ax) - 1), rays]
-    hit[t == np.inf] = -1
-    return t.reshape(dx.shape), hit.reshape(dx.shape), s_hit.reshape(dx.shape)
+    n = poses.shape[0]
+    n_rays = bearings.shape[0]
+    m = segments.shape[0]
+    dx = np.empty(n_rays)
+    dy = np.empty(n_rays)
+    for o in range(n):
+        ox = poses[o, 0]
+        oy = poses[o, 1]
+        yaw = poses[o, 2]
+        best = t_out[o]
+        best_j = hit_out[o]
+        best_s = s_out[o]
+        for k in range(n_rays):
+            a = yaw + bearings[k]
+            dx[k] = math.cos(a)
+            dy[k] = math.sin(a)
+            best[k] = np.inf
+            best_j[k] = MISS
+            best_s[k] = np.nan
+        # Object by object, all rays in the inner loop (branch-free: it vectorises).
+        for j in range(m):
+            wx = segments[j, 0] - ox
+            wy = segments[j, 1] - oy
+            ex = segments[j, 2]
+            ey = segments[j, 3]
+            wxe = wx * ey - wy * ex
+            for k in range(n_rays):
+                inv = 1.0 / (dx[k] * ey - dy[k] * ex)
+                t = wxe * inv
+                s = (wx * dy[k] - wy * dx[k]) * inv
+                # NaN/inf from parallel rays fail these comparisons.
+                ok = (t > 0.0) & (abs(s - 0.5) <= 0.5) & (t < best[k])
+                best[k] = t if ok else best[k]
+                best_j[k] = j if ok else best_j[k]
+                best_s[k] = s if ok else best_s[k]
+        for c in range(n + 1):
+            if c == 0:
+                fx = ox - feeder[0]
+                fy = oy - feeder[1]
+                cc = fx * fx + fy * fy - feeder[2] * feeder[2]
+            else:
+                fx = ox - poses[c - 1, 0]
+                fy = oy - poses[c - 1, 1]
+                cc = fx * fx + fy * fy - radius * radius
+            for k in range(n_rays):
+                b = fx * dx[k] + fy * dy[k]
+                t = -b - math.sqrt(b * b - cc)  # NaN: the line misses the circle
+                ok = (t > 0.0) & (t < best[k])
+                best[k] = t if ok else best[k]
+                best_j[k] = m + c if ok else best_j[k]
+
+
+_PIXELS_SIG = ("void(int64[:, ::1], float64[:, ::1], int64, float64[:, :, ::1], float64[:, ::1], float64[:, ::1],"
+               " float64[:, :, :], float64, uint8[:, :, :, ::1])")
+
+
+@njit(_PIXELS_SIG, **_JIT)
+def pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images):
+    """Noisy rgb8 images (n, 1, n_px, 3) from the first n_px rays' hits (see `cast`).
+
+    seg_colours (M, 3, 3): per segment its plain colour, the colour for s < lo and the
+    colour for s > hi, with seg_bounds (M, 2) = (lo, hi); circle_colours (C, 3); a miss is
+    black. Pixel = clip(rint(colour + noise_sd * noise), 0, 255), noise (n, n_px, 3) N(0,1).
+    """
+    m = seg_colours.shape[0]
+    for o in range(hit.shape[0]):
+        for k in range(n_px):
+            j = hit[o, k]
+            for ch in range(3):
+                if j == MISS:
+                    col = 0.0
+                elif j < m:
+                    sk = s[o, k]
+                    if sk < seg_bounds[j, 0]:
+                        col = seg_colours[j, 1, ch]
+                    elif sk > seg_bounds[j, 1]:
+                        col = seg_colours[j, 2, ch]
+                    else:
+                        col = seg_colours[j, 0, ch]
+                else:
+                    col = circle_colours[j - m, ch]
+                px = np.rint(col + noise_sd * noise[o, k, ch])
+                images[o, 0, k, ch] = min(max(px, 0.0), 255.0)
+
+
+# The IR curve value(d) = min(exp(k_value - d/scale), max_value) and its inverse
+# range(v) = k_range - scale * log(v) in three passes around numpy's exp and log.
+
+@njit("void(float64[:, ::1], int64, float64, float64, float64, float64[:, ::1], float64[:, ::1])",
+      **_JIT)
+def ir_exponent(t, first, radius, k_value, scale, distance, exponent):
+    """distance (n, S) = t[:, first:] - radius (rim to hit); exponent = k_value - distance/scale."""
+    for o in range(distance.shape[0]):
+        for j in range(distance.shape[1]):
+            d = t[o, first + j] - radius
+            distance[o, j] = d
+            exponent[o, j] = k_value - d / scale
+
+
+@njit("void(float64[:, ::1], float64[:, ::1], float64[:, :], float64, float64, float64,"
+      " float64[:, ::1], float64[:, ::1])", **_JIT)
+def ir_noisy(distance, expd, noise, max_range, max_value, noise_sd, value, log_arg):
+    """value = clip(min(expd, max_value) * [distance <= max_range] * (1 + noise_sd noise), 0,
+    max_value); log_arg = max(value, 1e-300) (the argument of the range's log)."""
+    for o in range(value.shape[0]):
+        for j in range(value.shape[1]):
+            v = min(expd[o, j], max_value)
+            v = v * (1.0 if distance[o, j] <= max_range else 0.0)
+            v = v * (1.0 + noise_sd * noise[o, j])
+            v = min(max(v, 0.0), max_value)
+            value[o, j] = v
+            log_arg[o, j] = max(v, 1e-300)
+
+
+@njit("void(float64[:, ::1], float64[:, ::1], float64, float64, float64, float64, float64[:, ::1])",
+      **_JIT)
+def ir_range(value, log_v, k_range, scale, min_range, max_range, out):
+    """out = clip(k_range - scale * log_v, min_range, max_range), inf where value is 0."""
+    for o in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            if value[o, j] <= 0.0:
+                out[o, j] = np.inf
+            else:
+                out[o, j] = min(max(k_range - scale * log_v[o, j], min_range), max_range)

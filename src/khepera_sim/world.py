@@ -17,8 +17,7 @@ from .camera import CameraModel
 from .config import SimConfig, load_config
 from .ir import IRModel
 from .metabolism import Feeder, Metabolism
-from .noise import NoiseStream
-from .raycast import SegmentSet, cast
+from .noise import NoiseStreams
 from .robot import Robot
 
 # Wall name -> (start, end) of its inner face as multiples of the half size, and the
@@ -86,6 +85,9 @@ class World:
         self.camera = CameraModel(self.rcfg["camera"])
         self.metabolism = Metabolism(self.rcfg)
         self._build_segments()
+        # Compiled sensing kernels; imported here, not at module level (see ir.py).
+        from . import raycast
+        self._kernels = raycast
         self.tick = start_tick - 1
         self.seed = None
         self.faults = None  # khepera_sim.faults.SensorFaults, if any are injected
@@ -141,28 +143,34 @@ class World:
                 hi_c.append(col)
                 lo.append(0.0)
                 hi.append(1.0)
-        self.segments = SegmentSet(starts, ends)
-        self._seg_tables = (np.array(mid), np.array(lo_c), np.array(hi_c), np.array(lo), np.array(hi))
-        self._tables = {}
-        self._ray_bearings = np.concatenate((self.camera.bearings, self.ir.angles))
+        starts, ends = np.array(starts, dtype=float), np.array(ends, dtype=float)
+        # Rows (ax, ay, ex, ey): segment a + s e, s in [0, 1] (raycast.cast).
+        self.segments = np.ascontiguousarray(np.hstack((starts, ends - starts)))
+        # Per segment: plain, below-lo and above-hi colour; and (lo, hi).
+        self._seg_colours = np.ascontiguousarray(np.stack((mid, lo_c, hi_c), axis=1), dtype=float)
+        self._seg_bounds = np.ascontiguousarray(np.stack((lo, hi), axis=1), dtype=float)
+        self._feeder_geometry = None  # (x, y, r) of the feeder, set by reset()
+        self._circle_colour_cache = {}
+        self._ray_bearings = np.ascontiguousarray(np.concatenate((self.camera.bearings, self.ir.angles)))
+        self._scratch = {}
 
-    def _colour_tables(self, live):
-        """(table, lo, hi) for segments + feeder + live robots + black ("nothing hit").
-
-        table row 3*j + k is object j's colour: k = 0 plain, 1 below lo, 2 above hi.
-        """
+    def _circle_colours(self, live):
+        """Colours of the circles raycast.cast tests: the feeder (full or empty), then the live robots."""
         key = (self.feeder.full, tuple(r.name for r in live))
-        tables = self._tables.get(key)
-        if tables is None:
+        colours = self._circle_colour_cache.get(key)
+        if colours is None:
             fcol = self.wcfg["feeder"]["colour_full" if self.feeder.full else "colour_empty"]
-            extra = np.array([fcol] + [r.colour for r in live] + [[0.0, 0.0, 0.0]], dtype=float)
-            mid, lo_c, hi_c, lo, hi = self._seg_tables
-            k = len(extra)
-            table = np.stack((np.vstack((mid, extra)), np.vstack((lo_c, extra)), np.vstack((hi_c, extra))), axis=1)
-            tables = (table.reshape(-1, 3), np.concatenate((lo, np.full(k, -1.0))),
-                      np.concatenate((hi, np.full(k, 2.0))))
-            self._tables[key] = tables
-        return tables
+            colours = np.array([fcol] + [r.colour for r in live], dtype=float)
+            self._circle_colour_cache[key] = colours
+        return colours
+
+    def _ray_buffers(self, n):
+        """Reused (t, hit, s) arrays for n robots (nothing of them leaves sense())."""
+        bufs = self._scratch.get(n)
+        if bufs is None:
+            k = len(self._ray_bearings)
+            bufs = self._scratch[n] = (np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)))
+        return bufs
 
     @staticmethod
     def _box_corners(centre, size, yaw):
@@ -219,16 +227,18 @@ class World:
         self.space = self._build_space()
         self.robots = []
         self._slot = {spec["name"]: i for i, spec in enumerate(self.specs)}
-        self._noise = []
+        sensor_rngs = []
         for spec in self.specs:
             k = [s["name"] for s in all_specs].index(spec["name"])
             robot = Robot(spec, self.rcfg, starts[spec["name"]], np.random.default_rng(streams[1 + 3 * k]))
             self.metabolism.start(robot)
             self.space.add(robot.body, robot.shape)
             self.robots.append(robot)
-            self._noise.append(NoiseStream(np.random.default_rng(streams[2 + 3 * k]),
-                                           (len(self.ir.angles) + 3 * self.camera.pixels,)))
+            sensor_rngs.append(np.random.default_rng(streams[2 + 3 * k]))
+        # Per robot: its IR draws, then its pixel draws (3 per pixel), from its own stream.
+        self._noise = NoiseStreams(sensor_rngs, (len(self.ir.angles) + 3 * self.camera.pixels,))
         self.feeder = Feeder(self.wcfg["feeder"], self.tick_period)
+        self._feeder_geometry = np.array([*self.feeder.position, self.feeder.radius], dtype=float)
         for r in self.robots:
             r.in_feeder_contact = self.feeder.touches(r)
         self._trace = []
@@ -290,37 +300,25 @@ class World:
         out = {}
         if live:
             n_px = self.camera.pixels
-            n_rays = len(self._ray_bearings)
             n = len(live)
             for r in live:
                 r.sync()  # embedders may have moved a body directly since the last step
             poses = [r.pose for r in live]
-            pose_arr = np.array(poses)
             # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
-            angles = pose_arr[:, 2:3] + self._ray_bearings
-            f = self.feeder
-            cx = np.array([f.position[0]] + [p[0] for p in poses])
-            cy = np.array([f.position[1]] + [p[1] for p in poses])
-            cr = np.array([f.radius] + [r.radius for r in live])
-            t, hit, s_hit = cast(pose_arr[:, 0], pose_arr[:, 1], np.cos(angles), np.sin(angles),
-                                 self.segments, cx, cy, cr)
-            cam_hit = hit[:, :n_px]
-            cam_s = s_hit[:, :n_px]
-            table, lo, hi = self._colour_tables(live)
-            # Row 3*hit + (0 plain | 1 s < lo | 2 s > hi); hit -1 (nothing) -> last rows, black.
-            row = 3 * cam_hit + (cam_s < lo[cam_hit]) + 2 * (cam_s > hi[cam_hit])
-            colours = table[row]
-            # IR rays start at the centre; the sensors sit on the rim.
-            ir_dist = t[:, n_px:] - live[0].radius
+            t, hit, s_hit = self._ray_buffers(n)
+            self._kernels.cast(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry,
+                               live[0].radius, t, hit, s_hit)
             # One stream per robot: its IR draws, then its pixel draws.
-            noise = np.array([self._noise[self._slot[r.name]].next() for r in live])
+            noise = self._noise.next([self._slot[r.name] for r in live])
             n_ir = len(self.ir.angles)
             ir_noise = noise[:, :n_ir]
             cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
             if self.faults is not None:  # injected sensor faults (khepera_sim.faults)
                 ir_noise, cam_noise = self.faults.scale_noise(self, ir_noise, cam_noise)
-            ir_value, ir_range = self.ir.read(ir_dist, ir_noise)
-            images = self.camera.images(colours, cam_noise)
+            # IR rays start at the centre; the sensors sit on the rim.
+            ir_value, ir_range, ir_dist = self.ir.read_rays(t, n_px, live[0].radius, ir_noise)
+            images = self.camera.images(hit, s_hit, self._seg_colours, self._seg_bounds,
+                                        self._circle_colours(live), cam_noise)
             for i, r in enumerate(live):
                 out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
                                       r.energy, r.injury, r.injury_received, r.strength,
