@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import lib as _cp
 
 from .camera import CameraModel
 from .config import SimConfig, load_config
@@ -343,8 +344,9 @@ class World:
         dt = self.tick_period / substeps
         for r in live:
             r.start_tick(self.tick_period)
+        space = self.space._space  # cpSpaceStep directly: see robot._cp (no callbacks are used)
         for _ in range(substeps):
-            self.space.step(dt)
+            _cp.cpSpaceStep(space, dt)
         for r in live:
             r.sync()
         self.tick += 1
