@@ -54,8 +54,7 @@ class IRModel:
         """
         k = self._kernels
         shape = (t.shape[0], t.shape[1] - first)
-        dist, value, rng = np.empty(shape), np.empty(shape), np.empty(shape)
-        work = np.empty(shape)
+        dist, value, rng, work = np.empty((4,) + shape)  # one allocation
         k.ir_exponent(t, first, radius, self._k_value, self.scale, dist, work)
         np.exp(work, out=work)
         k.ir_noisy(dist, work, std_normal, self.max_range, self.max_value, self.noise_sd, value, work)

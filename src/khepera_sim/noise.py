@@ -1,4 +1,7 @@
-"""Seeded Gaussian noise, drawn in blocks (one numpy call per block, not per tick)."""
+"""Seeded Gaussian noise, drawn in blocks (one numpy call per block, not per tick).
+
+`NoiseStream`: one generator (a robot's wheels); `NoiseStreams`: one generator per robot
+read together (the sensors of all robots, one view per tick)."""
 from __future__ import annotations
 
 import numpy as np

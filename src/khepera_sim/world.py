@@ -3,6 +3,12 @@
 `World` is plain Python (no ROS): `reset(seed)`, then per tick `sense()` (sensor readings of
 the current tick) and `step(commands)` (advance to the next tick). The ROS node only
 dispatches between this class and topics.
+
+Sensing runs in compiled kernels (`raycast`, numba): one call casts every camera and IR ray
+of all live robots, one renders the noisy images, and the IR curve takes three short passes
+around numpy's exp and log. Physics is pymunk; the per-tick body reads and writes and the
+space step call chipmunk's C functions directly (see `robot`), because pymunk's Python
+properties cost more than the physics itself at >= 1000x real time.
 """
 from __future__ import annotations
 
@@ -320,10 +326,9 @@ class World:
             ir_value, ir_range, ir_dist = self.ir.read_rays(t, n_px, live[0].radius, ir_noise)
             images = self.camera.images(hit, s_hit, self._seg_colours, self._seg_bounds,
                                         self._circle_colours(live), cam_noise)
-            for i, r in enumerate(live):
-                out[r.name] = Reading(ir_value[i], ir_range[i], ir_dist[i], images[i], poses[i],
-                                      r.energy, r.injury, r.injury_received, r.strength,
-                                      r.in_feeder_contact)
+            for r, value, rng, dist, image, pose in zip(live, ir_value, ir_range, ir_dist, images, poses):
+                out[r.name] = Reading(value, rng, dist, image, pose, r.energy, r.injury, r.injury_received,
+                                      r.strength, r.in_feeder_contact)
         if self.faults is not None and out:
             out = self.faults.apply(self, out)
         self._readings = out
