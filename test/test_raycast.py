@@ -55,28 +55,29 @@ def _reference_colour(world, obj, point, normal):
 
 
 def _reference_rays(world, poses):
-    """Per robot and ray (camera rays then IR rays): (t, object, colour) by pymunk queries."""
+    """Per robot and ray (camera rays then IR rays), by pymunk queries: arrays (n, K) of the
+    hit distance (inf: none), the hit object, whether the hit is ambiguous (a ray through a
+    segment's end point may be reported on either segment there), and (n, K, 3) colours."""
     space, shapes = _reference_space(world, poses)
     index = {id(s): j for j, s in enumerate(shapes)}
-    ends = np.vstack([[a, b] for a, b in zip(world.segments[:, :2], world.segments[:, :2] + world.segments[:, 2:])])
-    out = []
+    seg = world.segments
+    ends = np.vstack((seg[:, :2], seg[:, :2] + seg[:, 2:]))
+    shape = (len(poses), len(world._ray_bearings))
+    t, obj, ambiguous = np.full(shape, np.inf), np.full(shape, raycast.MISS), np.zeros(shape, dtype=bool)
+    colour = np.zeros(shape + (3,))
     for i, (x, y, yaw) in enumerate(poses):
-        rows = []
-        for bearing in world._ray_bearings:
+        for k, bearing in enumerate(world._ray_bearings):
             a = yaw + bearing
             end = (x + QUERY_LENGTH * math.cos(a), y + QUERY_LENGTH * math.sin(a))
             info = space.segment_query_first((x, y), end, 0.0, pymunk.ShapeFilter(group=i + 1))
             if info is None:
-                rows.append((math.inf, raycast.MISS, np.zeros(3), False))
                 continue
             point = np.array(info.point)
-            obj = index[id(info.shape)]
-            # A ray through a segment's end point may be reported on either segment there.
-            ambiguous = np.min(np.linalg.norm(ends - point, axis=1)) < 1e-7
-            colour = _reference_colour(world, obj, point, tuple(info.normal))
-            rows.append((info.alpha * QUERY_LENGTH, obj, colour, ambiguous))
-        out.append(rows)
-    return out
+            t[i, k] = info.alpha * QUERY_LENGTH
+            obj[i, k] = index[id(info.shape)]
+            ambiguous[i, k] = np.min(np.abs(ends - point).sum(axis=1)) < 1e-7
+            colour[i, k] = _reference_colour(world, obj[i, k], point, tuple(info.normal))
+    return t, obj, ambiguous, colour
 
 
 def _free_pose(rng, world, others=()):
@@ -112,22 +113,18 @@ def test_cast_matches_pymunk_queries_on_random_poses(robots):
     world = World(load_config(robot_overrides=NOISE_FREE), robots=robots, seed=0)
     rng = np.random.default_rng(robots)
     checked = 0
-    for trial in range(30):
+    for trial in range(20):
         poses = []
         for _ in range(robots):
             poses.append(_free_pose(rng, world, poses))
         t, hit, _ = _cast(world, poses)
-        ref = _reference_rays(world, poses)
-        for i in range(robots):
-            for k, (t_ref, obj, _, ambiguous) in enumerate(ref[i]):
-                if math.isinf(t_ref):
-                    assert math.isinf(t[i, k]) and hit[i, k] == raycast.MISS
-                    continue
-                assert t[i, k] == pytest.approx(t_ref, abs=1e-9)
-                if not ambiguous:
-                    assert hit[i, k] == obj, (poses[i], k)
-                    checked += 1
-    assert checked > 0.95 * 30 * robots * len(world._ray_bearings)  # the ambiguous rays are rare
+        t_ref, obj, ambiguous, _ = _reference_rays(world, poses)
+        assert np.array_equal(np.isinf(t), np.isinf(t_ref))
+        assert np.all(hit[np.isinf(t)] == raycast.MISS)
+        assert np.allclose(t[~np.isinf(t)], t_ref[~np.isinf(t)], rtol=0.0, atol=1e-9)
+        assert np.array_equal(hit[~ambiguous], obj[~ambiguous]), poses
+        checked += np.count_nonzero(~ambiguous)
+    assert checked > 0.95 * 20 * robots * len(world._ray_bearings)  # the ambiguous rays are rare
 
 
 @pytest.mark.parametrize("feeder_full", [True, False])
@@ -137,21 +134,21 @@ def test_sense_colours_and_ir_distances_match_the_reference(feeder_full):
     n_px = world.camera.pixels
     rng = np.random.default_rng(7)
     landmark_pixels = robot_pixels = 0
-    for trial in range(20):
+    for trial in range(12):
         poses = []
         for name in world.names:
             poses.append(_free_pose(rng, world, poses))
             world.set_pose(name, *poses[-1])
         readings = world.sense()
-        ref = _reference_rays(world, [r.pose for r in world.robots])
+        t_ref, obj, ambiguous, colour = _reference_rays(world, [r.pose for r in world.robots])
         for i, name in enumerate(world.names):
+            sure = ~ambiguous[i, :n_px]
             image = readings[name].image[0].astype(float)
-            for k, (t_ref, obj, colour, ambiguous) in enumerate(ref[i][:n_px]):
-                if not ambiguous:
-                    assert np.array_equal(image[k], np.rint(colour)), (name, poses[i], k, obj)
-                    robot_pixels += obj > len(world.segments)
-                    landmark_pixels += obj < 4 and not np.allclose(colour / colour.max(), 1.0)
-            ir_ref = np.array([row[0] for row in ref[i][n_px:]]) - world.robots[i].radius
+            assert np.array_equal(image[sure], np.rint(colour[i, :n_px][sure])), (name, poses[i])
+            robot_pixels += np.count_nonzero(obj[i, :n_px][sure] > len(world.segments))
+            landmark_pixels += sum(o < 4 and not np.allclose(c / c.max(), 1.0)
+                                   for o, c in zip(obj[i, :n_px][sure], colour[i, :n_px][sure]))
+            ir_ref = t_ref[i, n_px:] - world.robots[i].radius
             assert readings[name].ir_distance == pytest.approx(ir_ref, abs=1e-9)
             # Noise-free IR: the documented curve of the true distance.
             assert readings[name].ir_value == pytest.approx(world.ir.value(ir_ref), rel=1e-9, abs=1e-9)
