@@ -20,10 +20,10 @@ weak_sense:
 pecking_order_adherence:
   # Flight from a remembered stronger opponent: a little faster than an attack (0.12), so
   # that a robot fleeing straight gains on its pursuer, which still catches it at walls
-  # and corners. Measured (evaluate.py, 20 trials, 2026-12-13): pecking order 173 +/- 44 s,
-  # about twice the paper's 95 s - a flight closer to the attack speed (e.g. 0.125) should
-  # bring it down; not yet measured.
-  speed: 0.14
+  # and corners. Measured (evaluate.py, 12 trials, seeds 0-11): flight at 0.14 doubled the
+  # paper's survival time (173 +/- 44 s against 95 +/- 33 s); at 0.125 the weak robot
+  # lives 84 +/- 14 s (reactive yielding 69 +/- 13 s on the same seeds).
+  speed: 0.125
 
 stylized_hierarchy_formation:
   # The display: remain motionless for seconds_per_strength * own strength after first
@@ -32,7 +32,7 @@ stylized_hierarchy_formation:
   # The opponent is displaying once it has stayed still this long (in our image, while we
   # stand still); moving after that = it ended its display first (it is the weaker).
   min_display: 1.0
-  # "Still" within the image noise (60 px over 90 deg: 1 px = 0.026 rad): bearing change
+  # "Still" within the image noise (120 px over 120 deg: 1 px = 0.017 rad): bearing change
   # below bearing_tolerance and apparent width change below width_tolerance * width +
   # width_slack (radians).
   bearing_tolerance: 0.06

@@ -30,7 +30,7 @@ turn_toward:                  # the shared turn-toward-location competence
   max_turn: 2.5
   search_turn: 1.5            # turn rate while the position is unknown
   speed: 0.1                  # creep-on speed once facing the location
-  recall: 2.0                 # [s] without a fix, go on with the last fixed command this long
+  recall: 5.0                 # [s] without a fix, go on with the last fixed command this long
   give_way: 4.0               # [s] after an obstacle, the general approach leaves control to exploration
 
 structured_exploration:

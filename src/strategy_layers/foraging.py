@@ -93,7 +93,10 @@ class ApproachGeneralFeederPositionDrive(Drive):
 
     Turning toward a place needs to know where one is: the drive fires with a position
     fix, or shortly after one (the turn memory), and otherwise leaves control to the
-    exploration below, whose movement brings new views.
+    exploration below, whose movement brings new views. After an obstacle it detours:
+    for `give_way` seconds the robot goes straight on in the direction the avoidance
+    turned it to, instead of turning straight back into the obstacle (a convex box
+    between robot and feeder is otherwise a trap).
     """
 
     defaults = {"recall": 2.0, "give_way": 4.0}
@@ -104,7 +107,7 @@ class ApproachGeneralFeederPositionDrive(Drive):
             return None
         blocked = ctx.percept("obstacle_memory")
         if blocked and ctx.time - blocked["time"] < ctx.params["give_way"]:
-            return None  # just met an obstacle: let exploration lead the robot round it
+            return {"x": feeder["x"], "y": feeder["y"], "detour": True}
         position = ctx.percept("position_sense")
         reckoned = ctx.percept("turn_memory")
         fixed = bool(position and position["pose"])
@@ -138,7 +141,8 @@ def corner_reached(name, position, world, params) -> bool:
 
 
 class ExplorationMemory(Memory):
-    """Remembers the last corner of the exploration sequence the robot reached."""
+    """Remembers the last corner of the exploration sequence the robot reached (any corner
+    of the sequence, so that the square resumes from where a detour ended)."""
 
     defaults = {"sequence": [], "reach_distance": 0.38, "reach_width": 1.2, "world": None}
 
@@ -148,8 +152,11 @@ class ExplorationMemory(Memory):
             return state
         reached = state["reached"] if state else None
         target = exploration_target(ctx.params["sequence"], reached, position["landmarks"])
-        if target and corner_reached(target, position, ctx.params["world"], ctx.params):
-            return {"reached": target}
+        # Any corner of the sequence counts, not only the target: a higher layer may have
+        # led the robot elsewhere (to the feeder), and the square goes on from where it is.
+        for name in [target] + [n for n in ctx.params["sequence"] if n not in (target, reached)]:
+            if name and corner_reached(name, position, ctx.params["world"], ctx.params):
+                return {"reached": name}
         return None if state is None else thaw(state)
 
 

@@ -220,11 +220,17 @@ class TurnToward(Competence):
         if pose is None:
             reckoned = ctx.percept("turn_memory")
             if not reckoned or ctx.time - reckoned["fix_time"] > p["recall"]:
+                if order.get("detour"):
+                    return {"linear": p["speed"], "angular": 0.0, "pose": None}
                 return {"linear": 0.0, "angular": p["search_turn"], "pose": None}
             pose, fix_time = reckoned["pose"], reckoned["fix_time"]
-        bearing = bearing_from(pose, order["x"], order["y"])
-        linear = p["speed"] * max(0.0, math.cos(bearing)) ** 8  # creep on only once nearly facing it
-        return {"linear": linear, "angular": clip(p["gain"] * bearing, p["max_turn"]),
+        if order.get("detour"):
+            linear, angular = p["speed"], 0.0  # straight on, past the obstacle
+        else:
+            bearing = bearing_from(pose, order["x"], order["y"])
+            linear = p["speed"] * max(0.0, math.cos(bearing)) ** 8  # creep on only once nearly facing it
+            angular = clip(p["gain"] * bearing, p["max_turn"])
+        return {"linear": linear, "angular": angular,
                 "pose": {"x": pose["x"], "y": pose["y"], "yaw": pose["yaw"]}, "fix_time": fix_time}
 
 
