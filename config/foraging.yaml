@@ -30,8 +30,8 @@ turn_toward:                  # the shared turn-toward-location competence
   max_turn: 2.5
   search_turn: 1.5            # turn rate while the position is unknown
   speed: 0.1                  # creep-on speed once facing the location
-  recall: 5.0                 # [s] without a fix, go on with the last fixed command this long
-  give_way: 4.0               # [s] after an obstacle, the general approach leaves control to exploration
+  recall: 5.0                 # [s] without a fix, go on dead-reckoning from the last fix this long
+  give_way: 4.0               # [s] after an obstacle, the general approach detours straight on
 
 structured_exploration:
   # The pre-defined landmark sequence: a square along the arena boundary, clockwise,

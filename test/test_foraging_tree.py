@@ -203,3 +203,42 @@ def test_both_trees_check_and_print_and_draw(tmp_path):
     bad = subprocess.run([sys.executable, "scripts/tree.py", "nonsense"], capture_output=True, text=True,
                          timeout=120, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
     assert bad.returncode == 2 and "valid trees: foraging, conflict" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_general_approach_detours_straight_on_after_an_obstacle():
+    from schema_nodes.codec import TICK_S
+    drive = foraging.ApproachGeneralFeederPositionDrive("approach_general_feeder_position_drive",
+                                                        params={"recall": 2.0, "give_way": 4.0})
+    hungry = {"low_energy_sense": {"energy": 1.2}, "feeder_position_memory": {"x": -0.6, "y": 0.6},
+              "position_sense": {"pose": {"x": 0.5, "y": -0.5, "yaw": 0.0}, "landmarks": {}}}
+    levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0}
+    tick = 1000
+    free = drive.evaluate(ctx_for(drive, hungry, levels, tick=tick))
+    assert free == {"x": -0.6, "y": 0.6}
+    just_blocked = {**hungry, "obstacle_memory": {"time": (tick - 10) * TICK_S}}
+    assert drive.evaluate(ctx_for(drive, just_blocked, levels, tick=tick))["detour"] is True
+    long_ago = {**hungry, "obstacle_memory": {"time": (tick - 100) * TICK_S}}
+    assert "detour" not in drive.evaluate(ctx_for(drive, long_ago, levels, tick=tick))
+    # The competence goes straight on during a detour, whatever the bearing of the goal.
+    comp = TurnToward("turn_toward", params={"speed": 0.1})
+    order = {"approach_general_feeder_position_drive": {"x": -0.6, "y": 0.6, "detour": True}}
+    cmd = comp.evaluate(ctx_for(comp, {**order, "position_sense": hungry["position_sense"]},
+                                {"approach_general_feeder_position_drive": 1.0}, tick=tick))
+    assert cmd["linear"] == 0.1 and cmd["angular"] == 0.0 and cmd["pose"] is not None
+
+
+def test_exploration_resumes_the_square_from_any_corner_it_reaches():
+    cfg = runconfig.load("foraging")
+    params = {**cfg["params"]["structured_exploration"], "world": cfg["world"]}
+    params = {k: v for k, v in params.items() if k in foraging.ExplorationMemory.defaults}
+    memory = foraging.ExplorationMemory("exploration_memory", params=params)
+    # Last corner reached: north_east, so the target is south_east; a higher layer took the
+    # robot to the north-west corner instead (to the feeder).
+    near_nw = {"pose": {"x": -0.6, "y": 0.55, "yaw": 2.4}, "landmarks": {}}
+    state = memory.evaluate(ctx_for(memory, {"position_sense": near_nw}), {"reached": "north_east"})
+    assert state == {"reached": "north_west"}
+    assert foraging.exploration_target(params["sequence"], state["reached"], {}) == "north_east"
+    # In the middle of the arena nothing is reached: the memory keeps its corner.
+    middle = {"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {"position_sense": middle}), {"reached": "north_east"}) == \
+        {"reached": "north_east"}
