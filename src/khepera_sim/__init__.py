@@ -1,4 +1,4 @@
-"""khepera_sim: a 2-D Khepera simulator (pymunk + numpy) and its ROS 2 node.
+"""khepera_sim: a 2-D Khepera simulator (pymunk physics, numpy + numba sensing) and its ROS 2 node.
 
 Modules: config (YAML loading/validation, ConfigError), world (World: arena, physics,
 sensing, metabolism), robot, ir, camera, raycast, noise, metabolism, markers, qos,
