@@ -20,6 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from schema_nodes import codec
 from schema_nodes.schema import Context, NotSure, freeze, freeze_json, thaw
 from strategy_layers import localization, shared, vision
 
@@ -375,3 +376,30 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             assert all(seen["ir"][k] == delivered["ir"][k] for k in common)
             assert all(seen["energy"][k] == delivered["energy"][k] for k in set(seen["energy"]) & set(delivered["energy"]))
     assert results[True] == results[False]
+
+
+@settings(max_examples=300, deadline=None)
+@given(tick=st.integers(min_value=0, max_value=2**53), sender=st.text(min_size=1, max_size=20),
+       level=st.floats(allow_nan=False, allow_infinity=False),
+       active=st.booleans(), suppresses=st.lists(st.text(min_size=1, max_size=12), max_size=5))
+def test_hand_formatted_activation_and_suppression_equal_the_generic_json(tick, sender, level, active, suppresses):
+    import json
+    generic = {"separators": (",", ":"), "allow_nan": False}
+    assert codec.encode_activation(tick, sender, level) == json.dumps(
+        {"tick": tick, "stamp": codec.stamp_s(tick), "sender": sender, "level": float(level)}, **generic)
+    assert codec.encode_suppression(tick, sender, active, suppresses) == json.dumps(
+        {"tick": tick, "stamp": codec.stamp_s(tick), "sender": sender, "active": active,
+         "suppresses": sorted(suppresses)}, **generic)
+    back = codec.decode_activation(codec.encode_activation(tick, sender, level))
+    assert (back.tick, back.level) == (tick, float(level))
+
+
+def test_frozen_percepts_encode_as_their_thawed_data():
+    import json
+    value = {"pose": {"x": 0.5, "y": -0.25}, "landmarks": {"north_east": {"bearing": 0.1}}, "rgb": [[1, 2, 3]]}
+    frozen = freeze(value)
+    assert codec.encode_percept(7, "position_sense", True, frozen, (6, frozen)) == json.dumps(
+        {"tick": 7, "stamp": codec.stamp_s(7), "sender": "position_sense", "fired": True, "percept": value,
+         "previous": {"tick": 6, "percept": value}}, separators=(",", ":"), allow_nan=False)
+    with pytest.raises(codec.CodecError, match="not JSON-able"):
+        codec.encode_percept(7, "s", True, freeze({"x": float("nan")}))

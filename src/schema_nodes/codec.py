@@ -15,6 +15,7 @@ raises into the executor.
 import json
 import math
 import time
+from collections.abc import Mapping
 from typing import Any, NamedTuple, Optional
 
 TICK_NS = 64_000_000            # one control tick = 64 ms of simulated time
@@ -155,9 +156,26 @@ def _bool(data: dict, what: str, key: str) -> bool:
     return value
 
 
+def _frozen_mapping(value):
+    """JSON encoder hook: a frozen mapping (schema.freeze) is encoded as the dict it views;
+    frozen lists are tuples, which the encoder writes as arrays anyway."""
+    if isinstance(value, Mapping):
+        return dict(value)
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
+# One encoder for every message (json.dumps with options builds a new one per call).
+# allow_nan=False: a NaN percept would be unreadable JSON for every other client.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_frozen_mapping)
+
+
+_json_string = json.encoder.encode_basestring_ascii   # what json.dumps writes for a str
+_float_repr = float.__repr__                          # ... and for a finite float
+
+
 def _dumps(data: dict) -> str:
-    # allow_nan=False: a NaN percept would be unreadable JSON for every other client.
-    return json.dumps(data, separators=(",", ":"), allow_nan=False)
+    """Compact JSON of plain or frozen data (the same text as json.dumps of the thawed data)."""
+    return _ENCODER.encode(data)
 
 
 def check_level(level) -> float:
@@ -168,9 +186,14 @@ def check_level(level) -> float:
 # ---------------------------------------------------------------------------- activation
 
 def encode_activation(tick: int, sender: str, level: float) -> str:
-    """Activation JSON; raises CodecError for a non-finite level."""
-    return _dumps({"tick": int(tick), "stamp": stamp_s(tick), "sender": sender,
-                   "level": check_level(level)})
+    """Activation JSON; raises CodecError for a non-finite level.
+
+    Formatted directly (the same text as _dumps of the dict, tested): a graph sends ~40
+    activations per tick, and the generic encoder takes twice as long.
+    """
+    level = check_level(level)
+    return (f'{{"tick":{int(tick)},"stamp":{_float_repr(stamp_s(tick))},"sender":{_json_string(sender)},'
+            f'"level":{_float_repr(level)}}}')
 
 
 def decode_activation(text: str) -> Activation:
@@ -182,9 +205,10 @@ def decode_activation(text: str) -> Activation:
 # ---------------------------------------------------------------------------- suppression
 
 def encode_suppression(tick: int, sender: str, active: bool, suppresses) -> str:
-    """Suppression JSON of one drive for one tick."""
-    return _dumps({"tick": int(tick), "stamp": stamp_s(tick), "sender": sender,
-                   "active": bool(active), "suppresses": sorted(suppresses)})
+    """Suppression JSON of one drive for one tick (formatted directly, as activations)."""
+    targets = ",".join(_json_string(t) for t in sorted(suppresses))
+    return (f'{{"tick":{int(tick)},"stamp":{_float_repr(stamp_s(tick))},"sender":{_json_string(sender)},'
+            f'"active":{"true" if active else "false"},"suppresses":[{targets}]}}')
 
 
 def decode_suppression(text: str) -> Suppression:

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
-from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of, thaw
+from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
 
 
@@ -373,9 +373,8 @@ class SchemaNode(Node):
     def _answer(self) -> str:
         """The percept answer as JSON (what get_percept and the percept topic send)."""
         if self._answer_text is None:
-            a = self._answer_obj      # frozen values: thawed back to plain JSON data
-            previous = None if a.previous is None else (a.previous[0], thaw(a.previous[1]))
-            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, thaw(a.percept), previous)
+            a = self._answer_obj      # frozen values: the codec encodes them as they are
+            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, a.percept, a.previous)
         return self._answer_text
 
     @property
