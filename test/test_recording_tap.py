@@ -73,7 +73,7 @@ def _record(tmp_path, name, local_taps, topics, seed=2, duration=4.0):
         return box["rec"]
     sent = {}
 
-    def count(topic, msg):
+    def count(topic, text):
         sent[topic] = sent.get(topic, 0) + 1
     with Session("foraging", STRATEGY, cfg, duration=duration, seed=seed, extra_nodes=[make]) as session:
         buses = local_buses(session.host.context)

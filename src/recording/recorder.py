@@ -654,8 +654,8 @@ class Recorder(Node):
             self._tapped[topic] = False
         return entry
 
-    def _on_tap(self, topic, msg):
-        """LocalBus tap: a message a schema node on the bus published (or would have)."""
+    def _on_tap(self, topic, text):
+        """LocalBus tap: the data of a String a schema node on the bus published (or would have)."""
         entry = self._tapped.get(topic)
         if entry is None:
             if self.closed:
@@ -663,8 +663,8 @@ class Recorder(Node):
             entry = self._decide_tap(topic)
         if not entry:
             return
-        raw = msg.data.encode()
-        data = b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))   # = string_cdr(msg.data)
+        raw = text.encode()
+        data = b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))   # = string_cdr(text)
         if self._tap is None:                  # callback mode: written at once, like DDS samples
             self._write(topic, entry[3], entry[4], data)
             return

@@ -166,7 +166,10 @@ def _frozen_mapping(value):
 
 # One encoder for every message (json.dumps with options builds a new one per call).
 # allow_nan=False: a NaN percept would be unreadable JSON for every other client.
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_frozen_mapping)
+# check_circular=False: percepts are frozen first (schema.freeze_json), which a cyclic
+# value cannot pass, and the check costs a quarter of the encoding time.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_frozen_mapping,
+                            check_circular=False)
 
 
 _json_string = json.encoder.encode_basestring_ascii   # what json.dumps writes for a str
@@ -231,7 +234,7 @@ def encode_percept(tick: int, sender: str, fired: bool, percept, previous: Optio
         data["previous"] = {"tick": int(previous[0]), "percept": previous[1]}
     try:
         text = _dumps(data)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, RecursionError) as err:   # RecursionError: a cyclic value
         raise CodecError(f"percept of {sender}: not JSON-able ({err})") from None
     if len(text) > MAX_PERCEPT_CHARS:
         raise CodecError(f"percept of {sender}: {len(text)} characters exceeds {MAX_PERCEPT_CHARS}")

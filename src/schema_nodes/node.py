@@ -73,9 +73,10 @@ class LocalBus:
     way (it still publishes them; see :meth:`local_input_topics`), so sensors on this bus
     do not subscribe to them. Whatever it turns out not to deliver is subscribed over DDS
     (:meth:`inputs_settled`). Why: a DDS hop of a sensor message costs ~40 us in-process.
-    ``taps``: in-process observers (an embedded recorder), each called as ``tap(topic, msg)``
-    with every message a node on this bus publishes - or would publish if anything outside
-    subscribed - so they see every message without a DDS write.
+    ``taps``: in-process observers (an embedded recorder), each called as ``tap(topic, text)``
+    with the data of every std_msgs/String a node on this bus publishes (activation,
+    percept, suppression, drive in control, trial ack) - or would publish if anything
+    outside subscribed - so they see every message without a DDS write.
     """
 
     def __init__(self, hosted, local_inputs: bool = False):
@@ -486,9 +487,7 @@ class SchemaNode(Node):
 
     def _try_ack(self) -> None:
         if self.matched():
-            out = String()
-            out.data = codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}")
-            self._send(self._ack_pub, out)
+            self._send(self._ack_pub, codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
 
     # ------------------------------------------------------------------ actions
@@ -610,15 +609,14 @@ class SchemaNode(Node):
         if fired:
             dds = (self._percept_pub.count if bus is not None else self._percept_pub.refresh()) > 0
             if dds or taps:
-                self._send(self._percept_pub, String(data=self._answer), dds)
+                self._send(self._percept_pub, self._answer, dds)
         if self._supp_pub is not None:
             if bus is not None:
                 for node in bus.suppression_listeners(self.robot, name):
                     bus.post(node._local_suppression, name, ev.tick, fired, self._suppresses)
             dds = bus is None or self._supp_remote or self._supp_pub.count > 0
             if dds or taps:
-                self._send(self._supp_pub, String(data=codec.encode_suppression(ev.tick, name, fired, self._suppresses)),
-                           dds)
+                self._send(self._supp_pub, codec.encode_suppression(ev.tick, name, fired, self._suppresses), dds)
         if self.kind == "actuator":
             self._actuate(ev, result)
         level = self.schema.weight if fired else 0.0
@@ -629,16 +627,17 @@ class SchemaNode(Node):
         # With remote receivers the count is >= 1 anyway (the trial ack waits for them).
         dds = bus is None or self._listeners or self._act_pub.count > 0
         if dds or taps:
-            self._send(self._act_pub, String(data=codec.encode_activation(ev.tick, name, level)), dds)
+            self._send(self._act_pub, codec.encode_activation(ev.tick, name, level), dds)
 
-    def _send(self, pub, msg, dds: bool = True) -> None:
-        """Publish ``msg`` on ``pub`` if ``dds``; show it to the bus's taps either way."""
+    def _send(self, pub, text: str, dds: bool = True) -> None:
+        """Publish String ``text`` on ``pub`` if ``dds``; show it to the bus's taps either way
+        (no message is built for the taps alone)."""
         if dds:
-            pub.publish(msg)
+            pub.publish(String(data=text))
         if self._bus is not None and self._bus.taps:
             topic = self._bus.topics.get(pub) or self._bus.topics.setdefault(pub, pub.topic_name)
             for tap in self._bus.taps:
-                tap(topic, msg)
+                tap(topic, text)
 
     def _local_activation(self, source: str, tick: int, level: float) -> None:
         self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))
@@ -665,5 +664,5 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            self._send(self._out_pubs[topic], msg)
-        self._send(self._dic_pub, String(data=codec.encode_drive_in_control(ev.tick, drive, competence)))
+            self._out_pubs[topic].publish(msg)          # checked: the schema made it
+        self._send(self._dic_pub, codec.encode_drive_in_control(ev.tick, drive, competence))
