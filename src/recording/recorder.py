@@ -835,17 +835,21 @@ class Recorder(Node):
             add(data)
             pos += 31 + size                   # opcode, length, channel, sequence, 2 times
         bio.write(b"".join(parts))
-        if first < chunk.message_start_time:
-            chunk.message_start_time = first
-        if now > chunk.message_end_time:
-            chunk.message_end_time = now
-        if first < self._tmin:
-            self._tmin = first
+        self._widen(chunk, first, now)
         self._sim_now = now
-        if now > self._tmax:
-            self._tmax = now
         if pos > _CHUNK_SIZE:
             fast.close_chunk()
+
+    def _widen(self, chunk, first, last):
+        """Extend the open chunk's and the bag's time range to cover [first, last] (ns)."""
+        if first < chunk.message_start_time:
+            chunk.message_start_time = first
+        if last > chunk.message_end_time:
+            chunk.message_end_time = last
+        if first < self._tmin:
+            self._tmin = first
+        if last > self._tmax:
+            self._tmax = last
 
     def _write_locked(self, topic, conn, stamped, data, recv_ns):
         if self.clock_mode == "sim":
@@ -866,14 +870,7 @@ class Recorder(Node):
             chunk.msgs[cid].append((t, bio.tell()))
             bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
             bio.write(data)
-            if t < chunk.message_start_time:
-                chunk.message_start_time = t
-            if t > chunk.message_end_time:
-                chunk.message_end_time = t
-            if t < self._tmin:
-                self._tmin = t
-            if t > self._tmax:
-                self._tmax = t
+            self._widen(chunk, t, t)
             self.counts[topic] += 1
             if bio.tell() > _CHUNK_SIZE:
                 self._fast.close_chunk()
