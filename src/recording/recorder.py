@@ -663,8 +663,7 @@ class Recorder(Node):
             entry = self._decide_tap(topic)
         if not entry:
             return
-        raw = text.encode()
-        data = b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))   # = string_cdr(text)
+        data = string_cdr(text)
         if self._tap is None:                  # callback mode: written at once, like DDS samples
             self._write(topic, entry[3], entry[4], data)
             return
@@ -811,7 +810,7 @@ class Recorder(Node):
         # one write for the whole batch; log times never decrease within it.
         pack = _MSG_HEADER
         unpack = _STAMP_LE
-        first = now = self._sim_now
+        now = self._sim_now
         chunk = fast.chunk
         bio, index = chunk.bio, chunk.msgs
         pos = bio.tell()
@@ -826,8 +825,8 @@ class Recorder(Node):
                     t = stamp_ns(data)
                 if t > now:
                     now = t
-                    if len(parts) == 0:
-                        first = now
+            if not parts:
+                first = now                    # the batch's first log time
             cid = tap[7]
             index[cid].append((now, pos))
             size = len(data)

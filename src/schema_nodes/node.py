@@ -11,9 +11,8 @@ import traceback
 import weakref
 from collections import deque
 from functools import partial
-from typing import Optional
-
 from types import MappingProxyType
+from typing import Optional
 
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
@@ -92,7 +91,6 @@ class LocalBus:
         self.input_topics = None
         self._inputs = {}                  # topic -> [(node, callable(msg))]
         self.taps = []
-        self.topics = {}          # publisher -> topic name (Publisher.topic_name costs ~1.5 us)
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -200,10 +198,11 @@ class CountedPublisher:
     messages published once it is matched, as before.
     """
 
-    __slots__ = ("pub", "count", "__weakref__")
+    __slots__ = ("pub", "count", "topic", "__weakref__")
 
     def __init__(self, node: Node, msg_type, topic: str, qos):
         self.count = 0
+        self.topic = topic                # absolute; Publisher.topic_name costs ~1.5 us a call
         ref = weakref.ref(self)
 
         def on_matched(info, ref=ref):     # weak: the publisher must not keep us alive
@@ -225,10 +224,6 @@ class CountedPublisher:
     def publish(self, msg) -> None:
         """Write ``msg`` (whether or not anyone listens: the caller checks :attr:`count`)."""
         self.pub.handle.publish(msg)     # rclpy's wrapper only re-checks the type we made
-
-    @property
-    def topic_name(self) -> str:
-        return self.pub.topic_name
 
 
 _new_tuple = tuple.__new__      # NamedTuple(...) without its Python-level __new__
@@ -294,7 +289,7 @@ class SchemaNode(Node):
         if self.kind == "actuator":
             for topic, mtype in self.schema.outputs().items():
                 self._out_pubs[topic] = self.create_publisher(mtype, f"/{self.robot}/{topic}", LOCKSTEP_QOS)
-            self._dic_pub = self.create_publisher(String, f"/{self.robot}/drive_in_control", LOCKSTEP_QOS)
+            self._dic_pub = CountedPublisher(self, String, f"/{self.robot}/drive_in_control", LOCKSTEP_QOS)
             self._reach = {d: graph.suppression_reach(d) for d in graph.names("drive")}
             self._drives_of = {c: sorted(d for d in graph.ancestors(c) if graph.kind(d) == "drive")
                                for c in graph.sources(name)}
@@ -322,7 +317,7 @@ class SchemaNode(Node):
                          for p in self.spec.providers}
 
         # Trial protocol.
-        self._ack_pub = self.create_publisher(String, "/sim/trial_ack", LOCKSTEP_QOS)
+        self._ack_pub = CountedPublisher(self, String, "/sim/trial_ack", LOCKSTEP_QOS)
         self.create_subscription(String, "/sim/trial", self._on_trial, LOCKSTEP_QOS)
         listeners = set(graph.receivers(name)) | {
             a for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits}
@@ -629,15 +624,14 @@ class SchemaNode(Node):
         if dds or taps:
             self._send(self._act_pub, codec.encode_activation(ev.tick, name, level), dds)
 
-    def _send(self, pub, text: str, dds: bool = True) -> None:
+    def _send(self, pub: CountedPublisher, text: str, dds: bool = True) -> None:
         """Publish String ``text`` on ``pub`` if ``dds``; show it to the bus's taps either way
         (no message is built for the taps alone)."""
         if dds:
             pub.publish(String(data=text))
         if self._bus is not None and self._bus.taps:
-            topic = self._bus.topics.get(pub) or self._bus.topics.setdefault(pub, pub.topic_name)
             for tap in self._bus.taps:
-                tap(topic, text)
+                tap(pub.topic, text)
 
     def _local_activation(self, source: str, tick: int, level: float) -> None:
         self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))

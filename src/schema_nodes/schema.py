@@ -59,7 +59,8 @@ class NotSure(Exception):
 
 
 _INF = float("inf")
-_KEY_TYPES = frozenset({str, int, float, bool, type(None)})
+_LEAF_INTS = frozenset({int})
+_TUPLE_ONLY = frozenset({tuple})
 
 
 def freeze_json(value):
@@ -130,9 +131,6 @@ def _freeze_json(value):
         return tuple(items), bound
     raise NotSure()
 
-
-_LEAF_INTS = frozenset({int})
-_TUPLE_ONLY = frozenset({tuple})
 
 
 def thaw(value):

@@ -159,9 +159,7 @@ class TickProtocol:
         if self.last_done is not None and tick > self.last_done + MAX_AHEAD:
             self._future = tick          # logged (rate-limited) by poll()
             return None
-        buf = self._buffers.get(tick)
-        if buf is None:
-            buf = self._buffers[tick] = _TickBuffer(tick, now)
+        buf = self._buffers[tick] = _TickBuffer(tick, now)
         # The silent timeout runs from the *latest* report of the tick: a source that is late
         # because its own upstream timed out is not mistaken for a silent one.
         buf.first_seen = now
@@ -177,8 +175,11 @@ class TickProtocol:
         """True if ``buf`` still misses a report and no known-silent source could fill it:
         then a report to it cannot let any tick settle (the lower ones are waiting for
         their own reports or percepts), so _advance need not run."""
-        if self._silent:
-            return False
+        return not self._silent and self._short(buf)
+
+    def _short(self, buf: _TickBuffer) -> bool:
+        """True if ``buf`` lacks a report (only known names are ever stored, so equal
+        sizes mean complete: a cheap check)."""
         n_sources, n_waits, n_suppressors, n_inputs = self._counts
         return (len(buf.levels) < n_sources or len(buf.waits) < n_waits
                 or len(buf.reports) < n_suppressors or len(buf.inputs) < n_inputs)
@@ -342,22 +343,22 @@ class TickProtocol:
         return missing
 
     def _lowest(self) -> Optional[_TickBuffer]:
-        return self._buffers[min(self._buffers)] if self._buffers else None
+        buffers = self._buffers
+        if not buffers:
+            return None
+        # Usually one tick is open: no min() over the keys then.
+        return buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
 
     # ------------------------------------------------------------------ deciding
     def _advance(self, now: float, out: List) -> List:
         """Settle as many ticks, in order, as the received reports allow."""
         spec = self.spec
-        n_sources, n_waits, n_suppressors, n_inputs = self._counts
         while True:
-            buffers = self._buffers
-            if not buffers:
+            buf = self._lowest()
+            if buf is None:
                 return out
-            buf = buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
             if not buf.requesting:
-                # Only known names are ever stored, so equal sizes mean complete (cheap check).
-                if (len(buf.levels) < n_sources or len(buf.waits) < n_waits
-                        or len(buf.reports) < n_suppressors or len(buf.inputs) < n_inputs):
+                if self._short(buf):
                     if not self._silent or not self._fill_known_silent(buf):
                         return out
                 levels = buf.levels
