@@ -211,9 +211,7 @@ def _real_world(pixels=60):
 def _real_image(w, pose, seed):
     # reset() draws a fresh noise stream; then put the robot at the test pose.
     w.reset(seed=seed)
-    body = w.robots[0].body
-    body.position = (pose[0], pose[1])
-    body.angle = pose[2]
+    w.set_pose(w.names[0], *pose)
     return w.sense()[w.names[0]].image
 
 

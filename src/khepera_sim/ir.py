@@ -25,13 +25,10 @@ class IRModel:
         self.noise_sd = cfg["noise_sd"]
         # Saturation distance: closer than this every reading is max_value (the ADC clips).
         self.min_range = self.offset - self.scale * math.log(self.max_value / self.amplitude)
-        # value = exp(_k_value - d / scale), distance = _k_range - scale * log(value).
-        self._k_value = math.log(self.amplitude) + self.offset / self.scale
-        self._k_range = self.offset + self.scale * math.log(self.amplitude)
-        # Compiled kernels, imported here rather than at module level: importing numba
-        # costs ~0.5 s, which processes that only read the config should not pay.
-        from . import raycast
-        self._kernels = raycast
+        # value = exp(k_value - d / scale), distance = k_range - scale * log(value) (the
+        # compiled sensing pass in raycast uses these).
+        self.k_value = math.log(self.amplitude) + self.offset / self.scale
+        self.k_range = self.offset + self.scale * math.log(self.amplitude)
 
     def value(self, distance):
         """Noise-free reading for true distances [m] (inf/beyond max_range -> 0)."""
@@ -44,23 +41,6 @@ class IRModel:
         """Reading with proportional noise; `std_normal` are N(0,1) draws of the same shape."""
         v = self.value(distance) * (1.0 + self.noise_sd * std_normal)
         return np.minimum(np.maximum(v, 0.0), self.max_value)
-
-    def read_rays(self, t, first: int, radius: float, std_normal):
-        """(noisy value, range, true distance), each (n, S), of the IR rays t[:, first:].
-
-        t (n, K): hit distances from the robot centres (raycast.cast); the sensors sit on the
-        rim, `radius` from the centre. Same numbers as noisy_value() and distance() of the
-        rim distances (compiled passes around numpy's exp and log, see raycast).
-        """
-        k = self._kernels
-        shape = (t.shape[0], t.shape[1] - first)
-        dist, value, rng, work = np.empty((4,) + shape)  # one allocation
-        k.ir_exponent(t, first, radius, self._k_value, self.scale, dist, work)
-        np.exp(work, out=work)
-        k.ir_noisy(dist, work, std_normal, self.max_range, self.max_value, self.noise_sd, value, work)
-        np.log(work, out=work)
-        k.ir_range(value, work, self._k_range, self.scale, self.min_range, self.max_range, rng)
-        return value, rng, dist
 
     def distance(self, value):
         """Invert the curve: reading -> distance [m], clipped to [min_range, max_range]; 0 -> inf."""

@@ -12,17 +12,22 @@ class NoiseStream:
 
     Draws come in blocks of `block` ticks: the sequence is identical to drawing tick by
     tick from the same generator stream, so results depend only on the seed.
+    `as_floats`: next() gives nested lists of Python floats (the same values), which are
+    cheaper than numpy scalars where a few draws feed scalar arithmetic.
     """
 
-    def __init__(self, rng: np.random.Generator, shape, block: int = 256):
+    def __init__(self, rng: np.random.Generator, shape, block: int = 256, as_floats: bool = False):
         self.rng, self.shape, self.block = rng, tuple(shape), block
+        self.as_floats = as_floats
         self._buf = None
         self._i = block
 
-    def next(self) -> np.ndarray:
-        """N(0,1) draws of `shape` for one tick."""
+    def next(self):
+        """N(0,1) draws of `shape` for one tick (an array, or lists if `as_floats`)."""
         if self._i >= self.block:
             self._buf = self.rng.standard_normal((self.block,) + self.shape)
+            if self.as_floats:
+                self._buf = self._buf.tolist()
             self._i = 0
         out = self._buf[self._i]
         self._i += 1

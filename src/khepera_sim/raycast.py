@@ -15,7 +15,7 @@ and loaded from the cache by every later process.
 Bit-identity with the former numpy implementation is deliberate: every float expression
 is written in the same order as before (no fused multiply-add, no fastmath), cos/sin are
 the C library's as numpy's are, and the IR curve's exp and log are left to numpy
-(`ir.IRModel.read`) because numpy's SIMD exp/log differ from the C library's in the last
+(`world.World.sense`) because numpy's SIMD exp/log differ from the C library's in the last
 bit for some inputs.
 
 Ray/segment: o + t d = a + s e  ->  t = (w x e)/(d x e), s = (w x d)/(d x e), w = a - o;
@@ -174,3 +174,24 @@ def ir_range(value, log_v, k_range, scale, min_range, max_range, out):
                 out[o, j] = np.inf
             else:
                 out[o, j] = min(max(k_range - scale * log_v[o, j], min_range), max_range)
+
+
+# One tick of sensing in three compiled calls (each call costs a few microseconds of
+# dispatch, which is what matters at this size): rays and the IR exponent, numpy's exp,
+# noisy pixels and IR values, numpy's log, IR ranges (`world.World.sense`).
+
+@njit(_CAST_SIG[:-1] + ", int64, float64, float64, float64[:, ::1], float64[:, ::1])", **_JIT)
+def cast_ir(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out, first, k_value, scale,
+            distance, exponent):
+    """`cast`, then `ir_exponent` of the IR rays t_out[:, first:]."""
+    cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out)
+    ir_exponent(t_out, first, radius, k_value, scale, distance, exponent)
+
+
+@njit(_PIXELS_SIG[:-1] + ", float64[:, ::1], float64[:, ::1], float64[:, :], float64, float64, float64,"
+      " float64[:, ::1], float64[:, ::1])", **_JIT)
+def pixels_ir_noisy(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images,
+                    distance, expd, ir_noise, max_range, max_value, ir_noise_sd, value, log_arg):
+    """`pixels`, then `ir_noisy`."""
+    pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images)
+    ir_noisy(distance, expd, ir_noise, max_range, max_value, ir_noise_sd, value, log_arg)

@@ -28,7 +28,7 @@ class Robot:
         self.base = cfg["wheels"]["base"]
         self.max_speed = cfg["wheels"]["max_speed"]
         self.wheel_noise_sd = cfg["wheels"]["noise_sd"]
-        self._wheel_noise = NoiseStream(rng, (2,))
+        self._wheel_noise = NoiseStream(rng, (2,), as_floats=True)
         mass = cfg["body"]["mass"]
         self.body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, self.radius))
         self.body.position = (float(pose[0]), float(pose[1]))
@@ -59,20 +59,9 @@ class Robot:
         yaw = (_cp.cpBodyGetAngle(self._cbody) + math.pi) % (2.0 * math.pi) - math.pi
         self.pose = (p.x, p.y, yaw)
 
-    def command(self, linear: float, angular: float):
-        """Set this tick's wheel speeds from a (validated, finite) velocity command."""
-        half = angular * self.base / 2.0
-        left = min(max(linear - half, -self.max_speed), self.max_speed)
-        right = min(max(linear + half, -self.max_speed), self.max_speed)
-        noise = self._wheel_noise.next()
-        left *= 1.0 + self.wheel_noise_sd * float(noise[0])
-        right *= 1.0 + self.wheel_noise_sd * float(noise[1])
-        self.wheels = (left, right)
-        self.v = (left + right) / 2.0
-        self.w = (right - left) / self.base
-
-    def start_tick(self, period: float):
-        """Set the body velocity for the coming tick (once per tick, not per substep).
+    def drive(self, linear: float, angular: float, period: float):
+        """Set this tick's wheel speeds from a (validated, finite) velocity command and the
+        body velocity for the coming tick (once per tick, not per substep).
 
         Free motion: the exact unicycle arc of (v, w) over `period` ends where the chord
         does, so the body moves along the chord (direction heading + w*T/2, speed
@@ -80,8 +69,17 @@ class Robot:
         (friction 0: sliding along walls). Setting it once per tick keeps Python out of
         pymunk's inner loop and the contact solver in charge after a collision.
         """
-        half = 0.5 * self.w * period
-        speed = self.v * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+        half = angular * self.base / 2.0
+        left = min(max(linear - half, -self.max_speed), self.max_speed)
+        right = min(max(linear + half, -self.max_speed), self.max_speed)
+        n_left, n_right = self._wheel_noise.next()
+        left *= 1.0 + self.wheel_noise_sd * n_left
+        right *= 1.0 + self.wheel_noise_sd * n_right
+        self.wheels = (left, right)
+        v = self.v = (left + right) / 2.0
+        w = self.w = (right - left) / self.base
+        half = 0.5 * w * period
+        speed = v * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
         a = _cp.cpBodyGetAngle(self._cbody) + half
         _cp.cpBodySetVelocity(self._cbody, (speed * math.cos(a), speed * math.sin(a)))
-        _cp.cpBodySetAngularVelocity(self._cbody, self.w)
+        _cp.cpBodySetAngularVelocity(self._cbody, w)

@@ -48,7 +48,7 @@ def _shading_key(nx: float, ny: float) -> str:
     return "east" if nx < 0 else "west"
 
 
-@dataclass
+@dataclass(slots=True)
 class Reading:
     """One robot's sensor readings and state at one tick."""
 
@@ -92,7 +92,8 @@ class World:
         self.camera = CameraModel(self.rcfg["camera"])
         self.metabolism = Metabolism(self.rcfg)
         self._build_segments()
-        # Compiled sensing kernels; imported here, not at module level (see ir.py).
+        # Compiled sensing kernels, imported here rather than at module level: importing
+        # numba costs ~0.5 s, which processes that only read the config should not pay.
         from . import raycast
         self._kernels = raycast
         self.tick = start_tick - 1
@@ -172,11 +173,12 @@ class World:
         return colours
 
     def _ray_buffers(self, n):
-        """Reused (t, hit, s) arrays for n robots (nothing of them leaves sense())."""
+        """Reused (t, hit, s, IR work) arrays for n robots (nothing of them leaves sense())."""
         bufs = self._scratch.get(n)
         if bufs is None:
             k = len(self._ray_bearings)
-            bufs = self._scratch[n] = (np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)))
+            bufs = self._scratch[n] = (np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)),
+                                       np.empty((n, len(self.ir.angles))))
         return bufs
 
     @staticmethod
@@ -248,6 +250,7 @@ class World:
         self._feeder_geometry = np.array([*self.feeder.position, self.feeder.radius], dtype=float)
         for r in self.robots:
             r.in_feeder_contact = self.feeder.touches(r)
+        self._set_live()
         self._trace = []
         self._record_poses()
         self._readings = None
@@ -294,38 +297,49 @@ class World:
 
     def live_robots(self):
         """Robots still in the world, in world order."""
-        return [r for r in self.robots if r.alive]
+        return list(self._live)
+
+    def _set_live(self):
+        # Kept, not recomputed per call: sense() and step() run at >= 1000 ticks/s.
+        self._live = [r for r in self.robots if r.alive]
+        self._live_slots = [self._slot[r.name] for r in self._live]
 
     def sense(self) -> dict:
         """Sensor readings of the current tick for every live robot: {name: Reading}.
 
-        Computed once per tick (cached): noise is drawn exactly once per tick.
+        Computed once per tick (cached): noise is drawn exactly once per tick. Poses are
+        those of the last step() or set_pose(); move bodies only through set_pose().
         """
         if self._readings is not None:
             return self._readings
-        live = self.live_robots()
+        live = self._live
         out = {}
         if live:
-            n_px = self.camera.pixels
+            k, ir, cam = self._kernels, self.ir, self.camera
+            n_px, n_ir = cam.pixels, len(ir.angles)
             n = len(live)
-            for r in live:
-                r.sync()  # embedders may have moved a body directly since the last step
+            radius = live[0].radius
             poses = [r.pose for r in live]
             # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
-            t, hit, s_hit = self._ray_buffers(n)
-            self._kernels.cast(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry,
-                               live[0].radius, t, hit, s_hit)
+            t, hit, s_hit, work = self._ray_buffers(n)
+            # Fresh per tick: readings may be kept by their users.
+            ir_dist, ir_value, ir_range = np.empty((3, n, n_ir))
+            images = np.empty((n, 1, n_px, 3), dtype=np.uint8)
+            # IR rays start at the centre; the sensors sit on the rim.
+            k.cast_ir(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, radius,
+                      t, hit, s_hit, n_px, ir.k_value, ir.scale, ir_dist, work)
+            np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
             # One stream per robot: its IR draws, then its pixel draws.
-            noise = self._noise.next([self._slot[r.name] for r in live])
-            n_ir = len(self.ir.angles)
+            noise = self._noise.next(self._live_slots)
             ir_noise = noise[:, :n_ir]
             cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
             if self.faults is not None:  # injected sensor faults (khepera_sim.faults)
                 ir_noise, cam_noise = self.faults.scale_noise(self, ir_noise, cam_noise)
-            # IR rays start at the centre; the sensors sit on the rim.
-            ir_value, ir_range, ir_dist = self.ir.read_rays(t, n_px, live[0].radius, ir_noise)
-            images = self.camera.images(hit, s_hit, self._seg_colours, self._seg_bounds,
-                                        self._circle_colours(live), cam_noise)
+            k.pixels_ir_noisy(hit, s_hit, n_px, self._seg_colours, self._seg_bounds, self._circle_colours(live),
+                              cam_noise, cam.noise_sd, images,
+                              ir_dist, work, ir_noise, ir.max_range, ir.max_value, ir.noise_sd, ir_value, work)
+            np.log(work, out=work)
+            k.ir_range(ir_value, work, ir.k_range, ir.scale, ir.min_range, ir.max_range, ir_range)
             for r, value, rng, dist, image, pose in zip(live, ir_value, ir_range, ir_dist, images, poses):
                 out[r.name] = Reading(value, rng, dist, image, pose, r.energy, r.injury, r.injury_received,
                                       r.strength, r.in_feeder_contact)
@@ -341,14 +355,13 @@ class World:
         Commands must be finite: the node filters bad ones before calling this.
         """
         commands = commands or {}
-        live = self.live_robots()
+        live = self._live
+        period = self.tick_period
         for r in live:
             v, w = commands.get(r.name, (0.0, 0.0))
-            r.command(float(v), float(w))
+            r.drive(float(v), float(w), period)
         substeps = self.rcfg["physics_substeps"]
-        dt = self.tick_period / substeps
-        for r in live:
-            r.start_tick(self.tick_period)
+        dt = period / substeps
         space = self.space._space  # cpSpaceStep directly: see robot._cp (no callbacks are used)
         for _ in range(substeps):
             _cp.cpSpaceStep(space, dt)
@@ -362,6 +375,7 @@ class World:
             if ev["type"] == "death":
                 robot = self.robots[self.names.index(ev["robot"])]
                 self.space.remove(robot.body, robot.shape)  # dead robots leave the arena
+                self._set_live()
             ev["tick"] = self.tick
             ev["time"] = self.time
         self._record_poses()
