@@ -41,10 +41,24 @@ def _bag_bytes(path, fast):
         else:
             conns.append(w.add_connection(f"/t{i}", msgtype, msgdef=msgdef, rihs01=rihs01,
                                           offered_qos_profiles=qos))
+    st = w.storage
     for k in range(3000):
-        w.write(conns[k % 3], 1000 + k, string_cdr("x" * (k % 50)))
+        conn, t, data = conns[k % 3], 1000 + k, string_cdr("x" * (k % 50))
+        if fast:    # what Recorder._write_locked does; rosbags' close() brings the counters up to date
+            rec_mod._append_message(st.chunk, conn.id, t, data)
+            st.chunk.message_start_time = min(st.chunk.message_start_time, t)
+            st.chunk.message_end_time = max(st.chunk.message_end_time, t)
+            st.channel_stats[conn.id] += 1
+            w.counts[conn.id] = w.counts.get(conn.id, 0) + 1
+            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t), max(w.max_timestamp, t)
+            st.message_start_time = min(st.message_start_time, t)
+            st.message_end_time = max(st.message_end_time, t)
+            if st.chunk.bio.tell() > 2 ** 20:
+                st.close_chunk()
+        else:
+            w.write(conn, t, data)
         if k % 777 == 0:
-            w.storage.close_chunk()
+            st.close_chunk()
     w.close()
     return (Path(path) / "bag.mcap").read_bytes(), (Path(path) / "metadata.yaml").read_text()
 

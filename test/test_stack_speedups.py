@@ -86,6 +86,28 @@ def test_context_takes_frozen_percepts_and_views_as_they_are():
 
 # ----------------------------------------------------------------------------- image_of
 
+def test_camera_percept_carries_the_row_in_base64_and_image_of_reads_it_back():
+    from sensor_msgs.msg import Image
+
+    from schema_nodes.schemas import CameraSensor
+
+    row = np.arange(3 * 5, dtype=np.uint8).reshape(1, 5, 3) * 17
+    img = Image(height=1, width=5, encoding="rgb8", step=15, data=row.tobytes() + b"\x07")  # + partial pixel
+    sensor = CameraSensor("camera_sensor")
+    percept = sensor.evaluate(Context(tick=1, level=1.0, inputs={"image": img}, name="camera_sensor"))
+    assert percept["width"] == 5 and percept["encoding"] == "rgb8"
+    assert json.loads(json.dumps(percept)) == percept                 # plain JSON
+    frozen = freeze(percept)
+    image = shared.image_of(frozen)
+    assert np.array_equal(image, row) and not image.flags.writeable
+    assert shared.image_of(frozen) is image                          # converted once per percept
+    assert shared.image_of({"width": 1, "data": "AAAA"}).shape == (1, 1, 3)    # 3 bytes: a pixel
+    with pytest.raises(ValueError):
+        shared.image_of({"width": 1, "data": "AAA="})                 # 2 bytes are none
+    with pytest.raises(ValueError):
+        shared.image_of({"width": 1, "data": "not base64!"})
+
+
 def test_image_of_converts_a_frozen_percept_once_and_plain_ones_each_time():
     rows = [(10, 20, 30), (40, 50, 60)]
     frozen = freeze({"width": 2, "pixels": rows})

@@ -126,10 +126,25 @@ def string_cdr(text):
     return b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))
 
 
+def _append_message(chunk, cid, t, data):
+    """rosbags 0.11.9 ``McapWriter.write`` of one message into the pending ``chunk``: one
+    ``struct.pack`` for the record header and a flat index (see _close_chunk). Returns
+    the chunk's buffer."""
+    bio = chunk.bio
+    entries = chunk.msgs[cid]
+    entries.append(t)
+    entries.append(bio.tell())
+    bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
+    bio.write(data)
+    return bio
+
+
 def _close_chunk(st):
     """rosbags 0.11.9 ``McapWriter.close_chunk`` with the message indexes packed in one
     ``struct.pack`` each instead of two ``write_uint64`` per message (about 10x cheaper);
-    the bytes written are the same."""
+    the bytes written are the same. Our writes keep each channel's index flat (log time,
+    offset, log time, offset, ...): ints, not one tuple per message, which the garbage
+    collector would have to traverse until the chunk closes."""
     from collections import defaultdict
 
     from rosbags.rosbag2.storage_mcap import PendingChunk
@@ -151,9 +166,8 @@ def _close_chunk(st):
     pos = chunk_end
     for cid, msgs in chunk.msgs.items():
         offsets.append((cid, pos))
-        n = len(msgs)
-        flat = [x for pair in msgs for x in pair]
-        parts.append(struct.pack(f"<BQHI{2 * n}Q", 0x07, 6 + 16 * n, cid, 16 * n, *flat))
+        n = len(msgs) // 2
+        parts.append(struct.pack(f"<BQHI{2 * n}Q", 0x07, 6 + 16 * n, cid, 16 * n, *msgs))
         pos += 15 + 16 * n
     bio.write(b"".join(parts))
     flat = [x for pair in offsets for x in pair]
@@ -828,7 +842,9 @@ class Recorder(Node):
             if not parts:
                 first = now                    # the batch's first log time
             cid = tap[7]
-            index[cid].append((now, pos))
+            entries = index[cid]
+            entries.append(now)                # flat (see _close_chunk)
+            entries.append(pos)
             size = len(data)
             add(pack(5, 22 + size, cid, 0, now, now))
             add(data)
@@ -864,11 +880,7 @@ class Recorder(Node):
             # five small writes per message (about 3x cheaper); the summary counters are
             # brought up to date in _sync() before any flush or close.
             chunk = self._fast.chunk
-            bio = chunk.bio
-            cid = conn.id
-            chunk.msgs[cid].append((t, bio.tell()))
-            bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
-            bio.write(data)
+            bio = _append_message(chunk, conn.id, t, data)
             self._widen(chunk, t, t)
             self.counts[topic] += 1
             if bio.tell() > _CHUNK_SIZE:
@@ -922,7 +934,6 @@ class Recorder(Node):
         killed still names its storage file, topics, types, hashes and run metadata.
         """
         from rosbags.rosbag2.metadata import dump_qos_v9
-        from ruamel.yaml import YAML
 
         w = self._writer
         fname = w.storage.path.name
@@ -950,17 +961,10 @@ class Recorder(Node):
             "custom_data": dict(w.custom_data) or None,
             "ros_distro": "rosbags",
         }
-        try:   # libyaml: ~5 ms; ruamel.yaml (what rosbags uses at close) takes ~200 ms
-            import yaml
-            text = yaml.dump({"rosbag2_bagfile_information": info},
-                             Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
-                             default_flow_style=False, width=1 << 30)
-        except ImportError:
-            yaml = YAML(typ="safe")
-            yaml.default_flow_style = False
-            stream = StringIO()
-            yaml.dump({"rosbag2_bagfile_information": info}, stream)
-            text = stream.getvalue()
+        # JSON is YAML (1.2; flow style, as yaml-cpp and ruamel.yaml read it) and takes
+        # ~0.1 ms, where a YAML emitter takes 5-200 ms of the run; close() writes the
+        # final metadata.yaml as rosbag2 does.
+        text = json.dumps({"rosbag2_bagfile_information": info}, indent=1) + "\n"
         tmp = w.metapath.with_suffix(".yaml.tmp")
         tmp.write_text(text, "utf8")
         tmp.replace(w.metapath)

@@ -1,4 +1,5 @@
 """A library of small ready-made schemas: sensors for the simulator topics, the wheel actuator."""
+import base64
 import math
 
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
@@ -38,7 +39,9 @@ class RangeRingSensor(Sensor):
 
 
 class CameraSensor(Sensor):
-    """``camera/image_raw`` (rgb8, one row) -> ``{"width", "pixels": [[r, g, b], ...]}``."""
+    """``camera/image_raw`` (rgb8, one row) -> ``{"width", "encoding": "rgb8", "data"}``:
+    ``data`` is the row's bytes (r, g, b per pixel) in base64, as rosbridge writes uint8
+    arrays in JSON (a list of 3 x width numbers costs ~20x more to encode and decode)."""
 
     inputs = {"image": ("camera/image_raw", Image)}
 
@@ -49,9 +52,8 @@ class CameraSensor(Sensor):
             return None
         data = bytes(img.data)
         width = int(img.width)
-        row = iter(data[:3 * width])
-        # (r, g, b) tuples (JSON lists), grouped at C speed; a trailing partial pixel is dropped.
-        return {"width": width, "pixels": list(zip(row, row, row))}
+        n = min(len(data), 3 * width) // 3 * 3     # a trailing partial pixel is dropped
+        return {"width": width, "encoding": "rgb8", "data": base64.b64encode(data[:n]).decode("ascii")}
 
 
 class EnergySensor(Sensor):

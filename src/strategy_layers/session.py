@@ -6,6 +6,7 @@ here or below; the scripts only parse arguments and print.
 """
 from __future__ import annotations
 
+import gc
 import math
 import time
 
@@ -69,6 +70,9 @@ class Session:
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
                          isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs)
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
+        # What start-up made (rclpy, numba, the nodes) lives as long as the process: out of
+        # the collector's sight, a full collection during a trial takes ~1 ms, not ~100 ms.
+        gc.freeze()
         self.wall_start = time.monotonic()
 
     @property

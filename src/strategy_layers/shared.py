@@ -14,6 +14,7 @@ Percepts (JSON):
 """
 from __future__ import annotations
 
+import base64
 import math
 from itertools import chain
 from types import MappingProxyType
@@ -34,27 +35,38 @@ _LAST_IMAGE: list = [None, None]
 
 
 def image_of(camera_percept) -> np.ndarray | None:
-    """The camera sensor's percept as an H=1 x W x 3 uint8 image (read-only)."""
+    """The camera sensor's percept as an H=1 x W x 3 uint8 image (read-only).
+
+    Reads the sensor's ``"data"`` (base64 rgb8) or, for hand-made percepts, ``"pixels"``
+    ([[r, g, b], ...]). ValueError for data that is no whole number of pixels."""
     if not camera_percept:
         return None
     last = _LAST_IMAGE
     if last[0] is camera_percept:
         return last[1]
-    rows = camera_percept["pixels"]
-    pixels = None
-    if type(rows) is tuple:
-        # Frozen (r, g, b) triples: one C pass through bytes (anything odd: the general way).
-        try:
-            if set(map(len, rows)) <= {3}:
-                pixels = np.frombuffer(bytes(chain.from_iterable(rows)), dtype=np.uint8).reshape(1, -1, 3)
-        except (TypeError, ValueError):
-            pixels = None
-    if pixels is None:
-        pixels = np.asarray(rows, dtype=np.uint8).reshape(1, -1, 3)
-        pixels.setflags(write=False)
-    # Only frozen percepts (a mapping proxy over tuples) are remembered: a plain dict may be
-    # changed in place by its owner between two calls.
-    if type(camera_percept) is MappingProxyType and type(camera_percept["pixels"]) is tuple:
+    data = camera_percept.get("data")
+    if data is not None:
+        raw = base64.b64decode(data, validate=True)
+        if len(raw) % 3:
+            raise ValueError(f"camera data of {len(raw)} bytes is no whole number of rgb8 pixels")
+        pixels = np.frombuffer(raw, dtype=np.uint8).reshape(1, -1, 3)
+        rows = None
+    else:
+        rows = camera_percept["pixels"]
+        pixels = None
+        if type(rows) is tuple:
+            # Frozen (r, g, b) triples: one C pass through bytes (anything odd: the general way).
+            try:
+                if set(map(len, rows)) <= {3}:
+                    pixels = np.frombuffer(bytes(chain.from_iterable(rows)), dtype=np.uint8).reshape(1, -1, 3)
+            except (TypeError, ValueError):
+                pixels = None
+        if pixels is None:
+            pixels = np.asarray(rows, dtype=np.uint8).reshape(1, -1, 3)
+            pixels.setflags(write=False)
+    # Only frozen percepts (a mapping proxy over immutable values) are remembered: a plain
+    # dict may be changed in place by its owner between two calls.
+    if type(camera_percept) is MappingProxyType and (rows is None or type(rows) is tuple):
         last[0], last[1] = camera_percept, pixels
     return pixels
 
