@@ -122,9 +122,11 @@ def test_tapped_bag_has_the_counts_and_bytes_of_the_dds_bag(tmp_path):
     assert rec_dds.tapped_topics == []
     assert {"/khepera1/drive_in_control", "/khepera1/suppression", "/khepera1/wheels/activation",
             "/khepera1/camera_sensor/percept"} <= tapped
-    # simulator topics and non-String outputs (cmd_vel: padded CDR) stay on DDS
-    assert not any(t.startswith("/sim/") or t == "/clock" or t.endswith(("/pose", "/cmd_vel"))
-                   for t in tapped)
+    # ... and the simulator's per-tick topics from its taps (the CDR it writes to DDS); /sim/*
+    # and non-String outputs of schema nodes (cmd_vel: rclpy's padded CDR) stay on DDS
+    assert {"/clock", "/khepera1/pose", "/khepera1/ir_0", "/khepera1/camera/image_raw",
+            "/khepera1/energy", "/khepera1/injury"} <= tapped
+    assert not [t for t in tapped if t.startswith("/sim/") or t.endswith("/cmd_vel")]
     a, b = _messages(bag_tap), _messages(bag_dds)
     a.pop("/run/config"), b.pop("/run/config")   # the run information names the recorder
     assert set(a) == set(b)

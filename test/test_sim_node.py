@@ -234,3 +234,43 @@ def test_duration_ends_the_trial(harness):
     assert h.spin_until(lambda: any(e["type"] == "trial_end" and e["reason"] == "duration" for e in h.events))
     h.spin_for(0.3)
     assert not h.saw_tick(10) and h.sim.world.tick == 10
+
+
+def test_single_hosting_writes_sensor_topics_to_dds_only_for_subscribers():
+    """In one process the sensors get the simulator's messages in-process; `ros2 topic
+    echo` (any DDS subscriber) still sees every tick of a sensor topic, with the values
+    the robot had, while an unobserved sensor topic is not written at all."""
+    from rclpy.node import Node
+
+    from strategy_layers import runconfig
+    from strategy_layers.session import Session
+
+    box = {"pose": []}
+
+    def echo(context):
+        node = Node("echo", context=context, start_parameter_services=False, enable_rosout=False)
+        node.create_subscription(PoseStamped, "/khepera1/pose", box["pose"].append, LOCKSTEP_QOS)
+        box["node"] = node
+        return node
+
+    cfg = runconfig.load("foraging")
+    with Session("foraging", "random_wandering", cfg, duration=3.0, seed=1, record_poses=True,
+                 extra_nodes=[echo]) as session:
+        sim = session.sim
+        written = {}
+        for out in sim._all_outputs():       # count what reaches DDS
+            write = out.write
+            out.write = lambda data, t=out.topic, w=write: (written.__setitem__(t, written.get(t, 0) + 1), w(data))
+        summary = session.run_trial(timeout=120)
+        session.host.spin_until(lambda: len(box["pose"]) >= len(session.poses), 2.0)
+        poses = list(session.poses)
+    assert summary["sim_time"] == pytest.approx(3.0, abs=0.07)
+    ticks = len(poses)
+    # the subscribed topic: every tick, the pose the simulator had at that tick
+    assert written["/khepera1/pose"] == ticks == len(box["pose"])
+    for msg, (t, _, x, y, yaw) in zip(box["pose"], poses):
+        assert (msg.pose.position.x, msg.pose.position.y) == (x, y)
+        assert msg.pose.orientation.z == pytest.approx(math.sin(yaw / 2))
+    # unobserved sensor topics are not written; /clock (not delivered in-process) is
+    assert "/khepera1/ir_0" not in written and "/khepera1/camera/image_raw" not in written
+    assert written["/clock"] == ticks

@@ -414,6 +414,32 @@ def test_hand_formatted_activation_and_suppression_equal_the_generic_json(tick, 
          "suppresses": sorted(suppresses)}, **generic)
     back = codec.decode_activation(codec.encode_activation(tick, sender, level))
     assert (back.tick, back.level) == (tick, float(level))
+    # again: the per-tick and per-sender pieces come from the caches now
+    assert codec.encode_activation(tick, sender, level) == json.dumps(
+        {"tick": tick, "stamp": codec.stamp_s(tick), "sender": sender, "level": float(level)}, **generic)
+    assert codec.encode_suppression(tick, sender, active, tuple(suppresses)) == json.dumps(
+        {"tick": tick, "stamp": codec.stamp_s(tick), "sender": sender, "active": active,
+         "suppresses": sorted(suppresses)}, **generic)
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
+                     | st.text(max_size=8),
+                     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+                     max_leaves=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(tick=st.integers(min_value=0, max_value=2**40), sender=st.text(min_size=1, max_size=20),
+       fired=st.booleans(), percept=_JSON, previous=st.none() | st.tuples(st.integers(0, 2**40), _JSON))
+def test_hand_formatted_percepts_equal_the_generic_json(tick, sender, fired, percept, previous):
+    import json
+    data = {"tick": tick, "stamp": codec.stamp_s(tick), "sender": sender, "fired": fired, "percept": percept}
+    if previous is not None:
+        data["previous"] = {"tick": previous[0], "percept": previous[1]}
+    expected = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    frozen_previous = None if previous is None else (previous[0], freeze(previous[1]))
+    assert codec.encode_percept(tick, sender, fired, percept, previous) == expected
+    assert codec.encode_percept(tick, sender, fired, freeze(percept), frozen_previous) == expected
 
 
 def test_frozen_percepts_encode_as_their_thawed_data():

@@ -26,10 +26,22 @@ def _marker(ns, ident, kind, x, y, yaw, sx, sy, rgb, stamp):
     return m
 
 
-def build_markers(world, stamp) -> MarkerArray:
-    """Markers for walls, landmark panels, feeder (full/empty colour), obstacles and live robots."""
+def build_markers(world, stamp, static: bool = True) -> MarkerArray:
+    """Markers for walls, landmark panels, feeder (full/empty colour), obstacles and live
+    robots; ``static=False``: only those that change (feeder, robots). Markers stay in
+    RViz until replaced, so the scenery need not come every time."""
     wc = world.wcfg
     out = MarkerArray()
+    f = wc["feeder"]
+    if static:
+        _scenery(out, wc, stamp)
+    out.markers.append(_marker("feeder", 0, Marker.CYLINDER, *f["position"], 0.0, 2 * f["radius"], 2 * f["radius"],
+                               f["colour_full"] if world.feeder.full else f["colour_empty"], stamp))
+    _robots(out, world, stamp)
+    return out
+
+
+def _scenery(out, wc, stamp):
     h, th = wc["arena"]["size"] / 2, wc["arena"]["wall_thickness"]
     walls = [(0, h + th / 2, 2 * h + 2 * th, th), (0, -h - th / 2, 2 * h + 2 * th, th),
              (h + th / 2, 0, th, 2 * h), (-h - th / 2, 0, th, 2 * h)]
@@ -44,11 +56,11 @@ def build_markers(world, stamp) -> MarkerArray:
                                    e, 0.004, lm["colour"], stamp))
         out.markers.append(_marker("landmarks", 2 * i + 1, Marker.CUBE, cx - sxn * 0.002, cy - syn * e / 2, 0.0,
                                    0.004, e, lm["colour"], stamp))
-    f = wc["feeder"]
-    out.markers.append(_marker("feeder", 0, Marker.CYLINDER, *f["position"], 0.0, 2 * f["radius"], 2 * f["radius"],
-                               f["colour_full"] if world.feeder.full else f["colour_empty"], stamp))
     for i, ob in enumerate(wc["obstacles"]):
         out.markers.append(_marker("obstacles", i, Marker.CUBE, *ob["centre"], ob["yaw"], *ob["size"], ob["colour"], stamp))
+
+
+def _robots(out, world, stamp):
     for i, name in enumerate(world.names):
         robot = world.robots[i]
         m = _marker("robots", i, Marker.CYLINDER, *robot.pose, 2 * robot.radius, 2 * robot.radius,
@@ -66,4 +78,3 @@ def build_markers(world, stamp) -> MarkerArray:
         if not robot.alive:
             arrow.action = Marker.DELETE
         out.markers.append(arrow)
-    return out

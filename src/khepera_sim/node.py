@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import math
 import time
+import weakref
 
 import numpy as np
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Image, Range
@@ -24,6 +26,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from . import cdr
 from .config import load_config
 from .markers import build_markers
 from .qos import LOCKSTEP_QOS
@@ -46,6 +49,47 @@ def parse_rate(rate) -> float | None:
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"rate must be 'max' or a number > 0, got {rate!r}")
     return value
+
+
+class SensorOutput:
+    """One per-tick topic of the simulator: its publisher, the CDR packer of its messages,
+    and whether a DDS write has a reader.
+
+    The write is skipped only for a topic delivered in-process (attach_local_inputs) while
+    no DDS subscriber is matched: its lockstep readers are in this process then. Any other
+    topic is always written, because a lockstep reader in another process may be matched
+    on its side (and ack) a moment before the writer sees it, and TRANSIENT_LOCAL history
+    delivers what was written in between.
+    """
+
+    __slots__ = ("topic", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
+
+    def __init__(self, node: Node, msg_type, topic: str, qos, pack):
+        self.topic, self.pack = topic, pack
+        self.count, self.local, self._events = 0, False, True
+        ref = weakref.ref(self)
+
+        def on_matched(info, ref=ref):      # weak: the publisher must not keep us alive
+            me = ref()
+            if me is not None:
+                me.count = info.current_count
+        try:
+            self.pub = node.create_publisher(msg_type, topic, qos,
+                                             event_callbacks=PublisherEventCallbacks(matched=on_matched))
+        except UnsupportedEventTypeError:    # an RMW without matched events: always write
+            self.pub = node.create_publisher(msg_type, topic, qos)
+            self._events = False
+        self.write = self.pub.handle.publish_raw     # serialized bytes, as they are
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the subscription count from DDS (matched events keep it up to date)."""
+        self.count = self.pub.get_subscription_count()
+
+    @property
+    def needed(self) -> bool:
+        """Whether a DDS write of this tick's message can reach anyone."""
+        return not self.local or self.count > 0 or not self._events
 
 
 class KheperaSimNode(Node):
@@ -104,6 +148,9 @@ class KheperaSimNode(Node):
         self._pace_t0 = 0.0
         self._pace_k0 = 0
         self._local = None         # attach_local_inputs: (sink, topics it takes)
+        # In-process observers of the per-tick topics, called as tap(topic, CDR bytes)
+        # with every message (also those not written to DDS); see tapped_types().
+        self.taps = []
         self._build_ros_interfaces()
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
         self._pacer = None
@@ -116,44 +163,50 @@ class KheperaSimNode(Node):
     def _build_ros_interfaces(self):
         q = LOCKSTEP_QOS
         ir = self.world.ir
-        self._pub = {}
-        self._write = {}
+        self._outs = {}
         self._msgs = {}
         for name in self.world.names:
             # docs/interfaces.md says ir/<i>, but ROS 2 refuses name tokens starting with a
             # digit; ir_<i> is what schema_nodes' RangeRingSensor subscribes to.
-            pubs = {
-                "ir": [self.create_publisher(Range, f"/{name}/ir_{i}", q) for i in range(len(ir.angles))],
-                "camera": self.create_publisher(Image, f"/{name}/camera/image_raw", q),
-                "pose": self.create_publisher(PoseStamped, f"/{name}/pose", q),
-                "energy": self.create_publisher(BatteryState, f"/{name}/energy", q),
-                "injury": self.create_publisher(Vector3Stamped, f"/{name}/injury", q),
+            min_r, max_r = f32(ir.min_range), f32(ir.max_range)
+            cam = self.world.camera
+            bat_max = f32(self.world.metabolism.max)
+            nan = float("nan")
+            outs = {
+                "ir": [SensorOutput(self, Range, f"/{name}/ir_{i}", q,
+                                    cdr.range_packer(f"{name}/ir_{i}", Range.INFRARED, 0.0, min_r, max_r))
+                       for i in range(len(ir.angles))],
+                "camera": SensorOutput(self, Image, f"/{name}/camera/image_raw", q,
+                                       cdr.image_packer(f"{name}/camera", 1, cam.pixels, "rgb8", 3 * cam.pixels,
+                                                        3 * cam.pixels)),
+                "pose": SensorOutput(self, PoseStamped, f"/{name}/pose", q, cdr.pose_stamped_packer("arena")),
+                "energy": SensorOutput(self, BatteryState, f"/{name}/energy", q,
+                                       cdr.battery_state_packer(name, nan, nan, nan, bat_max, bat_max, 0,
+                                                                BatteryState.POWER_SUPPLY_TECHNOLOGY_UNKNOWN)),
+                "injury": SensorOutput(self, Vector3Stamped, f"/{name}/injury", q, cdr.vector3_stamped_packer(name)),
             }
-            self._pub[name] = pubs
-            # The raw publish of each (skips rclpy's per-call wrapper: type check and handle
-            # guard; ~11 writes per robot and tick, and the types are ours).
-            self._write[name] = {key: ([p.handle.publish for p in pub] if isinstance(pub, list) else pub.handle.publish)
-                                 for key, pub in pubs.items()}
-            # Messages are reused tick after tick (publish serialises at once); static fields once.
+            self._outs[name] = outs
+            # Message objects for the in-process delivery (attach_local_inputs), reused tick
+            # after tick; static fields once. They carry what the CDR bytes carry.
             ranges = []
             for i in range(len(ir.angles)):
                 m = Range()
                 m.header.frame_id = f"{name}/ir_{i}"
                 m.radiation_type = Range.INFRARED
                 m.field_of_view = 0.0  # single ray
-                m.min_range = f32(ir.min_range)
-                m.max_range = f32(ir.max_range)
+                m.min_range = min_r
+                m.max_range = max_r
                 ranges.append(m)
             img = Image()
             img.header.frame_id = f"{name}/camera"
-            img.height, img.width, img.encoding = 1, self.world.camera.pixels, "rgb8"
-            img.is_bigendian, img.step = 0, 3 * self.world.camera.pixels
+            img.height, img.width, img.encoding = 1, cam.pixels, "rgb8"
+            img.is_bigendian, img.step = 0, 3 * cam.pixels
             pose = PoseStamped()
             pose.header.frame_id = "arena"
             bat = BatteryState()
             bat.header.frame_id = name
-            bat.capacity = bat.design_capacity = f32(self.world.metabolism.max)
-            bat.voltage = bat.current = bat.temperature = float("nan")
+            bat.capacity = bat.design_capacity = bat_max
+            bat.voltage = bat.current = bat.temperature = nan
             bat.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_UNKNOWN
             inj = Vector3Stamped()
             inj.header.frame_id = name
@@ -163,7 +216,7 @@ class KheperaSimNode(Node):
         for spec in self.config.world["robots"]:
             n = spec["name"]
             self.create_subscription(TwistStamped, f"/{n}/cmd_vel", lambda msg, n=n: self._on_cmd(n, msg), q)
-        self._clock_pub = self.create_publisher(Clock, "/clock", q)
+        self._clock_out = SensorOutput(self, Clock, "/clock", q, cdr.pack_clock)
         self._events_pub = self.create_publisher(String, "/sim/events", q)
         self._trial_pub = self.create_publisher(String, "/sim/trial", q)
         self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
@@ -181,13 +234,39 @@ class KheperaSimNode(Node):
 
         ``sink.local_input_topics(topics)`` says which of our topics it takes (its sensors
         then stop subscribing to them over DDS); ``sink.deliver_inputs([(topic, msg), ...])``
-        gets them, in publishing order, once the tick is published. Every topic is still
-        published as before, so what is observable on the wire is unchanged. The message
-        objects are reused next tick: the sink must be done with them by then (lockstep
-        sensors settle within the tick). Attach before the first tick is published.
+        gets them, in publishing order, once the tick is published. Those topics are written
+        to DDS only while a DDS subscriber is matched (``ros2 topic echo``, a recorder in
+        another process): nothing else can read them. The message objects are reused next
+        tick: the sink must be done with them by then (lockstep sensors settle within the
+        tick). If the sink has ``add_source``, it is called with this node: in-process
+        observers (an embedded recorder) may then add themselves to :attr:`taps`. Attach
+        before the first tick is published.
         """
         topics = sink.local_input_topics(self.local_topics())
         self._local = (sink, frozenset(topics)) if topics else None
+        for out in self._all_outputs():
+            out.local = out.topic in topics
+        add_source = getattr(sink, "add_source", None)
+        if add_source is not None:
+            add_source(self)
+
+    def _all_outputs(self):
+        yield self._clock_out
+        for outs in self._outs.values():
+            yield from outs["ir"]
+            yield from (outs["camera"], outs["pose"], outs["energy"], outs["injury"])
+
+    def tapped_types(self) -> dict:
+        """{topic: message type name} of what :attr:`taps` see: every per-tick topic."""
+        out = {"/clock": "rosgraph_msgs/msg/Clock"}
+        types = {"ir": "sensor_msgs/msg/Range", "camera": "sensor_msgs/msg/Image",
+                 "pose": "geometry_msgs/msg/PoseStamped", "energy": "sensor_msgs/msg/BatteryState",
+                 "injury": "geometry_msgs/msg/Vector3Stamped"}
+        for outs in self._outs.values():
+            for key, value in outs.items():
+                for o in (value if isinstance(value, list) else [value]):
+                    out[o.topic] = types[key]
+        return out
 
     def _stamp(self) -> Time:
         ns = self.world.stamp_ns
@@ -204,7 +283,7 @@ class KheperaSimNode(Node):
         self.finished = False
         self._reported = set()
         self._trial_pub.publish(String(data=json.dumps(self.trial_info())))
-        self._markers_pub.publish(build_markers(self.world, self._stamp()))
+        self._publish_markers(self._stamp(), always=True)
         self._acks = set()
         if self.expected_acks > 0:
             self._state = "acks"
@@ -219,6 +298,9 @@ class KheperaSimNode(Node):
         return info
 
     def _begin(self):
+        # Subscribers that came since the matched events were last handled get tick 0 too.
+        for out in self._all_outputs():
+            out.refresh()
         self._event("trial_start", seed=self.world.seed, start_tick=self.world.start_tick,
                     robots=list(self.world.names), acks=sorted(self._acks))
         self._pace_t0 = time.monotonic()
@@ -231,7 +313,7 @@ class KheperaSimNode(Node):
         stats = self.stats()
         self._event("trial_end", reason=reason, feedings=stats["feedings"], alive=stats["alive"],
                     death_time=stats["death_time"], trajectory_sha256=stats["trajectory_sha256"])
-        self._markers_pub.publish(build_markers(self.world, self._stamp()))
+        self._publish_markers(self._stamp(), always=True)
         for hook in list(self.on_trial_end):
             hook(stats)
 
@@ -269,39 +351,60 @@ class KheperaSimNode(Node):
 
     # ------------------------------------------------------------ ticks
 
+    def _emit(self, out: SensorOutput, data: bytes) -> None:
+        if out.needed:
+            out.write(data)
+        for tap in self.taps:
+            tap(out.topic, data)
+
     def _publish_tick(self):
         world = self.world
         for hook in list(self.on_tick_start):
             hook(world)
         readings = world.sense()
         stamp = self._stamp()
+        sec, nsec = stamp.sec, stamp.nanosec
+        emit = self._emit
         local = [] if self._local is not None else None
         for name, r in readings.items():
-            write, msgs = self._write[name], self._msgs[name]
-            for publish, m, value in zip(write["ir"], msgs["ir"], r.ir_range.tolist()):
+            outs, msgs = self._outs[name], self._msgs[name]
+            # float32 as the messages carry them (the in-process readers see the same values)
+            for out, m, value in zip(outs["ir"], msgs["ir"], r.ir_range.astype(np.float32).tolist()):
+                emit(out, out.pack(sec, nsec, value))
+                if out.local:
+                    m.header.stamp = stamp
+                    m.range = value
+            out, data = outs["camera"], r.image.tobytes()
+            emit(out, out.pack(sec, nsec, data))
+            if out.local:
+                img = msgs["camera"]
+                img.header.stamp = stamp
+                img.data = data
+            out, (x, y, yaw) = outs["pose"], r.pose
+            qz, qw = math.sin(yaw / 2), math.cos(yaw / 2)
+            emit(out, out.pack(sec, nsec, x, y, 0.0, 0.0, 0.0, qz, qw))
+            if out.local:
+                m = msgs["pose"]
                 m.header.stamp = stamp
-                m.range = f32(value)
-                publish(m)
-            img = msgs["camera"]
-            img.header.stamp = stamp
-            img.data = r.image.tobytes()
-            write["camera"](img)
-            self._fill_pose(msgs["pose"], r.pose, stamp)
-            write["pose"](msgs["pose"])
+                m.pose.position.x, m.pose.position.y = x, y
+                m.pose.orientation.z, m.pose.orientation.w = qz, qw
             self._publish_energy(name, r.energy, True, r.charging, stamp)
-            inj = msgs["injury"]
-            inj.header.stamp = stamp
             # x: injury so far, y: injury received in the last tick, z: own strength.
-            inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
-            write["injury"](inj)
+            out = outs["injury"]
+            emit(out, out.pack(sec, nsec, r.injury, r.injury_received, r.strength))
+            if out.local:
+                inj = msgs["injury"]
+                inj.header.stamp = stamp
+                inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
             if local is not None:
                 wanted = self._local[1]
                 for topic, msg in self._tick_messages(name, msgs):
                     if topic in wanted:
                         local.append((topic, msg))
-        self._clock_pub.publish(Clock(clock=stamp))
+        emit(self._clock_out, cdr.pack_clock(sec, nsec))
         if world.trial_tick % self._markers_every == 0:
-            self._markers_pub.publish(build_markers(world, stamp))
+            # The scenery every 8th time only (markers stay in RViz until replaced).
+            self._publish_markers(stamp, static=world.trial_tick % (8 * self._markers_every) == 0)
         for hook in list(self.on_tick):
             hook(world)
         self._pending = set(readings)
@@ -313,6 +416,12 @@ class KheperaSimNode(Node):
             # and we wait for its commands when the sensors see it.
             self._local[0].deliver_inputs(local)
 
+    def _publish_markers(self, stamp, static: bool = True, always: bool = False) -> None:
+        # ~1 ms to build and write the full set: during a trial skipped while nobody
+        # subscribes (at its start and end written anyway, for TRANSIENT_LOCAL late joiners).
+        if always or self._markers_pub.get_subscription_count() > 0:
+            self._markers_pub.publish(build_markers(self.world, stamp, static=static))
+
     def _tick_messages(self, name, msgs):
         """(topic, message) of one robot's sensor topics, in publishing order."""
         for i, m in enumerate(msgs["ir"]):
@@ -322,21 +431,18 @@ class KheperaSimNode(Node):
         yield f"/{name}/energy", msgs["energy"]
         yield f"/{name}/injury", msgs["injury"]
 
-    @staticmethod
-    def _fill_pose(msg, pose, stamp):
-        msg.header.stamp = stamp
-        msg.pose.position.x, msg.pose.position.y = pose[0], pose[1]
-        msg.pose.orientation.z, msg.pose.orientation.w = math.sin(pose[2] / 2), math.cos(pose[2] / 2)
-
     def _publish_energy(self, name, energy, alive, charging, stamp):
-        bat = self._msgs[name]["energy"]
-        bat.header.stamp = stamp
-        bat.charge = f32(energy)
-        bat.percentage = f32(float(energy) / float(self.world.metabolism.max))
-        bat.present = alive
-        bat.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
-                                   else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
-        self._write[name]["energy"](bat)
+        out = self._outs[name]["energy"]
+        charge = f32(energy)
+        percentage = f32(float(energy) / float(self.world.metabolism.max))
+        status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
+                  else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
+        self._emit(out, out.pack(stamp.sec, stamp.nanosec, charge, percentage, status, alive))
+        if out.local:
+            bat = self._msgs[name]["energy"]
+            bat.header.stamp = stamp
+            bat.charge, bat.percentage = charge, percentage
+            bat.present, bat.power_supply_status = alive, status
 
     def _on_cmd(self, name: str, msg: TwistStamped):
         tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / self.world.tick_ns)

@@ -34,9 +34,12 @@ Design (see also docs in scripts/record.py --help):
   bytes DDS delivers: a String's CDR has no padding) and stamped
   with the wall clock DDS uses for ``received_timestamp``, and merged with the DDS
   samples in reception order at the next drain. No DDS subscription, hence no DDS write
-  for those topics (the bus skips a write nobody outside reads); the other topics
-  (simulator, other processes) are subscribed as usual. A publisher that appears later
-  outside the bus on a tapped topic is not recorded (a warning says so).
+  for those topics (the bus skips a write nobody outside reads). The bus's sources (an
+  in-process simulator) are tapped the same way for the topics they offer
+  (``tapped_types()``: per-tick sensor topics and /clock), with the CDR bytes they write
+  to DDS (``khepera_sim.cdr``); the other topics (/sim/*, other processes) are
+  subscribed as usual. A publisher that appears later outside the bus on a tapped topic
+  is not recorded (a warning says so).
 - No message lost: in the same process as the publishers (embedded), DDS delivery is
   synchronous and the reader history (``depth``, default 1000 per topic) holds whatever
   arrives between two drains, so a full-speed lockstep run is recorded completely (tested).
@@ -452,6 +455,8 @@ class Recorder(Node):
         self._subs = {}                    # topic -> Subscription
         self._use_taps = bool(local_taps)
         self._buses = []                   # LocalBuses whose taps we are in
+        self._sources = []                 # ... and their sources (the simulator)
+        self._raw_types = {}               # topic -> type its source's taps deliver as CDR
         self._tapped = {}                  # topic -> tap entry (as in _taps) or False: not ours
         self._tap_pubs = {}                # tapped topic -> publishers seen at the last check
         self._pending = deque()            # (wall ns, entry, CDR) from the taps, until drain
@@ -528,7 +533,7 @@ class Recorder(Node):
 
     @property
     def tapped_topics(self):
-        """Names of the topics recorded from an in-process LocalBus (not over DDS)."""
+        """Names of the topics recorded from an in-process LocalBus or its sources (not over DDS)."""
         return sorted(t for t, e in self._tapped.items() if e)
 
     def wait_for_topics(self, names, executor, timeout=10.0):
@@ -585,7 +590,7 @@ class Recorder(Node):
 
     # ---------------------------------------------------------------- in-process taps
     def _attach_buses(self):
-        """Join the taps of every LocalBus of our context not joined yet."""
+        """Join the taps of every LocalBus of our context (and of its sources) not joined yet."""
         if not self._use_taps or self.closed:
             return
         try:
@@ -597,23 +602,33 @@ class Recorder(Node):
             if not any(b is bus for b in self._buses):
                 bus.taps.append(self._on_tap)
                 self._buses.append(bus)
+            for src in getattr(bus, "sources", ()):
+                if not any(s is src for s in self._sources):
+                    src.taps.append(self._on_raw_tap)
+                    self._sources.append(src)
+                    self._raw_types.update(src.tapped_types())
 
     def _detach_buses(self):
-        for bus in self._buses:
+        for owner, tap in [(b, self._on_tap) for b in self._buses] + [(s, self._on_raw_tap) for s in self._sources]:
             try:
-                bus.taps.remove(self._on_tap)
+                owner.taps.remove(tap)
             except ValueError:
                 pass
-        self._buses = []
+        self._buses, self._sources = [], []
 
-    def _bus_nodes(self):
-        return {(n.get_namespace(), n.get_name()) for bus in self._buses for n in list(bus.nodes.values())}
+    def _bus_nodes(self, name=None):
+        """(namespace, name) of the nodes whose messages on topic ``name`` reach our taps:
+        the schema nodes on our buses, and the sources offering ``name``."""
+        nodes = [n for bus in self._buses for n in list(bus.nodes.values())]
+        if name is None or name in self._raw_types:
+            nodes += self._sources
+        return {(n.get_namespace(), n.get_name()) for n in nodes}
 
-    def _covered(self, pubs):
-        """True if every publisher in ``pubs`` is a node on one of our buses."""
+    def _covered(self, pubs, name):
+        """True if every publisher in ``pubs`` of topic ``name`` reaches our taps."""
         if not pubs or not self._buses:
             return False
-        local = self._bus_nodes()
+        local = self._bus_nodes(name)
         return all((p.node_namespace, p.node_name) in local for p in pubs)
 
     def _check_tapped(self, name):
@@ -622,7 +637,7 @@ class Recorder(Node):
         if count <= self._tap_pubs.get(name, 0):
             return
         self._tap_pubs[name] = count
-        local = self._bus_nodes()
+        local = self._bus_nodes(name)
         foreign = [f"{p.node_namespace.rstrip('/')}/{p.node_name}"
                    for p in self.get_publishers_info_by_topic(name)
                    if (p.node_namespace, p.node_name) not in local]
@@ -662,8 +677,9 @@ class Recorder(Node):
                 pubs = self.get_publishers_info_by_topic(topic)
             except Exception:  # noqa: BLE001 - context shutting down
                 pubs = []
-            if self._covered(pubs) and {p.topic_type for p in pubs} == {_TAPPED_TYPE}:
-                entry = self._tap_entry(topic, _TAPPED_TYPE, pubs)
+            types = {p.topic_type for p in pubs}
+            if self._covered(pubs, topic) and types in ({_TAPPED_TYPE}, {self._raw_types.get(topic)}):
+                entry = self._tap_entry(topic, types.pop(), pubs)
         if not entry:
             self._tapped[topic] = False
         return entry
@@ -683,8 +699,23 @@ class Recorder(Node):
             return
         self._pending.append((_now_ns(), entry, data))
 
+    def _on_raw_tap(self, topic, data):
+        """A source's tap (the simulator): the CDR of a message it published (or would have)."""
+        entry = self._tapped.get(topic)
+        if entry is None:
+            if self.closed:
+                return
+            entry = self._decide_tap(topic)
+        if not entry:
+            return
+        if self._tap is None:
+            self._write(topic, entry[3], entry[4], data)
+            return
+        self._pending.append((_now_ns(), entry, data))
+
     def _subscribe(self, name, msgtype, pubs):
-        if msgtype == _TAPPED_TYPE and pubs and self._use_taps and self._covered(pubs):
+        tappable = msgtype == _TAPPED_TYPE or self._raw_types.get(name) == msgtype
+        if tappable and pubs and self._use_taps and self._covered(pubs, name):
             if self._tap_entry(name, msgtype, pubs):
                 return
         cls = message_class(msgtype)

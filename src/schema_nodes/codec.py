@@ -16,6 +16,7 @@ import json
 import math
 import time
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any, NamedTuple, Optional
 
 TICK_NS = 64_000_000            # one control tick = 64 ms of simulated time
@@ -159,7 +160,7 @@ def _bool(data: dict, what: str, key: str) -> bool:
 def _frozen_mapping(value):
     """JSON encoder hook: a frozen mapping (schema.freeze) is encoded as the dict it views;
     frozen lists are tuples, which the encoder writes as arrays anyway."""
-    if isinstance(value, Mapping):
+    if type(value) is MappingProxyType or isinstance(value, Mapping):   # the ABC check is slow
         return dict(value)
     raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
 
@@ -176,9 +177,47 @@ _json_string = json.encoder.encode_basestring_ascii   # what json.dumps writes f
 _float_repr = float.__repr__                          # ... and for a finite float
 
 
+# The C encoder JSONEncoder.encode makes on every call, made once (with a closure and
+# the encoder object, making it was a third of encoding a small percept).
+_C_ENCODE = None if json.encoder.c_make_encoder is None else json.encoder.c_make_encoder(
+    None, _frozen_mapping, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, False)
+
+
 def _dumps(data: dict) -> str:
     """Compact JSON of plain or frozen data (the same text as json.dumps of the thawed data)."""
-    return _ENCODER.encode(data)
+    if _C_ENCODE is None:
+        return _ENCODER.encode(data)
+    return "".join(_C_ENCODE(data, 0))
+
+
+# Pieces of the hand-formatted messages, made once: a graph sends ~50 of them per tick,
+# all of one tick, from a few dozen senders. Bounded (any string may be a sender).
+_CACHE_MAX = 4096
+_NAME_JSON: dict = {}
+_TARGETS_JSON: dict = {}
+_LEVEL_JSON = {1.0: "1.0", 0.0: "0.0"}
+_head_of_tick = (None, "")       # (tick, '{"tick":..,"stamp":..,"sender":'): one tuple, thread-safe
+
+
+def _name_json(name: str) -> str:
+    text = _NAME_JSON.get(name)
+    if text is None:
+        text = _json_string(name)
+        if len(_NAME_JSON) < _CACHE_MAX:
+            _NAME_JSON[name] = text
+    return text
+
+
+def _head(tick) -> str:
+    """'{"tick":<tick>,"stamp":<stamp>,"sender":' of a message of ``tick``."""
+    global _head_of_tick
+    tick = int(tick)
+    last = _head_of_tick
+    if last[0] == tick:
+        return last[1]
+    head = f'{{"tick":{tick},"stamp":{_float_repr(stamp_s(tick))},"sender":'
+    _head_of_tick = (tick, head)
+    return head
 
 
 def check_level(level) -> float:
@@ -194,9 +233,10 @@ def encode_activation(tick: int, sender: str, level: float) -> str:
     Formatted directly (the same text as _dumps of the dict, tested): a graph sends ~40
     activations per tick, and the generic encoder takes twice as long.
     """
-    level = check_level(level)
-    return (f'{{"tick":{int(tick)},"stamp":{_float_repr(stamp_s(tick))},"sender":{_json_string(sender)},'
-            f'"level":{_float_repr(level)}}}')
+    text = _LEVEL_JSON.get(level) if level.__class__ is float else None   # (NaN is never found)
+    if text is None:
+        text = _float_repr(check_level(level))
+    return f'{_head(tick)}{_name_json(sender)},"level":{text}}}'
 
 
 def decode_activation(text: str) -> Activation:
@@ -209,9 +249,13 @@ def decode_activation(text: str) -> Activation:
 
 def encode_suppression(tick: int, sender: str, active: bool, suppresses) -> str:
     """Suppression JSON of one drive for one tick (formatted directly, as activations)."""
-    targets = ",".join(_json_string(t) for t in sorted(suppresses))
-    return (f'{{"tick":{int(tick)},"stamp":{_float_repr(stamp_s(tick))},"sender":{_json_string(sender)},'
-            f'"active":{"true" if active else "false"},"suppresses":[{targets}]}}')
+    key = suppresses if type(suppresses) is tuple else None
+    targets = _TARGETS_JSON.get(key) if key is not None else None
+    if targets is None:
+        targets = ",".join(_json_string(t) for t in sorted(suppresses))
+        if key is not None and len(_TARGETS_JSON) < _CACHE_MAX:
+            _TARGETS_JSON[key] = targets
+    return f'{_head(tick)}{_name_json(sender)},"active":{"true" if active else "false"},"suppresses":[{targets}]}}'
 
 
 def decode_suppression(text: str) -> Suppression:
@@ -228,14 +272,14 @@ def decode_suppression(text: str) -> Suppression:
 
 def encode_percept(tick: int, sender: str, fired: bool, percept, previous: Optional[tuple] = None) -> str:
     """Percept JSON; ``previous=(tick, percept)`` for memories. CodecError if not JSON-able."""
-    data = {"tick": int(tick), "stamp": stamp_s(tick), "sender": sender, "fired": bool(fired),
-            "percept": percept}
-    if previous is not None:
-        data["previous"] = {"tick": int(previous[0]), "percept": previous[1]}
+    # Formatted around the percept's JSON: the same text as _dumps of the message's dict.
     try:
-        text = _dumps(data)
+        body = _dumps(percept)
+        if previous is not None:
+            body += f',"previous":{{"tick":{int(previous[0])},"percept":{_dumps(previous[1])}}}'
     except (TypeError, ValueError, RecursionError) as err:   # RecursionError: a cyclic value
         raise CodecError(f"percept of {sender}: not JSON-able ({err})") from None
+    text = f'{_head(tick)}{_name_json(sender)},"fired":{"true" if fired else "false"},"percept":{body}}}'
     if len(text) > MAX_PERCEPT_CHARS:
         raise CodecError(f"percept of {sender}: {len(text)} characters exceeds {MAX_PERCEPT_CHARS}")
     return text

@@ -235,7 +235,7 @@ class Host:
                 self._add(factory(self.context))
             if self.bus is not None and self.bus.local_inputs:
                 # An in-process simulator hands its sensor topics to our sensors directly
-                # (it still publishes them): see LocalBus.local_input_topics.
+                # (and to DDS for DDS subscribers): see LocalBus.local_input_topics.
                 for node in self.nodes:
                     attach = getattr(node, "attach_local_inputs", None)
                     if callable(attach) and not isinstance(node, SchemaNode):

@@ -69,13 +69,15 @@ class LocalBus:
     ``hosted`` = the (robot, schema) pairs that will be on this bus.
 
     ``local_inputs``: an in-process simulator will feed the sensors' input topics the same
-    way (it still publishes them; see :meth:`local_input_topics`), so sensors on this bus
+    way (see :meth:`local_input_topics`), so sensors on this bus
     do not subscribe to them. Whatever it turns out not to deliver is subscribed over DDS
     (:meth:`inputs_settled`). Why: a DDS hop of a sensor message costs ~40 us in-process.
     ``taps``: in-process observers (an embedded recorder), each called as ``tap(topic, text)``
     with the data of every std_msgs/String a node on this bus publishes (activation,
     percept, suppression, drive in control, trial ack) - or would publish if anything
     outside subscribed - so they see every message without a DDS write.
+    ``sources``: the in-process input sources (the simulator, see :meth:`add_source`); an
+    observer may join their own taps (``source.taps``, ``source.tapped_types()``).
     """
 
     def __init__(self, hosted, local_inputs: bool = False):
@@ -91,6 +93,7 @@ class LocalBus:
         self.input_topics = None
         self._inputs = {}                  # topic -> [(node, callable(msg))]
         self.taps = []
+        self.sources = []
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -129,6 +132,11 @@ class LocalBus:
             wanted |= set(node.input_topic_names()) & offered
         self._settle_inputs(frozenset(wanted))
         return wanted
+
+    def add_source(self, node) -> None:
+        """An in-process input source (a node delivering through :meth:`deliver_inputs`)."""
+        if not any(n is node for n in self.sources):
+            self.sources.append(node)
 
     def inputs_settled(self) -> None:
         """No (further) in-process source: sensor inputs nobody delivers go back to DDS."""

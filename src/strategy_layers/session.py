@@ -29,7 +29,8 @@ class Session:
     "per-node" (schema nodes in child processes, the simulator here). extra_nodes:
     factories f(context) -> Node added to this process's executor (monitors, recorders).
     local_inputs (single hosting): the simulator hands its sensor messages to the sensor
-    nodes in-process (still publishing them) instead of a DDS hop each; False: over DDS.
+    nodes in-process (writing them to DDS only for DDS subscribers) instead of a DDS hop
+    each; False: over DDS.
     """
 
     def __init__(self, tree: str, strategy: str, cfg: dict, *, hosting: str = "single", rate="max",
@@ -65,7 +66,7 @@ class Session:
         faults = fault_mod.validate(list(faults), self.graphs)
         # The simulator last: its wait for the trial acks starts once everything else exists.
         # Single hosting: the simulator hands the sensor messages to the sensor nodes
-        # in-process (still publishing them), saving a DDS hop per message.
+        # in-process (and to DDS only for DDS subscribers), saving a DDS hop per message.
         self.host = Host(self.graphs, mode=hosting, extra_nodes=[*extra_nodes, simulator],
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
                          isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs)
