@@ -41,6 +41,11 @@ structured_exploration:
   reach_distance: 0.38        # a corner counts as reached when the robot is this close
   reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
   search_bearing: -1.2        # target not visible: turn right, as at a corner
+  # [s] after an obstacle, search turning the way the avoidance turned (a full turn takes
+  # 2.5 s at max_turn): right after a feeding the avoidance often turns the robot left,
+  # away from the feeder, and a right-turning search took it back, the two alternating
+  # for 10-20 s beside the feeder (trace: seed 10 of the visible-position approach).
+  follow_avoidance: 3.0
 
 low_energy:
   threshold: 1.65             # the low-energy sense fires below this energy

@@ -9,6 +9,7 @@ from strategy_layers.shared import ApproachObject, ObstacleSense, TurnAway, Turn
 from strategy_layers.tree import TreeError
 
 TREE = foraging.TREE
+CLOCKWISE = ["north_west", "north_east", "south_east", "south_west"]
 STRATEGIES = ["random_wandering", "structured_exploration",
               "approach_visible_feeder_position", "approach_general_feeder_position"]
 
@@ -242,3 +243,40 @@ def test_exploration_resumes_the_square_from_any_corner_it_reaches():
     middle = {"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
     assert memory.evaluate(ctx_for(memory, {"position_sense": middle}), {"reached": "north_east"}) == \
         {"reached": "north_east"}
+
+
+def test_exploration_search_turns_on_the_way_the_avoidance_turned():
+    from schema_nodes.codec import TICK_S
+    drive = foraging.StructuredExplorationDrive(
+        "structured_exploration_drive",
+        params={"sequence": CLOCKWISE, "search_bearing": -1.2, "follow_avoidance": 3.0})
+    # Just fed at the north-west corner: the next corner (north-east) is out of view.
+    position = {"pose": None, "landmarks": {"north_west": {"bearing": 0.8, "width": 0.6}}}
+    memory = {"reached": "north_west"}
+    levels = {"energy_sensor": 1.0, "position_sense": 1.0}
+    tick = 1000
+
+    def search(blocked):
+        percepts = {"position_sense": position, "exploration_memory": memory, "obstacle_memory": blocked}
+        return drive.evaluate(ctx_for(drive, percepts, levels, tick=tick))["bearing"]
+
+    assert search(None) == -1.2  # no obstacle met: right, as at every corner
+    # The avoidance just turned left (away from the feeder): the search goes on turning left
+    # rather than back into the feeder, and turns right again once that has passed.
+    assert search({"time": (tick - 5) * TICK_S, "turn": 1.0}) == 1.2
+    assert search({"time": (tick - 5) * TICK_S, "turn": -1.0}) == -1.2
+    assert search({"time": (tick - 100) * TICK_S, "turn": 1.0}) == -1.2
+    # The target in view: head for it, whatever the avoidance did.
+    position["landmarks"]["north_east"] = {"bearing": -0.4, "width": 0.2}
+    assert search({"time": (tick - 5) * TICK_S, "turn": 1.0}) == -0.4
+
+
+def test_obstacle_memory_records_the_avoidance_turn():
+    from strategy_layers.shared import ObstacleMemory, turn_side
+    memory = ObstacleMemory("obstacle_memory")
+    left = {"left": 0.8, "right": 0.1, "min_range": 0.01}
+    state = memory.evaluate(ctx_for(memory, {"obstacle_sense": left}), None)
+    assert state["turn"] == turn_side(left) == -1.0
+    turn_away = TurnAway("turn_away", params={"turn_rate": 2.5})
+    assert turn_away.evaluate(ctx_for(turn_away, {"obstacle_sense": left}))["angular"] == -2.5
+    assert memory.evaluate(ctx_for(memory, {}), state) == state  # kept once the obstacle is gone

@@ -163,10 +163,13 @@ class ExplorationMemory(Memory):
 class StructuredExplorationDrive(Drive):
     """Follow the pre-defined landmark sequence with the approach-object competence.
 
-    The next landmark not in view: turn right, as at every corner of the square.
+    The next landmark not in view: turn right, as at every corner of the square; but for
+    `follow_avoidance` seconds after an obstacle, turn the way the avoidance turned. Turning
+    back toward the obstacle (the feeder in its corner, right after a feeding) only hands
+    control back to the avoidance, and the two alternate on the spot.
     """
 
-    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2}
+    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2, "follow_avoidance": 3.0}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
@@ -175,9 +178,14 @@ class StructuredExplorationDrive(Drive):
         memory = ctx.percept("exploration_memory")
         landmarks = position["landmarks"]
         target = exploration_target(ctx.params["sequence"], memory and memory["reached"], landmarks)
+        p = ctx.params
         if target in landmarks:
-            return {"bearing": landmarks[target]["bearing"], "speed": ctx.params["speed"], "target": target}
-        return {"bearing": ctx.params["search_bearing"], "speed": ctx.params["speed"], "target": target}
+            return {"bearing": landmarks[target]["bearing"], "speed": p["speed"], "target": target}
+        search = p["search_bearing"]
+        blocked = ctx.percept("obstacle_memory")
+        if blocked and ctx.time - blocked["time"] < p["follow_avoidance"]:
+            search = math.copysign(search, blocked["turn"])
+        return {"bearing": search, "speed": p["speed"], "target": target}
 
 
 class MoveDrive(Drive):
@@ -223,8 +231,9 @@ LAYERS = {
         drive=("structured_exploration_drive", StructuredExplorationDrive, "structured_exploration"),
         sources=[("energy_sensor", 1.0), ("position_sense", 0.0), ("exploration_memory", 0.0)],
         competences=["approach_object"],
+        memories=["obstacle_memory"],
         inhibits=["move_drive"],
-        own=["exploration_memory"],
+        own=["exploration_memory", "obstacle_memory"],
     ),
     "approach_visible_feeder_position": LayerSpec(
         drive=("approach_visible_feeder_position_drive", ApproachVisibleFeederPositionDrive,
@@ -242,7 +251,7 @@ LAYERS = {
         threshold=2.0,
         competences=["turn_toward"],
         inhibits=["structured_exploration_drive", "move_drive"],
-        own=["turn_memory", "obstacle_memory"],
+        own=["turn_memory"],
     ),
 }
 
@@ -294,9 +303,10 @@ TREE = StrategyTree(
             name="structured_exploration",
             description="Localise from the landmarks and follow a square along the boundary, right turn at every corner.",
             skills=("localisation", "follow a landmark sequence"),
-            layers=(tree_layer(LAYERS, "structured_exploration", ("position_sense", "exploration_memory")),),
+            layers=(tree_layer(LAYERS, "structured_exploration",
+                               ("position_sense", "exploration_memory", "obstacle_memory")),),
             supporting=("random_wandering",),
-            shared_schemas=("position_sense",),
+            shared_schemas=("position_sense", "obstacle_memory"),
             evaluation="a structured search passes the feeder at regular intervals",
         ),
         Strategy(
@@ -312,7 +322,7 @@ TREE = StrategyTree(
             name="approach_general_feeder_position",
             description="With low energy, turn toward the remembered feeding position from anywhere.",
             skills=("turn toward a location",),
-            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory", "obstacle_memory")),),
+            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory")),),
             supporting=("approach_visible_feeder_position", "structured_exploration"),
             evaluation="orienting toward the feeder at once cuts the return path short",
         ),

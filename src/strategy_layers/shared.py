@@ -197,6 +197,11 @@ class MoveForward(Competence):
         return {"linear": float(order.get("speed", ctx.params["speed"])), "angular": 0.0}
 
 
+def turn_side(obstacle) -> float:
+    """The way to turn away from an obstacle percept: obstacle on the left -> right (-1)."""
+    return -1.0 if obstacle["left"] >= obstacle["right"] else 1.0
+
+
 class TurnAway(Competence):
     """Turn on the spot away from the side where the obstacle sense feels more."""
 
@@ -206,9 +211,7 @@ class TurnAway(Competence):
         obstacle = ctx.percept("obstacle_sense")
         if not obstacle:
             return None
-        # Obstacle on the left -> turn right (negative yaw rate), and vice versa.
-        sign = -1.0 if obstacle["left"] >= obstacle["right"] else 1.0
-        return {"linear": 0.0, "angular": sign * ctx.params["turn_rate"]}
+        return {"linear": 0.0, "angular": turn_side(obstacle) * ctx.params["turn_rate"]}
 
 
 class ApproachObject(Competence):
@@ -261,15 +264,17 @@ class TurnToward(Competence):
 
 
 class ObstacleMemory(Memory):
-    """Echoes when the obstacle sense last fired: the robot remembers being blocked.
+    """Echoes when the obstacle sense last fired and which way the avoidance turned.
 
-    Lets a goal-directed layer give way for a while after an obstacle, instead of turning
-    straight back into it (a convex box between robot and goal is otherwise a trap).
+    Lets a goal-directed layer give way for a while after an obstacle, and a search go on
+    turning the way the avoidance turned, instead of turning straight back into it (a
+    convex box between robot and goal, or the feeder in its corner, is otherwise a trap).
     """
 
     def evaluate(self, ctx, state):
-        if ctx.percept("obstacle_sense"):
-            return {"time": ctx.time}
+        obstacle = ctx.percept("obstacle_sense")
+        if obstacle:
+            return {"time": ctx.time, "turn": turn_side(obstacle)}
         return None if state is None else thaw(state)
 
 
