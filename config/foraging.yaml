@@ -54,3 +54,8 @@ approach_visible_feeder_position:
   speed: 0.12
   visible_margin: 0.0         # the remembered position must lie this far inside the field of view
   arrived: 0.15               # closer than this to the position counts as seeing it
+  # Without a position fix, a remembered position within this of a landmark's corner is in
+  # view where that landmark is (the feeder is 0.24 m from the north-west corner). Only ~60%
+  # of poses give a fix, and with the fix alone the drive lost control every few ticks on
+  # the way back, the exploration steering the robot to the next corner in between.
+  landmark_radius: 0.35

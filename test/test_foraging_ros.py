@@ -78,3 +78,26 @@ def test_a_hungry_robot_with_a_remembered_feeder_turns_toward_it():
     long = [e for e in episodes if len(e) >= 5]
     assert long
     assert sum(off(e[-1]) < off(e[0]) for e in long) > len(long) / 2
+
+
+def test_a_robot_beside_the_feeder_after_feeding_leaves_its_corner(tmp_path):
+    # Start where the exploration reaches the feeder (from the south, heading north): it
+    # feeds at once, then the empty feeder is an obstacle ahead and the next corner
+    # (north-east) is out of view. Whichever way the avoidance turns it (the IR noise of
+    # the seed decides), the search turns on the same way and the robot leaves.
+    import yaml
+    world = yaml.safe_load(open(runconfig.default_path("world.yaml")))
+    world["robots"][0].update(pose=[-0.568, 0.505, 1.745], jitter_xy=0.0, jitter_yaw=0.0)
+    path = tmp_path / "world.yaml"
+    path.write_text(yaml.safe_dump(world))
+    cfg = runconfig.load("foraging", world_file=str(path))
+    fx, fy = cfg["world"]["feeder"]["position"]
+    with Session("foraging", "structured_exploration", cfg, duration=12.0, seed=0,
+                 record_poses=True) as session:
+        for seed in range(4):
+            if seed:
+                session.reset(seed)
+            summary = session.run_trial(timeout=300)
+            assert summary["feedings"] == 1, seed
+            t_end, _, x, y, _ = session.poses[-1]
+            assert math.hypot(x - fx, y - fy) > 0.4, (seed, x, y)

@@ -137,7 +137,8 @@ def test_exploration_targets_follow_the_square_clockwise():
 def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     drive = foraging.ApproachVisibleFeederPositionDrive(
         "approach_visible_feeder_position_drive", threshold=3.0,
-        params={"speed": 0.1, "visible_margin": 0.1, "camera": cfg["robot"]["camera"]})
+        params={"speed": 0.1, "visible_margin": 0.1, "landmark_radius": 0.35,
+                "camera": cfg["robot"]["camera"], "world": cfg["world"]})
     levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
     memory = {"x": -0.55, "y": 0.55}
     ahead = {"pose": {"x": 0.0, "y": 0.0, "yaw": math.atan2(0.55, -0.55)}, "landmarks": {}}
@@ -146,6 +147,16 @@ def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     fired = drive.evaluate(ctx_for(drive, {**base, "position_sense": ahead}, levels))
     assert fired and abs(fired["bearing"]) < 1e-9
     assert drive.evaluate(ctx_for(drive, {**base, "position_sense": behind}, levels)) is None
+    # No fix: the position next to the north-west corner is seen where that corner's panel is.
+    unfixed = {"pose": None, "landmarks": {"north_west": {"bearing": 0.3, "width": 0.2, "clipped": False},
+                                           "south_west": {"bearing": 0.9, "width": 0.2, "clipped": False}}}
+    fired = drive.evaluate(ctx_for(drive, {**base, "position_sense": unfixed}, levels))
+    assert fired == {"bearing": 0.3, "speed": 0.1}
+    other = {"pose": None, "landmarks": {"south_west": unfixed["landmarks"]["south_west"]}}
+    assert drive.evaluate(ctx_for(drive, {**base, "position_sense": other}, levels)) is None
+    # A position far from every landmark is in view only with a fix.
+    centre = {**base, "feeder_position_memory": {"x": 0.0, "y": 0.1}, "position_sense": unfixed}
+    assert drive.evaluate(ctx_for(drive, centre, levels)) is None
 
 
 def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):

@@ -68,24 +68,42 @@ class ApproachFullFeedersDrive(Drive):
 
 
 class ApproachVisibleFeederPositionDrive(Drive):
-    """With low energy, head for the remembered feeding position when it is in view."""
+    """With low energy, head for the remembered feeding position when it is in view.
 
-    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "camera": None}
+    A location is defined by the visible landmarks (paper 5.2): with a position fix, the
+    position is in view when its bearing lies in the field of view; without one (most
+    headings give no fix), a position near a landmark is in view where that landmark is.
+    """
+
+    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": 0.35,
+                "camera": None, "world": None}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
         feeder = ctx.percept("feeder_position_memory")
-        if not (ctx.percept("low_energy_sense") and feeder and position and position["pose"]):
+        if not (ctx.percept("low_energy_sense") and feeder and position):
             return None
         pose, p = position["pose"], ctx.params
+        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
+        if not pose:
+            seen = position["landmarks"].get(landmark_near(p["world"], feeder, p["landmark_radius"]))
+            if not seen or abs(seen["bearing"]) > half_fov:
+                return None
+            return {"bearing": seen["bearing"], "speed": p["speed"]}
         bearing = bearing_from(pose, feeder["x"], feeder["y"])
-        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0
         # Standing at the position counts as seeing it: the robot stays there (turning on
         # the spot) until the feeder shows up full, instead of exploring on.
         here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
-        if abs(bearing) > half_fov - p["visible_margin"] and not here:
+        if abs(bearing) > half_fov and not here:
             return None
         return {"bearing": bearing, "speed": p["speed"]}
+
+
+def landmark_near(world, point, radius):
+    """The landmark whose corner lies within `radius` of the point (the nearest), or None."""
+    dist, name = min((math.hypot(l["corner"][0] - point["x"], l["corner"][1] - point["y"]), l["name"])
+                     for l in world["landmarks"])
+    return name if dist < radius else None
 
 
 class ApproachGeneralFeederPositionDrive(Drive):
