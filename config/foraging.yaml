@@ -48,7 +48,12 @@ structured_exploration:
   follow_avoidance: 3.0
 
 low_energy:
-  threshold: 1.65             # the low-energy sense fires below this energy
+  # Fires below this energy: 10 s after a feeding (2.0 - 10 s x 0.025/s), so that a robot
+  # turning back at once (~1.2 m at 0.12 m/s from where it then is) arrives as the feeder
+  # refills (refill_time 20 s, world.yaml). With 1.65 (14 s) it arrived 7-10 s after the
+  # refill, no sooner than the visible approach's shortcut (AVFP 3.75, AGFP 3.80 per 120 s,
+  # seeds 0-19); 1.70 gives AGFP 4.85, 1.75 4.80 (AVFP 3.75 with all three).
+  threshold: 1.75
 
 approach_visible_feeder_position:
   speed: 0.12
