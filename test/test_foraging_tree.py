@@ -9,6 +9,7 @@ from strategy_layers.shared import ApproachObject, ObstacleSense, TurnAway, Turn
 from strategy_layers.tree import TreeError
 
 TREE = foraging.TREE
+CLOCKWISE = ["north_west", "north_east", "south_east", "south_west"]
 STRATEGIES = ["random_wandering", "structured_exploration",
               "approach_visible_feeder_position", "approach_general_feeder_position"]
 
@@ -136,7 +137,8 @@ def test_exploration_targets_follow_the_square_clockwise():
 def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     drive = foraging.ApproachVisibleFeederPositionDrive(
         "approach_visible_feeder_position_drive", threshold=3.0,
-        params={"speed": 0.1, "visible_margin": 0.1, "camera": cfg["robot"]["camera"]})
+        params={"speed": 0.1, "visible_margin": 0.1, "landmark_radius": 0.35,
+                "camera": cfg["robot"]["camera"], "world": cfg["world"]})
     levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
     memory = {"x": -0.55, "y": 0.55}
     ahead = {"pose": {"x": 0.0, "y": 0.0, "yaw": math.atan2(0.55, -0.55)}, "landmarks": {}}
@@ -145,6 +147,16 @@ def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     fired = drive.evaluate(ctx_for(drive, {**base, "position_sense": ahead}, levels))
     assert fired and abs(fired["bearing"]) < 1e-9
     assert drive.evaluate(ctx_for(drive, {**base, "position_sense": behind}, levels)) is None
+    # No fix: the position next to the north-west corner is seen where that corner's panel is.
+    unfixed = {"pose": None, "landmarks": {"north_west": {"bearing": 0.3, "width": 0.2, "clipped": False},
+                                           "south_west": {"bearing": 0.9, "width": 0.2, "clipped": False}}}
+    fired = drive.evaluate(ctx_for(drive, {**base, "position_sense": unfixed}, levels))
+    assert fired == {"bearing": 0.3, "speed": 0.1}
+    other = {"pose": None, "landmarks": {"south_west": unfixed["landmarks"]["south_west"]}}
+    assert drive.evaluate(ctx_for(drive, {**base, "position_sense": other}, levels)) is None
+    # A position far from every landmark is in view only with a fix.
+    centre = {**base, "feeder_position_memory": {"x": 0.0, "y": 0.1}, "position_sense": unfixed}
+    assert drive.evaluate(ctx_for(drive, centre, levels)) is None
 
 
 def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):
@@ -242,3 +254,40 @@ def test_exploration_resumes_the_square_from_any_corner_it_reaches():
     middle = {"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
     assert memory.evaluate(ctx_for(memory, {"position_sense": middle}), {"reached": "north_east"}) == \
         {"reached": "north_east"}
+
+
+def test_exploration_search_turns_on_the_way_the_avoidance_turned():
+    from schema_nodes.codec import TICK_S
+    drive = foraging.StructuredExplorationDrive(
+        "structured_exploration_drive",
+        params={"sequence": CLOCKWISE, "search_bearing": -1.2, "follow_avoidance": 3.0})
+    # Just fed at the north-west corner: the next corner (north-east) is out of view.
+    position = {"pose": None, "landmarks": {"north_west": {"bearing": 0.8, "width": 0.6}}}
+    memory = {"reached": "north_west"}
+    levels = {"energy_sensor": 1.0, "position_sense": 1.0}
+    tick = 1000
+
+    def search(blocked):
+        percepts = {"position_sense": position, "exploration_memory": memory, "obstacle_memory": blocked}
+        return drive.evaluate(ctx_for(drive, percepts, levels, tick=tick))["bearing"]
+
+    assert search(None) == -1.2  # no obstacle met: right, as at every corner
+    # The avoidance just turned left (away from the feeder): the search goes on turning left
+    # rather than back into the feeder, and turns right again once that has passed.
+    assert search({"time": (tick - 5) * TICK_S, "turn": 1.0}) == 1.2
+    assert search({"time": (tick - 5) * TICK_S, "turn": -1.0}) == -1.2
+    assert search({"time": (tick - 100) * TICK_S, "turn": 1.0}) == -1.2
+    # The target in view: head for it, whatever the avoidance did.
+    position["landmarks"]["north_east"] = {"bearing": -0.4, "width": 0.2}
+    assert search({"time": (tick - 5) * TICK_S, "turn": 1.0}) == -0.4
+
+
+def test_obstacle_memory_records_the_avoidance_turn():
+    from strategy_layers.shared import ObstacleMemory, turn_side
+    memory = ObstacleMemory("obstacle_memory")
+    left = {"left": 0.8, "right": 0.1, "min_range": 0.01}
+    state = memory.evaluate(ctx_for(memory, {"obstacle_sense": left}), None)
+    assert state["turn"] == turn_side(left) == -1.0
+    turn_away = TurnAway("turn_away", params={"turn_rate": 2.5})
+    assert turn_away.evaluate(ctx_for(turn_away, {"obstacle_sense": left}))["angular"] == -2.5
+    assert memory.evaluate(ctx_for(memory, {}), state) == state  # kept once the obstacle is gone

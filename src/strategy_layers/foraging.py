@@ -68,24 +68,42 @@ class ApproachFullFeedersDrive(Drive):
 
 
 class ApproachVisibleFeederPositionDrive(Drive):
-    """With low energy, head for the remembered feeding position when it is in view."""
+    """With low energy, head for the remembered feeding position when it is in view.
 
-    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "camera": None}
+    A location is defined by the visible landmarks (paper 5.2): with a position fix, the
+    position is in view when its bearing lies in the field of view; without one (most
+    headings give no fix), a position near a landmark is in view where that landmark is.
+    """
+
+    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": 0.35,
+                "camera": None, "world": None}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
         feeder = ctx.percept("feeder_position_memory")
-        if not (ctx.percept("low_energy_sense") and feeder and position and position["pose"]):
+        if not (ctx.percept("low_energy_sense") and feeder and position):
             return None
         pose, p = position["pose"], ctx.params
+        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
+        if not pose:
+            seen = position["landmarks"].get(landmark_near(p["world"], feeder, p["landmark_radius"]))
+            if not seen or abs(seen["bearing"]) > half_fov:
+                return None
+            return {"bearing": seen["bearing"], "speed": p["speed"]}
         bearing = bearing_from(pose, feeder["x"], feeder["y"])
-        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0
         # Standing at the position counts as seeing it: the robot stays there (turning on
         # the spot) until the feeder shows up full, instead of exploring on.
         here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
-        if abs(bearing) > half_fov - p["visible_margin"] and not here:
+        if abs(bearing) > half_fov and not here:
             return None
         return {"bearing": bearing, "speed": p["speed"]}
+
+
+def landmark_near(world, point, radius):
+    """The landmark whose corner lies within `radius` of the point (the nearest), or None."""
+    dist, name = min((math.hypot(l["corner"][0] - point["x"], l["corner"][1] - point["y"]), l["name"])
+                     for l in world["landmarks"])
+    return name if dist < radius else None
 
 
 class ApproachGeneralFeederPositionDrive(Drive):
@@ -163,10 +181,13 @@ class ExplorationMemory(Memory):
 class StructuredExplorationDrive(Drive):
     """Follow the pre-defined landmark sequence with the approach-object competence.
 
-    The next landmark not in view: turn right, as at every corner of the square.
+    The next landmark not in view: turn right, as at every corner of the square; but for
+    `follow_avoidance` seconds after an obstacle, turn the way the avoidance turned. Turning
+    back toward the obstacle (the feeder in its corner, right after a feeding) only hands
+    control back to the avoidance, and the two alternate on the spot.
     """
 
-    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2}
+    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2, "follow_avoidance": 3.0}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
@@ -175,9 +196,14 @@ class StructuredExplorationDrive(Drive):
         memory = ctx.percept("exploration_memory")
         landmarks = position["landmarks"]
         target = exploration_target(ctx.params["sequence"], memory and memory["reached"], landmarks)
+        p = ctx.params
         if target in landmarks:
-            return {"bearing": landmarks[target]["bearing"], "speed": ctx.params["speed"], "target": target}
-        return {"bearing": ctx.params["search_bearing"], "speed": ctx.params["speed"], "target": target}
+            return {"bearing": landmarks[target]["bearing"], "speed": p["speed"], "target": target}
+        search = p["search_bearing"]
+        blocked = ctx.percept("obstacle_memory")
+        if blocked and ctx.time - blocked["time"] < p["follow_avoidance"]:
+            search = math.copysign(search, blocked["turn"])
+        return {"bearing": search, "speed": p["speed"], "target": target}
 
 
 class MoveDrive(Drive):
@@ -223,8 +249,9 @@ LAYERS = {
         drive=("structured_exploration_drive", StructuredExplorationDrive, "structured_exploration"),
         sources=[("energy_sensor", 1.0), ("position_sense", 0.0), ("exploration_memory", 0.0)],
         competences=["approach_object"],
+        memories=["obstacle_memory"],
         inhibits=["move_drive"],
-        own=["exploration_memory"],
+        own=["exploration_memory", "obstacle_memory"],
     ),
     "approach_visible_feeder_position": LayerSpec(
         drive=("approach_visible_feeder_position_drive", ApproachVisibleFeederPositionDrive,
@@ -242,7 +269,7 @@ LAYERS = {
         threshold=2.0,
         competences=["turn_toward"],
         inhibits=["structured_exploration_drive", "move_drive"],
-        own=["turn_memory", "obstacle_memory"],
+        own=["turn_memory"],
     ),
 }
 
@@ -294,9 +321,10 @@ TREE = StrategyTree(
             name="structured_exploration",
             description="Localise from the landmarks and follow a square along the boundary, right turn at every corner.",
             skills=("localisation", "follow a landmark sequence"),
-            layers=(tree_layer(LAYERS, "structured_exploration", ("position_sense", "exploration_memory")),),
+            layers=(tree_layer(LAYERS, "structured_exploration",
+                               ("position_sense", "exploration_memory", "obstacle_memory")),),
             supporting=("random_wandering",),
-            shared_schemas=("position_sense",),
+            shared_schemas=("position_sense", "obstacle_memory"),
             evaluation="a structured search passes the feeder at regular intervals",
         ),
         Strategy(
@@ -312,7 +340,7 @@ TREE = StrategyTree(
             name="approach_general_feeder_position",
             description="With low energy, turn toward the remembered feeding position from anywhere.",
             skills=("turn toward a location",),
-            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory", "obstacle_memory")),),
+            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory")),),
             supporting=("approach_visible_feeder_position", "structured_exploration"),
             evaluation="orienting toward the feeder at once cuts the return path short",
         ),
