@@ -26,19 +26,27 @@ def _marker(ns, ident, kind, x, y, yaw, sx, sy, rgb, stamp):
     return m
 
 
-def build_markers(world, stamp, static: bool = True) -> MarkerArray:
+def build_markers(world, stamp, static: bool = True, scenery=None) -> MarkerArray:
     """Markers for walls, landmark panels, feeder (full/empty colour), obstacles and live
     robots; ``static=False``: only those that change (feeder, robots). Markers stay in
-    RViz until replaced, so the scenery need not come every time."""
+    RViz until replaced, so the scenery need not come every time. ``scenery``: the
+    scenery's markers made before (``build_scenery``; they do not change in a trial)."""
     wc = world.wcfg
     out = MarkerArray()
     f = wc["feeder"]
     if static:
-        _scenery(out, wc, stamp)
+        out.markers.extend(build_scenery(world, stamp) if scenery is None else scenery)
     out.markers.append(_marker("feeder", 0, Marker.CYLINDER, *f["position"], 0.0, 2 * f["radius"], 2 * f["radius"],
                                f["colour_full"] if world.feeder.full else f["colour_empty"], stamp))
     _robots(out, world, stamp)
     return out
+
+
+def build_scenery(world, stamp) -> list:
+    """The markers of walls, landmark panels and obstacles."""
+    out = MarkerArray()
+    _scenery(out, world.wcfg, stamp)
+    return list(out.markers)
 
 
 def _scenery(out, wc, stamp):

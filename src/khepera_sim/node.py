@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import cdr
 from .config import load_config
-from .markers import build_markers
+from .markers import build_markers, build_scenery
 from .qos import LOCKSTEP_QOS
 from .world import World
 
@@ -151,6 +151,7 @@ class KheperaSimNode(Node):
         # In-process observers of the per-tick topics, called as tap(topic, CDR bytes)
         # with every message (also those not written to DDS); see tapped_types().
         self.taps = []
+        self._scenery = None       # (trial, its scenery markers), made once per trial
         self._build_ros_interfaces()
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
         self._pacer = None
@@ -420,7 +421,10 @@ class KheperaSimNode(Node):
         # ~1 ms to build and write the full set: during a trial skipped while nobody
         # subscribes (at its start and end written anyway, for TRANSIENT_LOCAL late joiners).
         if always or self._markers_pub.get_subscription_count() > 0:
-            self._markers_pub.publish(build_markers(self.world, stamp, static=static))
+            if static and (self._scenery is None or self._scenery[0] != self.trial):
+                self._scenery = (self.trial, build_scenery(self.world, stamp))
+            self._markers_pub.publish(build_markers(self.world, stamp, static=static,
+                                                    scenery=self._scenery[1] if static else None))
 
     def _tick_messages(self, name, msgs):
         """(topic, message) of one robot's sensor topics, in publishing order."""

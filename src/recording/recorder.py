@@ -435,6 +435,7 @@ class Recorder(Node):
         # batches (about half the CPU of one executor callback per message).
         self._tap = Node(node_name + "_tap", start_parameter_services=False,
                          enable_rosout=False, **kwargs) if take == "poll" else None
+        self._poll = take == "poll"
 
         self.out_dir = out_dir
         self.storage_id = storage
@@ -687,31 +688,34 @@ class Recorder(Node):
     def _on_tap(self, topic, text):
         """LocalBus tap: the data of a String a schema node on the bus published (or would have)."""
         entry = self._tapped.get(topic)
-        if entry is None:
-            if self.closed:
-                return
-            entry = self._decide_tap(topic)
-        if not entry:
+        if entry and self._poll:               # the ~50 calls per tick: string_cdr inlined
+            raw = text.encode()
+            self._pending.append((_now_ns(), entry, b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))))
             return
-        data = string_cdr(text)
-        if self._tap is None:                  # callback mode: written at once, like DDS samples
-            self._write(topic, entry[3], entry[4], data)
-            return
-        self._pending.append((_now_ns(), entry, data))
+        self._tap_slow(topic, entry, text, True)
 
     def _on_raw_tap(self, topic, data):
         """A source's tap (the simulator): the CDR of a message it published (or would have)."""
         entry = self._tapped.get(topic)
+        if entry and self._poll:
+            self._pending.append((_now_ns(), entry, data))
+            return
+        self._tap_slow(topic, entry, data, False)
+
+    def _tap_slow(self, topic, entry, data, text):
+        """A tap message of a topic not decided yet, not ours, or in callback mode."""
         if entry is None:
             if self.closed:
                 return
             entry = self._decide_tap(topic)
         if not entry:
             return
-        if self._tap is None:
+        if text:
+            data = string_cdr(data)
+        if self._poll:
+            self._pending.append((_now_ns(), entry, data))
+        else:                                  # callback mode: written at once, like DDS samples
             self._write(topic, entry[3], entry[4], data)
-            return
-        self._pending.append((_now_ns(), entry, data))
 
     def _subscribe(self, name, msgtype, pubs):
         tappable = msgtype == _TAPPED_TYPE or self._raw_types.get(name) == msgtype
@@ -995,7 +999,7 @@ class Recorder(Node):
         # JSON is YAML (1.2; flow style, as yaml-cpp and ruamel.yaml read it) and takes
         # ~0.1 ms, where a YAML emitter takes 5-200 ms of the run; close() writes the
         # final metadata.yaml as rosbag2 does.
-        text = json.dumps({"rosbag2_bagfile_information": info}, indent=1) + "\n"
+        text = json.dumps({"rosbag2_bagfile_information": info}) + "\n"
         tmp = w.metapath.with_suffix(".yaml.tmp")
         tmp.write_text(text, "utf8")
         tmp.replace(w.metapath)

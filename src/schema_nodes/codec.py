@@ -236,7 +236,9 @@ def encode_activation(tick: int, sender: str, level: float) -> str:
     text = _LEVEL_JSON.get(level) if level.__class__ is float else None   # (NaN is never found)
     if text is None:
         text = _float_repr(check_level(level))
-    return f'{_head(tick)}{_name_json(sender)},"level":{text}}}'
+    last = _head_of_tick                   # (_head and _name_json inlined: ~25 calls a tick)
+    head = last[1] if last[0] == tick else _head(tick)
+    return f'{head}{_NAME_JSON.get(sender) or _name_json(sender)},"level":{text}}}'
 
 
 def decode_activation(text: str) -> Activation:

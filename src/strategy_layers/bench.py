@@ -2,7 +2,8 @@
 recording (issue 6: recording may cost at most 20% of the real-time factor).
 
 Runs the top foraging strategy (simulator + every schema node, single-process hosting)
-for `duration` simulated seconds per run, alternating runs without recording, with the
+for `duration` simulated seconds per run (default 120 s: a trial of the evaluation, what
+`bringup.py foraging --record` records by default), alternating runs without recording, with the
 recorder `bringup.py --record` embeds (every topic it records; schema topics from the
 in-process bus taps) and - for comparison - with the same recorder taking everything
 over DDS (``local_taps=False``), and reports the best of `repeats` each.
@@ -69,7 +70,7 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
-def run(duration: float = 30.0, repeats: int = 3, seed: int = 1, dds: bool = True) -> dict:
+def run(duration: float = 120.0, repeats: int = 3, seed: int = 1, dds: bool = True) -> dict:
     """Best of ``repeats`` alternating runs per mode: ``rtf_*`` (simulated s / wall s of
     the trial, start-up included: the issue's measure), ``cpu_rtf_*`` (the same from
     process CPU time, less sensitive to load), ``cost``/``cpu_cost`` = 1 - with/without,
