@@ -24,8 +24,11 @@ feeder:
   colour_full: [30, 210, 60]
   colour_empty: [70, 90, 70]
   contact_distance: 0.01    # gap between robot body and feeder that counts as contact [m]
-  # Empty for this long after a feeding. Measured with 20 trials per strategy (evaluate.py):
-  # 20 s gives SE 3.10, AVFP 3.40, AGFP 3.25 feedings/120 s; 30 s gives 2.90, 3.00, 3.05.
+  # Empty for this long after a feeding. Measured with 20 trials per strategy (evaluate.py,
+  # seeds 0-19): 20 s gives SE 3.00, AVFP 3.75, AGFP 4.80 feedings/120 s; 30 s gives 3.00,
+  # 3.70, 3.50; 25 s with the low-energy threshold at 1.65 gives 3.00, 3.75, 3.85. That
+  # threshold (foraging.yaml) is derived from this time: the general approach heads back
+  # so as to arrive as the feeder refills.
   refill_time: 20.0         # [s]
 
 # Two fixed box obstacles (centre, size, yaw).

@@ -7,6 +7,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -274,3 +275,22 @@ def test_single_hosting_writes_sensor_topics_to_dds_only_for_subscribers():
     # unobserved sensor topics are not written; /clock (not delivered in-process) is
     assert "/khepera1/ir_0" not in written and "/khepera1/camera/image_raw" not in written
     assert written["/clock"] == ticks
+
+
+def test_markers_the_scenery_sometimes_the_robots_and_feeder_always():
+    from khepera_sim.markers import build_markers, build_scenery
+    from khepera_sim.world import World
+
+    world = World(robots=2)
+    stamp = Time(sec=3)
+    full = build_markers(world, stamp)
+    dynamic = build_markers(world, stamp, static=False)
+    assert {m.ns for m in dynamic.markers} == {"feeder", "robots", "robot_heading"}
+    assert {"arena", "landmarks", "obstacles"} <= {m.ns for m in full.markers}
+    scenery = build_scenery(world, stamp)
+    again = build_markers(world, stamp, scenery=scenery)
+    assert [(m.ns, m.id) for m in again.markers] == [(m.ns, m.id) for m in full.markers]
+    assert again.markers[0] is scenery[0]                       # reused, not made again
+    world.robots[1].alive = False                               # a dead robot's markers are deleted
+    gone = [m for m in build_markers(world, stamp, static=False).markers if m.id == 1 and m.ns.startswith("robot")]
+    assert gone and all(m.action == m.DELETE for m in gone)

@@ -234,7 +234,7 @@ def encode_activation(tick: int, sender: str, level: float) -> str:
     activations per tick, and the generic encoder takes twice as long.
     """
     text = _LEVEL_JSON.get(level) if level.__class__ is float else None   # (NaN is never found)
-    if text is None:
+    if text is None or (level == 0.0 and math.copysign(1.0, level) < 0.0):   # -0.0 finds "0.0"
         text = _float_repr(check_level(level))
     last = _head_of_tick                   # (_head and _name_json inlined: ~25 calls a tick)
     head = last[1] if last[0] == tick else _head(tick)
@@ -251,11 +251,11 @@ def decode_activation(text: str) -> Activation:
 
 def encode_suppression(tick: int, sender: str, active: bool, suppresses) -> str:
     """Suppression JSON of one drive for one tick (formatted directly, as activations)."""
-    key = suppresses if type(suppresses) is tuple else None
-    targets = _TARGETS_JSON.get(key) if key is not None else None
+    key = suppresses if type(suppresses) is tuple else tuple(suppresses)   # (a drive's list)
+    targets = _TARGETS_JSON.get(key)
     if targets is None:
         targets = ",".join(_json_string(t) for t in sorted(suppresses))
-        if key is not None and len(_TARGETS_JSON) < _CACHE_MAX:
+        if len(_TARGETS_JSON) < _CACHE_MAX:
             _TARGETS_JSON[key] = targets
     return f'{_head(tick)}{_name_json(sender)},"active":{"true" if active else "false"},"suppresses":[{targets}]}}'
 

@@ -70,7 +70,7 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
-def run(duration: float = 120.0, repeats: int = 3, seed: int = 1, dds: bool = True) -> dict:
+def run(duration: float = 120.0, repeats: int = 5, seed: int = 1, dds: bool = True) -> dict:
     """Best of ``repeats`` alternating runs per mode: ``rtf_*`` (simulated s / wall s of
     the trial, start-up included: the issue's measure), ``cpu_rtf_*`` (the same from
     process CPU time, less sensitive to load), ``cost``/``cpu_cost`` = 1 - with/without,
