@@ -267,3 +267,24 @@ def test_same_seed_bit_identical_trajectory_different_seed_differs():
     world.reset(11)
     assert world.start_tick == last + 1
     assert _wander(world, 400) == h1
+
+
+def test_noise_drawn_ahead_on_a_thread_is_the_same_noise():
+    """NoiseStreams(prefetch=True) gives the draws of the plain one, block after block."""
+    from khepera_sim.noise import NoiseStreams
+
+    def streams(prefetch):
+        return NoiseStreams([np.random.default_rng(s) for s in (3, 4)], (5,), block=4, prefetch=prefetch)
+    plain, ahead = streams(False), streams(True)
+    for tick in range(19):                      # several blocks
+        ask = [0, 1] if tick < 11 else [1]      # and a stream that is no longer read
+        assert np.array_equal(plain.next(ask), ahead.next(ask))
+    a = World(CFG, robots=2, seed=5, noise_prefetch=False)
+    b = World(CFG, robots=2, seed=5, noise_prefetch=True)
+    for _ in range(600):
+        ra, rb = a.sense(), b.sense()
+        assert all(np.array_equal(ra[n].image, rb[n].image) and np.array_equal(ra[n].ir_value, rb[n].ir_value)
+                   for n in ra)
+        a.step({n: (0.1, 0.4) for n in a.names})
+        b.step({n: (0.1, 0.4) for n in b.names})
+    assert a.trajectory_sha256() == b.trajectory_sha256()

@@ -1,8 +1,11 @@
 """Benchmark of the simulator (used by scripts/bench.py sim).
 
 `run()` measures (1) the World alone: two robots, every sensor (camera + IR) read every
-tick, no ROS, no controller; (2) the ROS node at rate max with an in-process responder that
-answers every tick with a zero command (EventsExecutor, one process).
+tick, no ROS, no controller (``rtf``: as the simulator runs, sensor noise drawn ahead on
+a second thread; ``rtf_one_thread``: every draw on the simulating thread; ``cpu_rtf``:
+against the process's CPU time, both threads); (2) the ROS node at rate max with an
+in-process responder that answers every tick with a zero command (EventsExecutor, one
+process).
 Real-time factor = simulated seconds / wall seconds of one run.
 """
 from __future__ import annotations
@@ -16,11 +19,11 @@ from .config import load_config
 _OVERRIDES = {"energy": {"decay_per_tick": 0.0}, "injury": {"rate": 0.0}}
 
 
-def bench_world(ticks: int = 3000, seed: int = 1) -> dict:
+def bench_world(ticks: int = 3000, seed: int = 1, noise_prefetch: bool = True) -> dict:
     """World alone: sense() + step() per tick."""
     from .world import World
 
-    world = World(load_config(robot_overrides=_OVERRIDES), robots=2, seed=seed)
+    world = World(load_config(robot_overrides=_OVERRIDES), robots=2, seed=seed, noise_prefetch=noise_prefetch)
     cmds = {world.names[0]: (0.1, 0.5), world.names[1]: (0.12, -0.4)}
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(ticks):
@@ -80,6 +83,9 @@ def bench_node(ticks: int = 600) -> dict:
 def run() -> dict:
     """Both benchmarks merged into one dict (world keys first)."""
     result = bench_world()
+    # The same run with every noise draw on the simulating thread: the one-core figure.
+    one = bench_world(noise_prefetch=False)
+    result.update(rtf_one_thread=one["rtf"], ms_per_tick_one_thread=one["ms_per_tick"])
     try:
         result.update(bench_node())
     except Exception as exc:  # the world number is the required one; report, don't hide

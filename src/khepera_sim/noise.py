@@ -4,6 +4,9 @@
 read together (the sensors of all robots, one view per tick)."""
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 
@@ -34,19 +37,56 @@ class NoiseStream:
         return out
 
 
+# One thread for every prefetching NoiseStreams of the process: numpy draws with the GIL
+# released, so the next block is filled on another core while the simulation runs.
+_PREFETCH = None
+_PREFETCH_LOCK = threading.Lock()
+
+
+def _prefetcher() -> ThreadPoolExecutor:
+    global _PREFETCH
+    with _PREFETCH_LOCK:
+        if _PREFETCH is None:
+            _PREFETCH = ThreadPoolExecutor(max_workers=1, thread_name_prefix="noise-prefetch")
+        return _PREFETCH
+
+
 class NoiseStreams:
     """Several NoiseStreams of one shape (one seeded generator each) read together.
 
     Row j of next() is exactly what NoiseStream(rngs[j], shape, block).next() would give
     at the same call count: each generator fills its own slab of one (streams, block,
     *shape) array, so one tick's draws of all streams are a single view, not a stack.
+
+    ``prefetch``: the next block is drawn in a background thread while this one is read
+    (two buffers in turn). The draws are the same: each generator is only ever used by one
+    fill at a time, block after block. Why: drawing is ~20% of a simulator tick, and a
+    second core is often idle. A view returned by next() is valid until next() is called
+    again (callers use it within the tick).
     """
 
-    def __init__(self, rngs, shape, block: int = 256):
+    def __init__(self, rngs, shape, block: int = 256, prefetch: bool = False):
         self.rngs, self.shape, self.block = list(rngs), tuple(shape), block
         self._buf = np.empty((len(self.rngs), block) + self.shape)
+        self._spare = np.empty_like(self._buf) if prefetch else None
+        self._future = None
         self._all = list(range(len(self.rngs)))
         self._i = block
+
+    def _fill(self, buf):
+        for j, rng in enumerate(self.rngs):
+            rng.standard_normal(out=buf[j])  # the same draws as a new array, no copy
+        return buf
+
+    def _next_block(self):
+        if self._spare is None:
+            self._fill(self._buf)
+            return
+        if self._future is None:          # the first block: nothing drawn ahead yet
+            self._fill(self._buf)
+        else:
+            self._buf, self._spare = self._future.result(), self._buf
+        self._future = _prefetcher().submit(self._fill, self._spare)
 
     def next(self, streams) -> np.ndarray:
         """(len(streams), *shape) draws for one tick of the given stream indices.
@@ -55,8 +95,7 @@ class NoiseStreams:
         when the others are finished (a dead robot), so their draws are never needed again.
         """
         if self._i >= self.block:
-            for j, rng in enumerate(self.rngs):
-                rng.standard_normal(out=self._buf[j])  # the same draws as a new array, no copy
+            self._next_block()
             self._i = 0
         i = self._i
         self._i += 1

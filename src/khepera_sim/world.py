@@ -68,10 +68,13 @@ class World:
     """The arena with walls, landmark panels, feeder, obstacles and 1-2 robots.
 
     `robots`: how many of world.yaml's robots take part (the first N), or a list of names.
+    `noise_prefetch`: draw the next block of sensor noise on a background thread (the
+    same draws; see noise.NoiseStreams).
     Time: `tick` is absolute (monotonic across resets), `trial_tick` counts from the reset.
     """
 
-    def __init__(self, config: SimConfig | None = None, robots=1, seed: int = 0, start_tick: int = 0):
+    def __init__(self, config: SimConfig | None = None, robots=1, seed: int = 0, start_tick: int = 0,
+                 noise_prefetch: bool = True):
         self.config = config or load_config()
         self.wcfg, self.rcfg = self.config.world, self.config.robot
         specs = self.wcfg["robots"]
@@ -86,6 +89,7 @@ class World:
                 raise ValueError(f"unknown robot(s) {unknown} (known: {list(by_name)})")
             self.specs = [by_name[n] for n in robots]
         self.names = [s["name"] for s in self.specs]
+        self.noise_prefetch = noise_prefetch   # sensor noise drawn ahead on a second thread (noise.py)
         self.tick_period = self.rcfg["tick_period"]
         self.tick_ns = int(round(self.tick_period * 1e9))
         self.ir = IRModel(self.rcfg["ir"])
@@ -245,7 +249,8 @@ class World:
             self.robots.append(robot)
             sensor_rngs.append(np.random.default_rng(streams[2 + 3 * k]))
         # Per robot: its IR draws, then its pixel draws (3 per pixel), from its own stream.
-        self._noise = NoiseStreams(sensor_rngs, (len(self.ir.angles) + 3 * self.camera.pixels,))
+        self._noise = NoiseStreams(sensor_rngs, (len(self.ir.angles) + 3 * self.camera.pixels,),
+                                   prefetch=self.noise_prefetch)
         self.feeder = Feeder(self.wcfg["feeder"], self.tick_period)
         self._feeder_geometry = np.array([*self.feeder.position, self.feeder.radius], dtype=float)
         for r in self.robots:
