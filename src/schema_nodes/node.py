@@ -467,7 +467,7 @@ class SchemaNode(Node):
         self._try_ack()
 
     def _refresh_counts(self) -> None:
-        for pub in (self._act_pub, self._percept_pub, self._supp_pub):
+        for pub in (self._act_pub, self._percept_pub, self._supp_pub, getattr(self, "_dic_pub", None)):
             if pub is not None:
                 pub.refresh()
 
@@ -612,6 +612,10 @@ class SchemaNode(Node):
         if fired:
             dds = (self._percept_pub.count if bus is not None else self._percept_pub.refresh()) > 0
             if dds or taps:
+                if text is None and checked and previous is None:
+                    # The plain value the schema returned (checked JSON data) encodes to the
+                    # same text as its frozen copy, without the encoder's hook per mapping.
+                    text = self._answer_text = codec.encode_percept(ev.tick, name, fired, value)
                 self._send(self._percept_pub, self._answer, dds)
         if self._supp_pub is not None:
             if bus is not None:
@@ -667,4 +671,8 @@ class SchemaNode(Node):
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
             self._out_pubs[topic].publish(msg)          # checked: the schema made it
-        self._send(self._dic_pub, codec.encode_drive_in_control(ev.tick, drive, competence))
+        # Observers only (ros2 topic echo, the bringup status line, a recorder): on a local bus a
+        # DDS write nobody reads is skipped, as for the other topics.
+        dds = self._bus is None or self._dic_pub.count > 0
+        if dds or (self._bus is not None and self._bus.taps):
+            self._send(self._dic_pub, codec.encode_drive_in_control(ev.tick, drive, competence), dds)
