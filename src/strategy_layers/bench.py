@@ -3,10 +3,11 @@ recording (issue 6: recording may cost at most 20% of the real-time factor).
 
 Runs the top foraging strategy (simulator + every schema node, single-process hosting)
 for `duration` simulated seconds per run (default 120 s: a trial of the evaluation, what
-`bringup.py foraging --record` records by default), alternating runs without recording, with the
-recorder `bringup.py --record` embeds (every topic it records; schema topics from the
-in-process bus taps) and - for comparison - with the same recorder taking everything
-over DDS (``local_taps=False``), and reports the best of `repeats` each.
+`bringup.py foraging --record` records by default), in rounds of one run without
+recording, one with the recorder `bringup.py --record` embeds (every topic it records;
+schema and simulator sensor topics from the in-process taps) and - for comparison - one
+with the same recorder taking everything over DDS (``local_taps=False``). The cost is
+the median over the rounds of each round's cost (see `run`).
 """
 from __future__ import annotations
 
@@ -70,10 +71,13 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
-def run(duration: float = 120.0, repeats: int = 5, seed: int = 1, dds: bool = True) -> dict:
-    """Best of ``repeats`` alternating runs per mode: ``rtf_*`` (simulated s / wall s of
-    the trial, start-up included: the issue's measure), ``cpu_rtf_*`` (the same from
-    process CPU time, less sensitive to load), ``cost``/``cpu_cost`` = 1 - with/without,
+def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = True) -> dict:
+    """``repeats`` rounds of one run per mode, one after the other. ``cost``: the median
+    over the rounds of 1 - RTF with / RTF without (``cost_pairs``: each round's, sorted):
+    runs seconds apart are compared, as the machine's speed drifts between rounds.
+    Best of the rounds per mode: ``rtf_*`` (simulated s / wall s of the trial, start-up
+    included: the issue's measure), ``cpu_rtf_*`` (the same from process CPU time, less
+    sensitive to load), ``cost_best``/``cpu_cost`` = 1 - best with / best without,
     and the steady-state recording cost per tick in microseconds (``tick_us``: wall,
     ``tick_cpu_us``: CPU). ``dds``: also run the all-over-DDS recorder (``dds_*``)."""
     from . import runconfig
@@ -114,13 +118,18 @@ def run(duration: float = 120.0, repeats: int = 5, seed: int = 1, dds: bool = Tr
         out.update({
             f"{key}rtf_without" if key else "rtf_without": round(base["rtf"], 2),
             f"{key}rtf_with": round(b["rtf"], 2),
-            f"{key}cost": round(1.0 - b["rtf"] / base["rtf"], 3),
+            f"{key}cost_best": round(1.0 - b["rtf"] / base["rtf"], 3),
             f"{key}cpu_rtf_with": round(b["cpu_rtf"], 2),
             f"{key}cpu_cost": round(1.0 - b["cpu_rtf"] / base["cpu_rtf"], 3),
             f"{key}tick_us": round((b["wall_tick"] - base["wall_tick"]) * 1e6),
             f"{key}tick_cpu_us": round((b["cpu_tick"] - base["cpu_tick"]) * 1e6),
             f"{key}tick_thread_us": round((b["thread_tick"] - base["thread_tick"]) * 1e6),
         })
+        # Each repeat runs the modes one after the other: the cost within a repeat compares
+        # runs seconds apart (this machine's speed drifts by 10-15% from minute to minute).
+        pairs = sorted(1.0 - rec["rtf"] / plain["rtf"] for rec, plain in zip(runs[mode], runs["without"]))
+        out[f"{key}cost_pairs"] = [round(c, 3) for c in pairs]
+        out[f"{key}cost"] = round(pairs[len(pairs) // 2], 3)
     out["cpu_rtf_without"] = round(base["cpu_rtf"], 2)
     out.pop("dds_rtf_without", None)
     return out
