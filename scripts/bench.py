@@ -4,7 +4,9 @@
     python scripts/bench.py sim   [--json FILE]   simulator alone, two robots, all sensors
     python scripts/bench.py graph [--json FILE]   20-schema graph, one process vs one per node
     python scripts/bench.py stack [--json FILE]   a foraging trial, without and with recording
-    python scripts/bench.py record [--json FILE]  recording cost on a synthetic lockstep loop
+                                                  (what --record costs a run: issue 6's measure)
+    python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
+                                                  simulator and synthetic loops (no schema nodes)
     python scripts/bench.py all   [--json FILE]
 
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
