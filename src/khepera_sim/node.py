@@ -62,10 +62,11 @@ class SensorOutput:
     delivers what was written in between.
     """
 
-    __slots__ = ("topic", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
+    __slots__ = ("topic", "msgtype", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
 
     def __init__(self, node: Node, msg_type, topic: str, qos, pack):
         self.topic, self.pack = topic, pack
+        self.msgtype = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"   # "sensor_msgs/msg/Range"
         self.count, self.local, self._events = 0, False, True
         ref = weakref.ref(self)
 
@@ -147,7 +148,7 @@ class KheperaSimNode(Node):
         self._ack_deadline = 0.0
         self._pace_t0 = 0.0
         self._pace_k0 = 0
-        self._local = None         # attach_local_inputs: (sink, topics it takes)
+        self._local = None         # attach_local_inputs: the sink, if it takes any topic
         # In-process observers of the per-tick topics, called as tap(topic, CDR bytes)
         # with every message (also those not written to DDS); see tapped_types().
         self.taps = []
@@ -166,6 +167,7 @@ class KheperaSimNode(Node):
         ir = self.world.ir
         self._outs = {}
         self._msgs = {}
+        self._sensors = {}         # robot -> [(output, message object)] in publishing order
         for name in self.world.names:
             # docs/interfaces.md says ir/<i>, but ROS 2 refuses name tokens starting with a
             # digit; ir_<i> is what schema_nodes' RangeRingSensor subscribes to.
@@ -212,6 +214,8 @@ class KheperaSimNode(Node):
             inj = Vector3Stamped()
             inj.header.frame_id = name
             self._msgs[name] = {"ir": ranges, "camera": img, "pose": pose, "energy": bat, "injury": inj}
+            self._sensors[name] = list(zip([*outs["ir"], outs["camera"], outs["pose"], outs["energy"], outs["injury"]],
+                                           [*ranges, img, pose, bat, inj]))
         # Subscribe every robot of world.yaml: commands for a robot not in this run are
         # reported, not silently lost.
         for spec in self.config.world["robots"]:
@@ -226,9 +230,7 @@ class KheperaSimNode(Node):
 
     def local_topics(self) -> set:
         """The per-robot sensor topics of this run (what attach_local_inputs can deliver)."""
-        n_ir = len(self.world.ir.angles)
-        return {f"/{name}/{t}" for name in self.world.names
-                for t in [f"ir_{i}" for i in range(n_ir)] + ["camera/image_raw", "pose", "energy", "injury"]}
+        return {out.topic for pairs in self._sensors.values() for out, _ in pairs}
 
     def attach_local_inputs(self, sink) -> None:
         """Also hand each tick's sensor messages to ``sink`` in-process (single hosting).
@@ -244,7 +246,7 @@ class KheperaSimNode(Node):
         before the first tick is published.
         """
         topics = sink.local_input_topics(self.local_topics())
-        self._local = (sink, frozenset(topics)) if topics else None
+        self._local = sink if topics else None
         for out in self._all_outputs():
             out.local = out.topic in topics
         add_source = getattr(sink, "add_source", None)
@@ -253,21 +255,13 @@ class KheperaSimNode(Node):
 
     def _all_outputs(self):
         yield self._clock_out
-        for outs in self._outs.values():
-            yield from outs["ir"]
-            yield from (outs["camera"], outs["pose"], outs["energy"], outs["injury"])
+        for pairs in self._sensors.values():
+            for out, _ in pairs:
+                yield out
 
     def tapped_types(self) -> dict:
         """{topic: message type name} of what :attr:`taps` see: every per-tick topic."""
-        out = {"/clock": "rosgraph_msgs/msg/Clock"}
-        types = {"ir": "sensor_msgs/msg/Range", "camera": "sensor_msgs/msg/Image",
-                 "pose": "geometry_msgs/msg/PoseStamped", "energy": "sensor_msgs/msg/BatteryState",
-                 "injury": "geometry_msgs/msg/Vector3Stamped"}
-        for outs in self._outs.values():
-            for key, value in outs.items():
-                for o in (value if isinstance(value, list) else [value]):
-                    out[o.topic] = types[key]
-        return out
+        return {out.topic: out.msgtype for out in self._all_outputs()}
 
     def _stamp(self) -> Time:
         ns = self.world.stamp_ns
@@ -398,10 +392,7 @@ class KheperaSimNode(Node):
                 inj.header.stamp = stamp
                 inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
             if local is not None:
-                wanted = self._local[1]
-                for topic, msg in self._tick_messages(name, msgs):
-                    if topic in wanted:
-                        local.append((topic, msg))
+                local.extend((out.topic, msg) for out, msg in self._sensors[name] if out.local)
         emit(self._clock_out, cdr.pack_clock(sec, nsec))
         if world.trial_tick % self._markers_every == 0:
             # The scenery every 8th time only (markers stay in RViz until replaced).
@@ -415,7 +406,7 @@ class KheperaSimNode(Node):
         if local:
             # Last, as the DDS callbacks ran after this method: the tick is fully published
             # and we wait for its commands when the sensors see it.
-            self._local[0].deliver_inputs(local)
+            self._local.deliver_inputs(local)
 
     def _publish_markers(self, stamp, static: bool = True, always: bool = False) -> None:
         # ~1 ms to build and write the full set: during a trial skipped while nobody
@@ -425,15 +416,6 @@ class KheperaSimNode(Node):
                 self._scenery = (self.trial, build_scenery(self.world, stamp))
             self._markers_pub.publish(build_markers(self.world, stamp, static=static,
                                                     scenery=self._scenery[1] if static else None))
-
-    def _tick_messages(self, name, msgs):
-        """(topic, message) of one robot's sensor topics, in publishing order."""
-        for i, m in enumerate(msgs["ir"]):
-            yield f"/{name}/ir_{i}", m
-        yield f"/{name}/camera/image_raw", msgs["camera"]
-        yield f"/{name}/pose", msgs["pose"]
-        yield f"/{name}/energy", msgs["energy"]
-        yield f"/{name}/injury", msgs["injury"]
 
     def _publish_energy(self, name, energy, alive, charging, stamp):
         out = self._outs[name]["energy"]
@@ -486,9 +468,9 @@ class KheperaSimNode(Node):
                 # Last energy message: present = False (the robot left the arena).
                 robot = world.robots[world.names.index(ev["robot"])]
                 self._publish_energy(robot.name, robot.energy, False, False, self._stamp())
-                topic = f"/{robot.name}/energy"
-                if self._local is not None and topic in self._local[1]:
-                    self._local[0].deliver_inputs([(topic, self._msgs[robot.name]["energy"])])
+                out = self._outs[robot.name]["energy"]
+                if out.local:
+                    self._local.deliver_inputs([(out.topic, self._msgs[robot.name]["energy"])])
         if self.duration is not None and world.time >= self.duration - 1e-9:
             self._end_trial("duration")
         elif not world.live_robots():

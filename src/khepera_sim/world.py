@@ -4,9 +4,9 @@
 the current tick) and `step(commands)` (advance to the next tick). The ROS node only
 dispatches between this class and topics.
 
-Sensing runs in compiled kernels (`raycast`, numba): one call casts every camera and IR ray
-of all live robots, one renders the noisy images, and the IR curve takes three short passes
-around numpy's exp and log. Physics is pymunk; the per-tick body reads and writes and the
+Sensing runs in compiled kernels (`raycast`, numba), three calls per tick for all live
+robots: the camera and IR rays with the IR exponent, the noisy pixels with the noisy IR
+values, the IR ranges; numpy's exp and log run between them. Physics is pymunk; the per-tick body reads and writes and the
 space step call chipmunk's C functions directly (see `robot`), because pymunk's Python
 properties cost more than the physics itself at >= 1000x real time.
 """

@@ -115,9 +115,10 @@ _FAST_VERSION = "0.11.9"                         # the rosbags whose McapWriter 
 _CDR_LE = b"\x00\x01\x00\x00"                     # CDR encapsulation header, little endian
 _U32_LE = struct.Struct("<I").pack
 _first = operator.itemgetter(0)
-# Only std_msgs/String topics are tapped: their CDR has no padding, so the bytes made here
-# are exactly DDS's (rclpy's serialize_message leaves padding bytes uninitialised, e.g. in a
-# TwistStamped; the actuators' outputs go over DDS anyway, the simulator subscribes them).
+# Schema nodes' topics are tapped as text only if std_msgs/String: its CDR has no padding,
+# so the bytes made here are exactly DDS's (rclpy's serialize_message leaves padding bytes
+# uninitialised, e.g. in a TwistStamped; the actuators' outputs go over DDS anyway, the
+# simulator subscribes them). A bus source's taps hand over the very bytes it writes.
 _TAPPED_TYPE = "std_msgs/msg/String"
 _now_ns = time.time_ns                             # the clock of DDS received_timestamp
 

@@ -294,6 +294,7 @@ class SchemaNode(Node):
             self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
             self._suppresses = graph.suppresses(name)
         self._out_pubs = {}
+        self._dic_pub = None
         if self.kind == "actuator":
             for topic, mtype in self.schema.outputs().items():
                 self._out_pubs[topic] = self.create_publisher(mtype, f"/{self.robot}/{topic}", LOCKSTEP_QOS)
@@ -467,7 +468,7 @@ class SchemaNode(Node):
         self._try_ack()
 
     def _refresh_counts(self) -> None:
-        for pub in (self._act_pub, self._percept_pub, self._supp_pub, getattr(self, "_dic_pub", None)):
+        for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
             if pub is not None:
                 pub.refresh()
 
@@ -612,7 +613,7 @@ class SchemaNode(Node):
         if fired:
             dds = (self._percept_pub.count if bus is not None else self._percept_pub.refresh()) > 0
             if dds or taps:
-                if text is None and checked and previous is None:
+                if text is None and checked:
                     # The plain value the schema returned (checked JSON data) encodes to the
                     # same text as its frozen copy, without the encoder's hook per mapping.
                     text = self._answer_text = codec.encode_percept(ev.tick, name, fired, value)
