@@ -5,9 +5,12 @@ seeded trials, each compared with its predecessor (one-sided Welch t-test).
     python scripts/evaluate.py foraging                       # 4 strategies x 20 trials x 120 s
     python scripts/evaluate.py conflict --trials 5 --out runs/conflict-quick
     python scripts/evaluate.py foraging --strategies random_wandering,structured_exploration
+    python scripts/evaluate.py foraging --duration 150 --horizons 90,100,110,120
 
 Writes to --out (default runs/<tree>-<date>): summary.json, table.md, trials.jsonl and the
 figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png, poses.png).
+Foraging with --horizons: also horizons.md, the feeding rates of the same trials cut short
+at each length (a count per trial is a step function of where the trial ends).
 Trial i of every strategy uses seed --seed + i. Jobs run in parallel, each on its own
 ROS domain, reusing their nodes across trials through the simulator's reset.
 """
@@ -22,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from strategy_layers.cli import positive_int, seconds as positive  # noqa: E402
+from strategy_layers.cli import positive_int, seconds as positive, seconds_list  # noqa: E402
 from strategy_layers.trees import TREES, tree_module  # noqa: E402
 
 
@@ -41,6 +44,9 @@ def main(argv=None) -> int:
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="inject a fault into every trial (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
                              "stuck:ir_<i>@<t>, noise:ir@<t>:x<k>")
+    parser.add_argument("--horizons", type=seconds_list, metavar="S,S,...",
+                        help="foraging: also the feeding rates within the first S seconds of the same trials "
+                             "(each S at most --duration); writes horizons.md")
     parser.add_argument("--degradation", action="store_true",
                         help="the top strategy under single faults vs the lower strategies without the failed part; "
                              "writes degradation.json/.md/.png")
@@ -74,6 +80,16 @@ def main(argv=None) -> int:
     duration = args.duration or settings["duration"]
     out = args.out or os.path.join("runs", f"{args.tree}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = min(args.jobs, trials)
+    if args.horizons and args.tree != "foraging":
+        print("evaluate: --horizons applies to the foraging tree (a count per trial)", file=sys.stderr)
+        return 2
+    if args.horizons and args.degradation:
+        print("evaluate: --horizons does not apply to --degradation", file=sys.stderr)
+        return 2
+    if args.horizons and max(args.horizons) > duration:
+        print(f"evaluate: --horizons: {max(args.horizons):g} s is longer than the trials ({duration:g} s)",
+              file=sys.stderr)
+        return 2
     if args.degradation:
         return degradation(args, tree, cfg, trials, duration, out, jobs)
 
@@ -87,7 +103,7 @@ def main(argv=None) -> int:
         bar.update(1)
 
     evaluation = Evaluation(args.tree, strategies, trials, duration, args.seed, jobs, args.world, out,
-                            hosting=args.hosting, progress=progress, faults=faults)
+                            hosting=args.hosting, progress=progress, faults=faults, horizons=args.horizons or ())
 
     def on_signal(signum, frame):
         raise KeyboardInterrupt
@@ -117,6 +133,8 @@ def main(argv=None) -> int:
     summary = evaluation.write(cfg)
     sim_total = sum(r["summary"]["sim_time"] for r in evaluation.lines)
     print(open(os.path.join(out, "table.md")).read())
+    if args.horizons:
+        print(open(os.path.join(out, "horizons.md")).read())
     print(f"{len(evaluation.lines)} trials, {sim_total:.0f} s simulated in {wall:.0f} s wall with {jobs} jobs "
           f"(aggregate real-time factor {sim_total / wall:.1f}); results in {out}/")
     return 0 if not failed and len(evaluation.lines) == total else 1

@@ -57,6 +57,7 @@ class Metabolism:
             if r.in_feeder_contact and feeder.full:
                 r.energy = self.max
                 r.feedings += 1
+                r.feeding_ticks.append(trial_tick)
                 feeder.full = False
                 feeder.emptied_at = trial_tick
                 events.append({"type": "feeding", "robot": r.name, "feedings": r.feedings})

@@ -47,6 +47,7 @@ class Robot:
         self.injury = 0.0
         self.injury_received = 0.0  # injury accrued during the last tick (what a robot can feel)
         self.feedings = 0
+        self.feeding_ticks = []  # trial ticks of the feedings
         self.death_tick = None
         self.death_cause = None
         self.in_feeder_contact = False

@@ -400,6 +400,7 @@ class World:
             "start_tick": self.start_tick,
             "seed": self.seed,
             "feedings": {r.name: r.feedings for r in self.robots},
+            "feeding_times": {r.name: [round(t * self.tick_period, 3) for t in r.feeding_ticks] for r in self.robots},
             "alive": {r.name: r.alive for r in self.robots},
             "death_time": {r.name: (None if r.death_tick is None else r.death_tick * self.tick_period)
                            for r in self.robots},

@@ -34,3 +34,11 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
     return value
+
+
+def seconds_list(text: str) -> list[float]:
+    """A comma-separated list of positive numbers of seconds, e.g. '90,100,110'."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds, got {text!r}")
+    return [seconds(p) for p in parts]

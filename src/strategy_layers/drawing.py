@@ -47,6 +47,6 @@ def draw_tree(tree: StrategyTree, path: str) -> None:
         ax.add_patch(FancyBboxPatch((x - 0.2, y - 0.06), 0.4, 0.12, boxstyle="round,pad=0.01",
                                     fc="#e8eef7" if s is not tree.root else "#f7e8d0", ec="0.2"))
         ax.text(x, y, text, ha="center", va="center", fontsize=7.5)
-    ax.set_title(f"{tree.name} strategy tree - metric: {tree.metric} ({tree.unit})", fontsize=10)
+    ax.set_title(f"{tree.name} strategy tree - metric: {tree.metric} ({tree.unit_for()})", fontsize=10)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -31,6 +31,12 @@ def metric_of(tree: str, summary: dict) -> float:
     return float(summary["survival_time"])
 
 
+def feeding_times(summary: dict) -> list[float]:
+    """A foraging trial's feeding times [s] (its single robot's)."""
+    [robot] = summary["robots"].values()
+    return robot["feeding_times"]
+
+
 # --------------------------------------------------------------------------- worker
 
 
@@ -90,8 +96,10 @@ class Evaluation:
     """Runs the workers, collects their trial lines and writes the outputs."""
 
     def __init__(self, tree: str, strategies, trials: int, duration: float, seed: int, jobs: int,
-                 world: str | None, out: str, hosting: str = "single", progress=None, faults=()):
+                 world: str | None, out: str, hosting: str = "single", progress=None, faults=(),
+                 horizons=()):
         self.tree, self.strategies, self.trials = tree, list(strategies), trials
+        self.horizons = sorted(h for h in horizons if h <= duration)  # foraging: shorter trial lengths
         self.duration, self.seed, self.jobs = duration, seed, jobs
         self.world, self.out, self.hosting = world, out, hosting
         self.progress = progress
@@ -186,18 +194,23 @@ class Evaluation:
             extra[s] = {"seeds": [r["seed"] for r in recs], "rtf_mean": sum(rtf) / len(rtf)}
             if self.tree == "conflict":
                 extra[s]["censored"] = sum(1 for r in recs if r["summary"]["censored"])
-        summary = statistics.summarize(tree, values, extra)
+        summary = statistics.summarize(tree, values, extra, duration=self.duration)
         summary["duration"] = self.duration
-        with open(os.path.join(self.out, "summary.json"), "w") as handle:
-            json.dump(summary, handle, indent=2)
         with open(os.path.join(self.out, "table.md"), "w") as handle:
             handle.write(statistics.table_markdown(summary))
+        if self.horizons and self.tree == "foraging":
+            times = {s: [feeding_times(r["summary"]) for r in recs] for s, recs in by_strategy.items()}
+            summary["horizons"] = statistics.horizons(tree, times, self.horizons)
+            with open(os.path.join(self.out, "horizons.md"), "w") as handle:
+                handle.write(statistics.horizons_markdown(tree.name, tree.metric, summary["horizons"]))
+        with open(os.path.join(self.out, "summary.json"), "w") as handle:
+            json.dump(summary, handle, indent=2)
         with open(os.path.join(self.out, "trials.jsonl"), "w") as handle:
             for record in self.lines:
                 handle.write(json.dumps({k: v for k, v in record.items() if k != "poses"}) + "\n")
         typical = {s: typical_trial(recs, values[s], self.tree) for s, recs in by_strategy.items()}
         if self.tree == "foraging":
-            figures.performance_bars(summary, os.path.join(self.out, "feeding_rates.png"), "feedings per 120 s")
+            figures.performance_bars(summary, os.path.join(self.out, "feeding_rates.png"), summary["unit"])
             tracks = {s: [(p[2], p[3]) for p in rec["poses"]] for s, rec in typical.items()}
             figures.paths(cfg["world"], tracks, os.path.join(self.out, "paths.png"),
                           "typical path per strategy (median feeding rate)")

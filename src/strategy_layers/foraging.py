@@ -302,7 +302,7 @@ TREE = StrategyTree(
     name="foraging",
     problem="foraging and mapping: find the feeder often enough to stay alive",
     metric="feeding_rate",
-    unit="feedings per 120 s",
+    unit="feedings per {duration} s",
     strategies=(
         Strategy(
             name="random_wandering",

@@ -26,11 +26,12 @@ def welch_one_sided(new, old) -> dict:
     return {"t": t, "p_one_sided": p, "confidence": 1.0 - p}
 
 
-def summarize(tree, metric_values: dict, extra: dict | None = None) -> dict:
+def summarize(tree, metric_values: dict, extra: dict | None = None, duration: float = 120.0) -> dict:
     """The summary.json document for a tree: one entry per strategy, bottom-up.
 
     metric_values: strategy -> list of per-trial values. extra: strategy -> dict merged
-    into that strategy's entry (e.g. censored counts).
+    into that strategy's entry (e.g. censored counts). duration: the trials' length, which
+    a count per trial names in its unit.
     """
     entries = []
     for name in tree.names():
@@ -53,7 +54,7 @@ def summarize(tree, metric_values: dict, extra: dict | None = None) -> dict:
         }
         entry.update((extra or {}).get(name, {}))
         entries.append(entry)
-    return {"tree": tree.name, "metric": tree.metric, "unit": tree.unit, "strategies": entries}
+    return {"tree": tree.name, "metric": tree.metric, "unit": tree.unit_for(duration), "strategies": entries}
 
 
 def table_markdown(summary: dict) -> str:
@@ -76,4 +77,40 @@ def table_markdown(summary: dict) -> str:
             f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
             f"{paper['mean']} +/- {paper['std']} | {t} | {p} | {c} |"
         )
+    return "\n".join(lines) + "\n"
+
+
+def counts_within(event_times, horizon: float) -> list[int]:
+    """Per trial, how many of its events (e.g. feeding times [s]) came within `horizon` s."""
+    return [sum(1 for t in times if t <= horizon + 1e-9) for times in event_times]
+
+
+def horizons(tree, event_times: dict, durations) -> list[dict]:
+    """The count metric as if the trials had ended after each of `durations` seconds.
+
+    event_times: strategy -> per-trial lists of event times. The same trials, cut short:
+    a count per trial is a step function of the trial length, and this shows how the
+    comparison with each predecessor depends on where the trial ends.
+    """
+    out = []
+    for duration in durations:
+        values = {s: counts_within(times, duration) for s, times in event_times.items()}
+        entries = summarize(tree, values, duration=duration)["strategies"]
+        out.append({"duration": duration, "unit": tree.unit_for(duration),
+                    "strategies": [{k: e[k] for k in ("name", "mean", "std", "vs_predecessor")} for e in entries]})
+    return out
+
+
+def horizons_markdown(tree_name: str, metric: str, rows: list[dict]) -> str:
+    """horizons.md: one line per trial length, mean +/- std (confidence vs predecessor)."""
+    names = [e["name"] for e in rows[0]["strategies"]] if rows else []
+    lines = [f"# {tree_name}: {metric} of the same trials cut short at each length", "",
+             "| trial length [s] | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for row in rows:
+        cells = []
+        for e in row["strategies"]:
+            vs = e["vs_predecessor"]
+            conf = "" if not vs else f" ({100 * vs['confidence']:.1f}%)"
+            cells.append(f"{e['mean']:.2f} +/- {e['std']:.2f}{conf}")
+        lines.append(f"| {row['duration']:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -44,9 +44,13 @@ class StrategyTree:
     name: str
     problem: str
     metric: str
-    unit: str
+    unit: str  # may name the trial length as "{duration}" (a count per trial)
     strategies: tuple[Strategy, ...]
     paper: dict = field(default_factory=dict)  # strategy -> (mean, std) reported by the paper
+
+    def unit_for(self, duration: float = 120.0) -> str:
+        """The metric's unit for trials of `duration` seconds (default: the paper's 120 s)."""
+        return self.unit.format(duration=f"{duration:g}")
 
     def names(self) -> list[str]:
         return [s.name for s in self.strategies]
@@ -126,7 +130,7 @@ class StrategyTree:
 
     def describe(self) -> str:
         """A plain-text rendering of the tree, root first, for `scripts/tree.py`."""
-        lines = [f"{self.name} tree - {self.problem}", f"metric: {self.metric} ({self.unit})", ""]
+        lines = [f"{self.name} tree - {self.problem}", f"metric: {self.metric} ({self.unit_for()})", ""]
 
         def show(name: str, depth: int, seen: set[str]) -> None:
             s = self.strategy(name)
