@@ -101,3 +101,51 @@ def test_a_robot_beside_the_feeder_after_feeding_leaves_its_corner(tmp_path):
             assert summary["feedings"] == 1, seed
             t_end, _, x, y, _ = session.poses[-1]
             assert math.hypot(x - fx, y - fy) > 0.4, (seed, x, y)
+
+
+def test_random_wanderer_approaches_a_visible_full_feeder_and_feeds_on_contact(tmp_path):
+    # Half a metre south-east of the feeder, facing it: the full feeder is in view at once.
+    import yaml
+    world = yaml.safe_load(open(runconfig.default_path("world.yaml")))
+    fx, fy = world["feeder"]["position"]
+    x0, y0 = fx + 0.35, fy - 0.35
+    world["robots"][0].update(pose=[x0, y0, math.atan2(fy - y0, fx - x0)], jitter_xy=0.0, jitter_yaw=0.0)
+    path = tmp_path / "world.yaml"
+    path.write_text(yaml.safe_dump(world))
+    cfg = runconfig.load("foraging", world_file=str(path))
+    box = {}
+
+    def monitor(context):
+        box["m"] = ControlMonitor(["khepera1"], context=context)
+        return box["m"]
+
+    with Session("foraging", "random_wandering", cfg, duration=8.0, seed=0, record_poses=True,
+                 extra_nodes=[monitor]) as session:
+        summary = session.run_trial(timeout=300)
+    robot = summary["robots"]["khepera1"]
+    assert summary["feedings"] == 1 and robot["feeding_times"][0] < 6.0, robot
+    # Energy 2.0 at the feeding, then the decay of the ticks since.
+    decay = cfg["robot"]["energy"]["decay_per_tick"]
+    ticks_since = round((summary["sim_time"] - robot["feeding_times"][0]) / 0.064)
+    assert robot["energy"] == pytest.approx(2.0 - decay * ticks_since, abs=2 * decay)
+    drives = box["m"].ticks["khepera1"]
+    assert drives.get("approach_full_feeders_drive", 0) > 10 and drives.get("touch_full_feeders_drive", 0) > 0
+
+
+def test_a_hungry_robot_heads_for_the_remembered_feeder_position_when_it_is_in_view():
+    summary, poses, drives, cfg = run("approach_visible_feeder_position", 60.0, 0)
+    assert summary["feedings"] >= 2
+    fx, fy = cfg["world"]["feeder"]["position"]
+    dist = {round(t / 0.064): math.hypot(fx - x, fy - y) for t, _, x, y, _ in poses}
+    visible = [k for k, d in run.history if d == "approach_visible_feeder_position_drive" and k in dist]
+    assert len(visible) > 30, drives
+    # While the drive is in control the robot closes in on the remembered position, from
+    # over a metre away, until the full feeder's own approach takes over; a feeding follows.
+    assert max(dist[k] for k in visible) > 1.0
+    closing = sum(dist[b] < dist[a] for a, b in zip(visible, visible[1:]) if b - a == 1)
+    steps = sum(1 for a, b in zip(visible, visible[1:]) if b - a == 1)
+    assert closing > 0.8 * steps, (closing, steps)
+    start, end = visible[0], max(k for k in visible if k - visible[0] < round(15 / 0.064))
+    assert dist[end] < dist[start] - 0.3, (dist[start], dist[end])
+    feedings = summary["robots"]["khepera1"]["feeding_times"]
+    assert any(0 < t - end * 0.064 < 10.0 for t in feedings), (end * 0.064, feedings)
