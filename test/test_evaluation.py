@@ -31,6 +31,12 @@ def test_welch_one_sided_confidence_and_the_degenerate_cases():
     assert statistics.welch_one_sided([2, 2], [2, 2])["confidence"] == 0.0
 
 
+def test_confidence_levels_are_shown_rounded_down():
+    assert statistics.percent_down(0.98950) == "98.9%"
+    assert statistics.percent_down(0.99) == "99.0%" and statistics.percent_down(1.0) == "100.0%"
+    assert statistics.percent_down(0.9999999) == "99.9%"
+
+
 def test_counts_within_a_horizon_cut_the_same_trials_short():
     times = [[16.6, 51.5, 86.4], [32.5, 67.4, 102.3], []]
     assert statistics.counts_within(times, 120) == [3, 3, 0]

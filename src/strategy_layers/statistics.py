@@ -26,6 +26,12 @@ def welch_one_sided(new, old) -> dict:
     return {"t": t, "p_one_sided": p, "confidence": 1.0 - p}
 
 
+def percent_down(confidence: float) -> str:
+    """A confidence level as a percentage rounded down to 0.1: read against a threshold
+    (the paper's 99%), 0.98950 must not show as 99.0%."""
+    return f"{math.floor(1000 * confidence + 1e-9) / 10:.1f}%"
+
+
 def summarize(tree, metric_values: dict, extra: dict | None = None, duration: float = 120.0) -> dict:
     """The summary.json document for a tree: one entry per strategy, bottom-up.
 
@@ -71,7 +77,7 @@ def table_markdown(summary: dict) -> str:
         vs = e["vs_predecessor"]
         t = "" if not vs or vs["t"] is None else f"{vs['t']:.2f}"
         p = "" if not vs or vs["p_one_sided"] is None else f"{vs['p_one_sided']:.4f}"
-        c = "" if not vs else f"{100 * vs['confidence']:.1f}%"
+        c = "" if not vs else percent_down(vs["confidence"])
         extra = f" ({e['censored']} censored)" if e.get("censored") else ""
         lines.append(
             f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
@@ -110,7 +116,7 @@ def horizons_markdown(tree_name: str, metric: str, rows: list[dict]) -> str:
         cells = []
         for e in row["strategies"]:
             vs = e["vs_predecessor"]
-            conf = "" if not vs else f" ({100 * vs['confidence']:.1f}%)"
+            conf = "" if not vs else f" ({percent_down(vs['confidence'])})"
             cells.append(f"{e['mean']:.2f} +/- {e['std']:.2f}{conf}")
         lines.append(f"| {row['duration']:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
