@@ -56,7 +56,6 @@ class Metabolism:
             r.in_feeder_contact = feeder.touches(r)
             if r.in_feeder_contact and feeder.full:
                 r.energy = self.max
-                r.feedings += 1
                 r.feeding_ticks.append(trial_tick)
                 feeder.full = False
                 feeder.emptied_at = trial_tick

@@ -46,12 +46,16 @@ class Robot:
         self.energy = 0.0
         self.injury = 0.0
         self.injury_received = 0.0  # injury accrued during the last tick (what a robot can feel)
-        self.feedings = 0
         self.feeding_ticks = []  # trial ticks of the feedings
         self.death_tick = None
         self.death_cause = None
         self.in_feeder_contact = False
         # self.pose: (x, y, yaw), yaw wrapped to [-pi, pi); set by sync().
+
+    @property
+    def feedings(self) -> int:
+        """How many times the robot fed in this trial."""
+        return len(self.feeding_ticks)
 
     def sync(self):
         """Cache the pose from the physics body (after each step / teleport): pymunk

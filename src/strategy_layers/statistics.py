@@ -101,9 +101,10 @@ def horizons(tree, event_times: dict, durations) -> list[dict]:
     out = []
     for duration in durations:
         values = {s: counts_within(times, duration) for s, times in event_times.items()}
-        entries = summarize(tree, values, duration=duration)["strategies"]
-        out.append({"duration": duration, "unit": tree.unit_for(duration),
-                    "strategies": [{k: e[k] for k in ("name", "mean", "std", "vs_predecessor")} for e in entries]})
+        doc = summarize(tree, values, duration=duration)
+        out.append({"duration": duration, "unit": doc["unit"],
+                    "strategies": [{k: e[k] for k in ("name", "mean", "std", "vs_predecessor")}
+                                   for e in doc["strategies"]]})
     return out
 
 
