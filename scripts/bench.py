@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 BENCHES = {
     "sim": "khepera_sim.bench",
     "graph": "schema_nodes.bench",
-    "stack": "strategy_layers.bench",
+    "stack": "experiment_harness.bench",
     "record": "recording.bench",
 }
 

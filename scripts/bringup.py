@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from strategy_layers.cli import rate as parse_rate, seconds as positive  # noqa: E402
-from strategy_layers.trees import TREES, tree_module  # noqa: E402
+from experiment_harness.cli import rate as parse_rate, seconds as positive  # noqa: E402
+from strategy_trees.registry import TREES, tree_module  # noqa: E402
 
 HOSTING = ("single", "per-layer", "per-node")
 
@@ -69,11 +69,12 @@ def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
-    from strategy_layers import experiments, runconfig
-    from strategy_layers import faults as fault_mod
-    from strategy_layers.monitor import ControlMonitor
-    from strategy_layers.session import Session, TrialTimeout
-    from strategy_layers.tree import TreeError
+    from experiment_harness import experiments
+    from experiment_harness import runconfig
+    from experiment_harness import faults as fault_mod
+    from experiment_harness.monitor import ControlMonitor
+    from experiment_harness.session import Session, TrialTimeout
+    from strategy_trees.tree import TreeError
 
     module = tree_module(args.tree)
     try:
@@ -94,7 +95,7 @@ def main(argv=None) -> int:
     extra = []
     recorder = {}
     if args.record:
-        from strategy_layers import recording_setup
+        from experiment_harness import recording_setup
 
         def make_recorder(context):
             recorder["node"] = recording_setup.recorder(args.record, cfg, args, strategy, duration, faults,

@@ -25,8 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from strategy_layers.cli import positive_int, seconds as positive, seconds_list  # noqa: E402
-from strategy_layers.trees import TREES, tree_module  # noqa: E402
+from experiment_harness.cli import positive_int, seconds as positive, seconds_list  # noqa: E402
+from strategy_trees.registry import TREES, tree_module  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -54,10 +54,11 @@ def main(argv=None) -> int:
 
     from tqdm import tqdm
 
-    from strategy_layers import experiments, runconfig
-    from strategy_layers import faults as fault_mod
-    from strategy_layers.evaluation import Evaluation, metric_of
-    from strategy_layers.tree import TreeError
+    from experiment_harness import experiments
+    from experiment_harness import runconfig
+    from experiment_harness import faults as fault_mod
+    from experiment_harness.evaluation import Evaluation, metric_of
+    from strategy_trees.tree import TreeError
 
     module = tree_module(args.tree)
     tree = module.TREE
@@ -142,9 +143,9 @@ def main(argv=None) -> int:
 
 def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
     """evaluate.py --degradation: one Evaluation per condition (strategy + single fault)."""
-    from strategy_layers import faults as fault_mod
-    from strategy_layers import runconfig
-    from strategy_layers.evaluation import Evaluation, metric_of
+    from experiment_harness import faults as fault_mod
+    from experiment_harness import runconfig
+    from experiment_harness.evaluation import Evaluation, metric_of
 
     plan = fault_mod.degradation_plan(tree, lambda s: runconfig.build_graphs(args.tree, s, cfg))
     values = {}

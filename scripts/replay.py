@@ -36,9 +36,11 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
     from recording.bagreader import load_run
-    from strategy_layers import faults as fault_mod
-    from strategy_layers import recording_setup, replay, runconfig
-    from strategy_layers.session import Session
+    from experiment_harness import faults as fault_mod
+    from experiment_harness import recording_setup
+    from experiment_harness import replay
+    from experiment_harness import runconfig
+    from experiment_harness.session import Session
 
     work = tempfile.mkdtemp(prefix="replay_")
     try:

@@ -20,9 +20,10 @@ def main(argv=None) -> int:
     parser.add_argument("--graph-png", metavar="PNG", help="draw that schema graph to this image")
     args = parser.parse_args(argv)
 
-    from strategy_layers import drawing, runconfig
-    from strategy_layers.trees import UnknownTree, check_tree, tree_module
-    from strategy_layers.tree import TreeError
+    from strategy_trees import display
+    from experiment_harness import runconfig
+    from strategy_trees.registry import UnknownTree, check_tree, tree_module
+    from strategy_trees.tree import TreeError
 
     try:
         module = tree_module(args.tree)
@@ -30,7 +31,7 @@ def main(argv=None) -> int:
         check_tree(args.tree)
         print(tree.describe())
         if args.draw:
-            drawing.draw_tree(tree, args.draw)
+            display.draw_tree(tree, args.draw)
             print(f"\ndrawn to {args.draw}")
         if args.graph:
             tree.strategy(args.graph)

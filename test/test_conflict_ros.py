@@ -2,8 +2,8 @@
 puts this process on a ROS domain of its own, localhost only)."""
 import pytest
 
-from strategy_layers import runconfig
-from strategy_layers.session import Session
+from experiment_harness import runconfig
+from experiment_harness.session import Session
 
 
 def test_a_fight_injures_both_in_proportion_to_the_other_and_the_weak_dies_first():

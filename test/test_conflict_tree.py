@@ -3,8 +3,9 @@ import pytest
 
 from schema_nodes import Memory
 from schema_nodes.schema import Context, thaw
-from strategy_layers import conflict, runconfig
-from strategy_layers.conflict import (
+from paper_trees import conflict
+from experiment_harness import runconfig
+from paper_trees.conflict import (
     AvoidOpponentDrive,
     DisplayDrive,
     FightDrive,
@@ -63,8 +64,8 @@ def suppressed(graph, active):
 
 def test_tree_is_consistent_and_bottom_up():
     # The conflict layers inhibit the foraging drives below them: check the two trees together.
-    from strategy_layers import foraging
-    from strategy_layers.tree import StrategyTree
+    from paper_trees import foraging
+    from strategy_trees.tree import StrategyTree
 
     StrategyTree("both", "", "", "", foraging.TREE.strategies + TREE.strategies).check()
     assert TREE.names() == STRATEGIES

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from strategy_layers import statistics
-from strategy_layers.foraging import TREE
+from strategy_trees import viability
+from paper_trees.foraging import TREE
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NAMES = TREE.names()
@@ -17,38 +17,38 @@ NAMES = TREE.names()
 def test_the_unit_names_the_trial_length():
     assert TREE.unit_for() == "feedings per 120 s"
     assert TREE.unit_for(96.0) == "feedings per 96 s"
-    summary = statistics.summarize(TREE, {NAMES[0]: [1, 2], NAMES[1]: [2, 3]}, duration=60.0)
+    summary = viability.summarize(TREE, {NAMES[0]: [1, 2], NAMES[1]: [2, 3]}, duration=60.0)
     assert summary["unit"] == "feedings per 60 s"
 
 
 def test_welch_one_sided_confidence_and_the_degenerate_cases():
-    better = statistics.welch_one_sided([3, 3, 4, 4, 3, 4], [1, 2, 1, 2, 2, 1])
+    better = viability.welch_one_sided([3, 3, 4, 4, 3, 4], [1, 2, 1, 2, 2, 1])
     assert better["t"] > 0 and better["confidence"] > 0.999
-    worse = statistics.welch_one_sided([1, 2, 1, 2, 2, 1], [3, 3, 4, 4, 3, 4])
+    worse = viability.welch_one_sided([1, 2, 1, 2, 2, 1], [3, 3, 4, 4, 3, 4])
     assert worse["confidence"] < 0.001
     # No variance at all: the test is undefined; better by the means or not.
-    assert statistics.welch_one_sided([3, 3], [2, 2]) == {"t": None, "p_one_sided": 0.0, "confidence": 1.0}
-    assert statistics.welch_one_sided([2, 2], [2, 2])["confidence"] == 0.0
+    assert viability.welch_one_sided([3, 3], [2, 2]) == {"t": None, "p_one_sided": 0.0, "confidence": 1.0}
+    assert viability.welch_one_sided([2, 2], [2, 2])["confidence"] == 0.0
 
 
 def test_confidence_levels_are_shown_rounded_down():
-    assert statistics.percent_down(0.98950) == "98.9%"
-    assert statistics.percent_down(0.99) == "99.0%" and statistics.percent_down(1.0) == "100.0%"
-    assert statistics.percent_down(0.9999999) == "99.9%"
+    assert viability.percent_down(0.98950) == "98.9%"
+    assert viability.percent_down(0.99) == "99.0%" and viability.percent_down(1.0) == "100.0%"
+    assert viability.percent_down(0.9999999) == "99.9%"
 
 
 def test_counts_within_a_horizon_cut_the_same_trials_short():
     times = [[16.6, 51.5, 86.4], [32.5, 67.4, 102.3], []]
-    assert statistics.counts_within(times, 120) == [3, 3, 0]
-    assert statistics.counts_within(times, 100) == [3, 2, 0]
-    assert statistics.counts_within(times, 51.5) == [2, 1, 0]      # an event at the end still counts
-    rows = statistics.horizons(TREE, {NAMES[0]: [[10.0], [50.0]], NAMES[1]: [[10.0, 40.0], [10.0, 90.0]]},
+    assert viability.counts_within(times, 120) == [3, 3, 0]
+    assert viability.counts_within(times, 100) == [3, 2, 0]
+    assert viability.counts_within(times, 51.5) == [2, 1, 0]      # an event at the end still counts
+    rows = viability.horizons(TREE, {NAMES[0]: [[10.0], [50.0]], NAMES[1]: [[10.0, 40.0], [10.0, 90.0]]},
                                [45.0, 100.0])
     assert [r["duration"] for r in rows] == [45.0, 100.0] and rows[0]["unit"] == "feedings per 45 s"
     first, second = rows[0]["strategies"]
     assert (first["name"], first["mean"], second["mean"]) == (NAMES[0], 0.5, 1.5)
     assert second["vs_predecessor"]["confidence"] > 0.5
-    text = statistics.horizons_markdown("foraging", "feeding_rate", rows)
+    text = viability.horizons_markdown("foraging", "feeding_rate", rows)
     assert "| 45 | 0.50 +/- 0.71 | 1.50 +/- 0.71 (" in text and "| 100 | 1.00 +/- 0.00 | 2.00 +/- 0.00 (100.0%) |" in text
 
 

@@ -10,7 +10,8 @@ from hypothesis import given, settings, strategies as st
 from khepera_sim.faults import SensorFault, SensorFaults
 from khepera_sim.world import World
 from schema_nodes.tick import Log, ProtocolSpec, TickProtocol, Evaluate, Request, PRECEDING
-from strategy_layers import faults, runconfig
+from experiment_harness import faults
+from experiment_harness import runconfig
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -3,9 +3,9 @@ import math
 
 import pytest
 
-from strategy_layers import runconfig
-from strategy_layers.monitor import ControlMonitor
-from strategy_layers.session import Session
+from experiment_harness import runconfig
+from experiment_harness.monitor import ControlMonitor
+from experiment_harness.session import Session
 
 CLOCKWISE = ["north_west", "north_east", "south_east", "south_west"]
 

@@ -4,9 +4,10 @@ import math
 import pytest
 
 from schema_nodes.schema import Context
-from strategy_layers import foraging, runconfig
-from strategy_layers.shared import ApproachObject, ObstacleSense, TurnAway, TurnToward
-from strategy_layers.tree import TreeError
+from paper_trees import foraging
+from experiment_harness import runconfig
+from paper_trees.shared import ApproachObject, ObstacleSense, TurnAway, TurnToward
+from strategy_trees.tree import TreeError
 
 TREE = foraging.TREE
 CLOCKWISE = ["north_west", "north_east", "south_east", "south_west"]
@@ -177,7 +178,7 @@ def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):
 
 def test_turn_toward_dead_reckons_from_the_last_fix_through_headings_without_one():
     from schema_nodes.codec import TICK_S
-    from strategy_layers.shared import TurnMemory
+    from paper_trees.shared import TurnMemory
     comp = TurnToward("turn_toward", params={"gain": 3.0, "max_turn": 2.5, "search_turn": 1.5, "recall": 2.0})
     memory = TurnMemory("turn_memory")
     order = {"approach_general_feeder_position_drive": {"x": -0.6, "y": 0.6}}
@@ -203,7 +204,7 @@ def test_turn_toward_dead_reckons_from_the_last_fix_through_headings_without_one
 def test_both_trees_check_and_print_and_draw(tmp_path):
     import subprocess
     import sys
-    from strategy_layers.trees import check_tree
+    from strategy_trees.registry import check_tree
     check_tree("foraging")
     check_tree("conflict")  # its layers inhibit foraging drives: known through BUILT_ON
     png = tmp_path / "tree.png"
@@ -283,7 +284,7 @@ def test_exploration_search_turns_on_the_way_the_avoidance_turned():
 
 
 def test_obstacle_memory_records_the_avoidance_turn():
-    from strategy_layers.shared import ObstacleMemory, turn_side
+    from paper_trees.shared import ObstacleMemory, turn_side
     memory = ObstacleMemory("obstacle_memory")
     left = {"left": 0.8, "right": 0.1, "min_range": 0.01}
     state = memory.evaluate(ctx_for(memory, {"obstacle_sense": left}), None)

@@ -22,7 +22,7 @@ from std_msgs.msg import String  # noqa: E402
 from khepera_sim.node import KheperaSimNode  # noqa: E402
 from schema_nodes.hosting import Host  # noqa: E402
 from schema_nodes.qos import LOCKSTEP_QOS  # noqa: E402
-from strategy_layers import runconfig  # noqa: E402
+from experiment_harness import runconfig  # noqa: E402
 
 STRATEGY = "random_wandering"
 DURATION = 4.0

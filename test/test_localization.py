@@ -16,8 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from strategy_layers import localization as L
-from strategy_layers import vision as V
+from paper_trees import localization as L
+from paper_trees import vision as V
 from test_vision import CAMERA, load_world, render, true_bearing
 
 PIX = math.pi / 2 / 60

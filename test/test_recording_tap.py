@@ -74,8 +74,9 @@ def _record(tmp_path, name, local_taps, topics, seed=2, duration=4.0):
     """A seeded foraging trial, single-process hosting, recorded by an embedded Recorder.
     Returns (bag path, recorder, {topic: messages the schema nodes sent}, trajectory hash)."""
     from schema_nodes.node import local_buses
-    from strategy_layers import recording_setup, runconfig
-    from strategy_layers.session import Session
+    from experiment_harness import recording_setup
+    from experiment_harness import runconfig
+    from experiment_harness.session import Session
     cfg = runconfig.load("foraging")
     bag = tmp_path / name
     box = {}

@@ -243,8 +243,8 @@ def test_single_hosting_writes_sensor_topics_to_dds_only_for_subscribers():
     the robot had, while an unobserved sensor topic is not written at all."""
     from rclpy.node import Node
 
-    from strategy_layers import runconfig
-    from strategy_layers.session import Session
+    from experiment_harness import runconfig
+    from experiment_harness.session import Session
 
     box = {"pose": []}
 

@@ -22,9 +22,11 @@ from hypothesis import strategies as st
 
 from schema_nodes import codec
 from schema_nodes.schema import Context, NotSure, freeze, freeze_json, thaw
-from strategy_layers import localization, shared, vision
+from paper_trees import localization
 
 # ----------------------------------------------------------------------------- freeze
+from paper_trees import shared
+from paper_trees import vision
 
 _leaf = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text())
 _key = st.one_of(st.text(), st.integers(), st.floats(), st.booleans(), st.none())
@@ -130,7 +132,7 @@ def test_image_of_converts_a_frozen_percept_once_and_plain_ones_each_time():
 def _world_and_images(n=150):
     from khepera_sim.config import load_config
     from khepera_sim.world import World
-    from strategy_layers import runconfig
+    from experiment_harness import runconfig
     cfg = runconfig.load("foraging")
     world = World(load_config(), robots=1, seed=4)
     rng = np.random.default_rng(11)
@@ -345,8 +347,8 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
 
     from khepera_sim.qos import LOCKSTEP_QOS
     from schema_nodes.node import SchemaNode
-    from strategy_layers import runconfig
-    from strategy_layers.session import Session
+    from experiment_harness import runconfig
+    from experiment_harness.session import Session
 
     cfg = runconfig.load("foraging")
     results = {}

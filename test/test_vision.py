@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from strategy_layers import vision
+from paper_trees import vision
 
 WORLD_PATH = Path(__file__).resolve().parents[1] / "config" / "world.yaml"
 CAMERA = {"pixels": 60, "fov_deg": 90.0, "noise_sd": 3.0}

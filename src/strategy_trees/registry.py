@@ -4,8 +4,8 @@ from __future__ import annotations
 import importlib
 
 TREES = {
-    "foraging": "strategy_layers.foraging",
-    "conflict": "strategy_layers.conflict",
+    "foraging": "paper_trees.foraging",
+    "conflict": "paper_trees.conflict",
 }
 
 

@@ -25,7 +25,8 @@ from schema_nodes import Competence, Memory, Sense
 from schema_nodes.codec import TICK_S
 from schema_nodes.schema import thaw
 
-from . import localization, vision
+from . import localization
+from . import vision
 
 
 # The last percept converted by image_of and its image. A camera percept is frozen once by

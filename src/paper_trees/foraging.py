@@ -12,7 +12,7 @@ import math
 from schema_nodes import Drive, Memory
 from schema_nodes.schema import thaw
 
-from .composition import LayerSpec, compose, tree_layer
+from strategy_trees.composition import LayerSpec, compose, tree_layer
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
@@ -27,7 +27,7 @@ from .shared import (
     TurnToward,
     bearing_from,
 )
-from .tree import Strategy, StrategyTree
+from strategy_trees.tree import Strategy, StrategyTree
 
 # --------------------------------------------------------------------------- drives
 # Drives are listed from the highest priority down; each inhibits every drive below it

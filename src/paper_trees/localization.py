@@ -27,7 +27,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from strategy_layers.vision import (WALL, Palette, bearing_of_u, camera_params, edge_u,
+from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, edge_u,
                                     landmark_label, palette)
 
 _TWO_PI = 2.0 * math.pi

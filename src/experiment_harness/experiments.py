@@ -6,7 +6,7 @@ import math
 import yaml
 
 from .runconfig import ConfigError, default_path
-from .trees import TREES
+from strategy_trees.registry import TREES
 
 FIELDS = {"trials": int, "duration": float}
 

@@ -12,10 +12,11 @@ import math
 from schema_nodes import Competence, Drive, Memory, Sense
 from schema_nodes.schema import thaw
 
-from . import foraging, vision
-from .composition import LayerSpec, compose, tree_layer
+from . import foraging
+from . import vision
+from strategy_trees.composition import LayerSpec, compose, tree_layer
 from .shared import image_of, wrap
-from .tree import Strategy, StrategyTree
+from strategy_trees.tree import Strategy, StrategyTree
 
 # ------------------------------------------------------------------- senses and memories
 

@@ -13,7 +13,7 @@ import yaml
 
 from khepera_sim import config as sim_config
 
-from .trees import tree_module
+from strategy_trees.registry import tree_module
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG_DIR = os.path.join(REPO, "config")

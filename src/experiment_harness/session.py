@@ -15,7 +15,7 @@ from schema_nodes.hosting import Host
 
 from . import faults as fault_mod
 from . import runconfig
-from .trees import tree_module
+from strategy_trees.registry import tree_module
 
 
 class TrialTimeout(RuntimeError):
@@ -62,7 +62,7 @@ class Session:
             self._sim = sim
             return sim
 
-        # Fault injection (strategy_layers.faults): a killed node gets a process of its own.
+        # Fault injection (experiment_harness.faults): a killed node gets a process of its own.
         faults = fault_mod.validate(list(faults), self.graphs)
         # The simulator last: its wait for the trial acks starts once everything else exists.
         # Single hosting: the simulator hands the sensor messages to the sensor nodes

@@ -5,7 +5,7 @@ ROS domain of its own. A worker keeps one session (simulator + controller nodes)
 strategy and runs its trials through the simulator's reset, streaming one JSON line per
 trial. The parent collects the lines, then writes the statistics and the figures.
 
-    python -m strategy_layers.evaluation worker --tree foraging --strategy S --seeds 0,2,4 ...
+    python -m experiment_harness.evaluation worker --tree foraging --strategy S --seeds 0,2,4 ...
 """
 from __future__ import annotations
 
@@ -18,8 +18,9 @@ import subprocess
 import sys
 import time
 
-from . import figures, runconfig, statistics
-from .trees import tree_module
+from . import figures, runconfig
+from strategy_trees import viability
+from strategy_trees.registry import tree_module
 
 POSE_EVERY = 4  # keep every 4th tick of the pose trace for the path figures
 
@@ -42,14 +43,14 @@ def feeding_times(summary: dict) -> list[float]:
 
 def worker(argv=None) -> int:
     """Run the given trials of one or more strategies and print one JSON line per trial."""
-    parser = argparse.ArgumentParser(prog="strategy_layers.evaluation worker")
+    parser = argparse.ArgumentParser(prog="experiment_harness.evaluation worker")
     parser.add_argument("--tree", required=True)
     parser.add_argument("--strategy", action="append", required=True)
     parser.add_argument("--seeds", required=True, help="comma-separated")
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
     parser.add_argument("--hosting", default="single")
-    parser.add_argument("--fault", action="append", default=[], help="fault spec (strategy_layers.faults)")
+    parser.add_argument("--fault", action="append", default=[], help="fault spec (experiment_harness.faults)")
     args = parser.parse_args(argv)
     from . import faults as fault_mod
     from .session import Session
@@ -116,7 +117,7 @@ class Evaluation:
         for seeds, domain in zip(plan(self.strategies, self.trials, self.seed, self.jobs), self.domains()):
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
             env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-            argv = [sys.executable, "-m", "strategy_layers.evaluation", "worker", "--tree", self.tree,
+            argv = [sys.executable, "-m", "experiment_harness.evaluation", "worker", "--tree", self.tree,
                     "--seeds", ",".join(map(str, seeds)), "--duration", str(self.duration),
                     "--hosting", self.hosting]
             for s in self.strategies:
@@ -194,15 +195,15 @@ class Evaluation:
             extra[s] = {"seeds": [r["seed"] for r in recs], "rtf_mean": sum(rtf) / len(rtf)}
             if self.tree == "conflict":
                 extra[s]["censored"] = sum(1 for r in recs if r["summary"]["censored"])
-        summary = statistics.summarize(tree, values, extra, duration=self.duration)
+        summary = viability.summarize(tree, values, extra, duration=self.duration)
         summary["duration"] = self.duration
         with open(os.path.join(self.out, "table.md"), "w") as handle:
-            handle.write(statistics.table_markdown(summary))
+            handle.write(viability.table_markdown(summary))
         if self.horizons and self.tree == "foraging":
             times = {s: [feeding_times(r["summary"]) for r in recs] for s, recs in by_strategy.items()}
-            summary["horizons"] = statistics.horizons(tree, times, self.horizons)
+            summary["horizons"] = viability.horizons(tree, times, self.horizons)
             with open(os.path.join(self.out, "horizons.md"), "w") as handle:
-                handle.write(statistics.horizons_markdown(tree.name, tree.metric, summary["horizons"]))
+                handle.write(viability.horizons_markdown(tree.name, tree.metric, summary["horizons"]))
         with open(os.path.join(self.out, "summary.json"), "w") as handle:
             json.dump(summary, handle, indent=2)
         with open(os.path.join(self.out, "trials.jsonl"), "w") as handle:
@@ -237,5 +238,5 @@ def typical_trial(records, values, tree: str) -> dict:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "worker":
         sys.exit(worker(sys.argv[2:]))
-    print("usage: python -m strategy_layers.evaluation worker ...; use scripts/evaluate.py", file=sys.stderr)
+    print("usage: python -m experiment_harness.evaluation worker ...; use scripts/evaluate.py", file=sys.stderr)
     sys.exit(2)

@@ -1,1 +1,0 @@
-"""strategy_layers package."""
