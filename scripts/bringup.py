@@ -23,22 +23,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from experiment_harness.cli import rate as parse_rate, seconds as positive  # noqa: E402
-from strategy_trees.registry import TREES, tree_module  # noqa: E402
+from strategy_trees.registry import BUILTIN  # noqa: E402
 
 HOSTING = ("single", "per-layer", "per-node")
 
 
 def strategies_help() -> str:
+    from strategy_trees.registry import available_trees, load_tree
     lines = ["strategies (bottom-up; default: the top one):"]
-    for name in TREES:
-        lines.append(f"  {name}: {', '.join(tree_module(name).TREE.names())}")
+    for name in available_trees():
+        try:
+            lines.append(f"  {name}: {', '.join(load_tree(name).names())}")
+        except Exception as err:  # noqa: BLE001 - a broken plug-in must not hide the others
+            lines.append(f"  {name}: cannot be loaded ({err})")
+    lines.append("TREE may also be a Python file that defines TREE (docs/tutorial.md).")
     return "\n".join(lines)
 
 
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, epilog=strategies_help(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("tree", choices=list(TREES), help="which strategy tree")
+    parser.add_argument("tree", help=f"a strategy tree: {', '.join(BUILTIN)}, an installed one, or a .py file")
     parser.add_argument("--strategy", help="strategy to run (default: the tree's top strategy)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the trial (start pose, noise); default 0")
     parser.add_argument("--rate", type=parse_rate, default=1.0,
@@ -74,15 +79,16 @@ def main(argv=None) -> int:
     from experiment_harness import faults as fault_mod
     from experiment_harness.monitor import ControlMonitor
     from experiment_harness.session import Session, TrialTimeout
+    from strategy_trees.registry import UnknownTree, load_tree
     from strategy_trees.tree import TreeError
 
-    module = tree_module(args.tree)
     try:
-        strategy = module.TREE.strategy(args.strategy).name if args.strategy else module.TREE.root.name
+        tree = load_tree(args.tree)
+        strategy = tree.strategy(args.strategy).name if args.strategy else tree.root.name
         cfg = runconfig.load(args.tree, world_file=args.world)
-        duration = args.duration or experiments.load()[args.tree]["duration"]
+        duration = args.duration or experiments.settings(tree.name, tree)["duration"]
         faults = fault_mod.validate(fault_mod.parse_all(args.fault), runconfig.build_graphs(args.tree, strategy, cfg))
-    except (TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
+    except (UnknownTree, TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
 
@@ -90,7 +96,7 @@ def main(argv=None) -> int:
         print(f"bringup: --record {args.record}: already exists; choose a new directory", file=sys.stderr)
         return 2
 
-    robots = [r["name"] for r in cfg["world"]["robots"][:module.ROBOTS]]
+    robots = [r["name"] for r in cfg["world"]["robots"][:tree.robots]]
     monitor = {}
     extra = []
     recorder = {}

@@ -26,12 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from experiment_harness.cli import positive_int, seconds as positive, seconds_list  # noqa: E402
-from strategy_trees.registry import TREES, tree_module  # noqa: E402
+from strategy_trees.registry import BUILTIN  # noqa: E402
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("tree", choices=list(TREES))
+    parser.add_argument("tree", help=f"a strategy tree: {', '.join(BUILTIN)}, an installed one, or a .py file")
     parser.add_argument("--trials", type=positive_int, help="trials per strategy (default: config/experiments.yaml, 20)")
     parser.add_argument("--duration", type=positive, help="simulated seconds per trial (default: config/experiments.yaml)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first trial (default 0)")
@@ -58,12 +58,12 @@ def main(argv=None) -> int:
     from experiment_harness import runconfig
     from experiment_harness import faults as fault_mod
     from experiment_harness.evaluation import Evaluation, metric_of
+    from strategy_trees.registry import UnknownTree, load_tree
     from strategy_trees.tree import TreeError
 
-    module = tree_module(args.tree)
-    tree = module.TREE
     try:
-        settings = experiments.load()[args.tree]
+        tree = load_tree(args.tree)
+        settings = experiments.settings(tree.name, tree)
         strategies = tree.names() if not args.strategies else [
             tree.strategy(s.strip()).name for s in args.strategies.split(",") if s.strip()]
         strategies = [s for s in tree.names() if s in strategies]  # bottom-up order
@@ -74,15 +74,16 @@ def main(argv=None) -> int:
                 fault_mod.validate(faults, runconfig.build_graphs(args.tree, s, cfg))
             except fault_mod.FaultSpecError as err:
                 raise fault_mod.FaultSpecError(f"{err} (strategy {s}; pick strategies with --strategies)") from None
-    except (TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
+    except (UnknownTree, TreeError, runconfig.ConfigError, fault_mod.FaultSpecError) as err:
         print(f"evaluate: {err}", file=sys.stderr)
         return 2
     trials = args.trials or settings["trials"]
     duration = args.duration or settings["duration"]
     out = args.out or os.path.join("runs", f"{args.tree}-{time.strftime('%Y%m%d-%H%M%S')}")
     jobs = min(args.jobs, trials)
-    if args.horizons and args.tree != "foraging":
-        print("evaluate: --horizons applies to the foraging tree (a count per trial)", file=sys.stderr)
+    if args.horizons and tree.metric != "feeding_rate":
+        print("evaluate: --horizons applies to trees whose metric is a count per trial (feeding_rate)",
+              file=sys.stderr)
         return 2
     if args.horizons and args.degradation:
         print("evaluate: --horizons does not apply to --degradation", file=sys.stderr)

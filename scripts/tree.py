@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("tree", help="foraging or conflict")
+    parser.add_argument("tree", help="foraging, conflict, an installed tree, or a .py file that defines TREE")
     parser.add_argument("--draw", metavar="PNG", help="draw the tree to this image")
     parser.add_argument("--graph", metavar="STRATEGY",
                         help="also print the composed schema graph of this strategy's controller")
@@ -22,28 +22,26 @@ def main(argv=None) -> int:
 
     from strategy_trees import display
     from experiment_harness import runconfig
-    from strategy_trees.registry import UnknownTree, check_tree, tree_module
+    from strategy_trees.registry import UnknownTree, load_tree
     from strategy_trees.tree import TreeError
 
     try:
-        module = tree_module(args.tree)
-        tree = module.TREE
-        check_tree(args.tree)
+        tree = load_tree(args.tree)
+        if args.graph:
+            tree.strategy(args.graph)
+        # Compose every strategy's controller: graph problems surface here, with file:line.
+        cfg = runconfig.load(args.tree)
+        graphs = {name: tree.build_graphs(name, cfg) for name in tree.names()}
         print(tree.describe())
         if args.draw:
             display.draw_tree(tree, args.draw)
             print(f"\ndrawn to {args.draw}")
-        if args.graph:
-            tree.strategy(args.graph)
-            cfg = runconfig.load(args.tree)
-            graphs = runconfig.build_graphs(args.tree, args.graph, cfg)
-            for graph in graphs:
-                graph.validate()
-                print()
-                print(graph.describe())
-                if args.graph_png:
-                    graph.draw(args.graph_png)
-                    print(f"drawn to {args.graph_png}")
+        for graph in graphs.get(args.graph, []):
+            print()
+            print(graph.describe())
+            if args.graph_png:
+                graph.draw(args.graph_png)
+                print(f"drawn to {args.graph_png}")
     except (UnknownTree, TreeError, runconfig.ConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

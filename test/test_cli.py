@@ -25,7 +25,7 @@ def test_help_lists_every_strategy():
     (["foraging", "--strategy", "wander"], "valid strategies: random_wandering"),
     (["foraging", "--rate", "fast"], "--rate"),
     (["foraging", "--duration", "-3"], "positive number of seconds"),
-    (["nope"], "invalid choice"),
+    (["nope"], "unknown strategy tree 'nope'; valid trees: foraging, conflict"),
     (["foraging", "--fault", "kill:nothing@3"], "unknown schema 'nothing'"),
 ])
 def test_bringup_refuses_bad_options(args, message):

@@ -63,11 +63,11 @@ def suppressed(graph, active):
 # ------------------------------------------------------------------- the tree as data
 
 def test_tree_is_consistent_and_bottom_up():
-    # The conflict layers inhibit the foraging drives below them: check the two trees together.
+    # The conflict layers inhibit the foraging drives below them: known through built_on.
     from paper_trees import foraging
-    from strategy_trees.tree import StrategyTree
 
-    StrategyTree("both", "", "", "", foraging.TREE.strategies + TREE.strategies).check()
+    assert TREE.built_on is foraging.TREE and TREE.base_strategy == "approach_general_feeder_position"
+    TREE.check()
     assert TREE.names() == STRATEGIES
     assert TREE.predecessor("reactive_yielding") == "uncritical_fighting"
     assert TREE.predecessor("stylized_hierarchy_formation") == "pecking_order_adherence"
@@ -124,7 +124,7 @@ def test_fight_drive_attacks_on_sight_with_the_approach_object_competence():
     drive = FightDrive("fight_drive", params={"speed": 0.14})
     assert drive.evaluate(ctx_for(drive, {"khepera_sense": None})) is None
     assert drive.evaluate(ctx_for(drive, {"khepera_sense": SEEN})) == {"bearing": 0.2, "speed": 0.14}
-    assert conflict.LAYERS["uncritical_fighting"].competences == ["approach_object"]
+    assert conflict.LAYERS["uncritical_fighting"].competences == ("approach_object",)
     # Fighting overrides every foraging layer (also obstacle avoidance: contact is the fight).
     assert set(conflict.FORAGING_DRIVES) <= set(conflict.LAYERS["uncritical_fighting"].inhibits)
 

@@ -84,7 +84,7 @@ def test_evaluate_writes_the_summary_table_horizons_and_figures(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["conflict", "--horizons", "60"], "applies to the foraging tree"),
+    (["conflict", "--horizons", "60"], "applies to trees whose metric is a count per trial"),
     (["foraging", "--duration", "60", "--horizons", "30,90"], "longer than the trials"),
     (["foraging", "--horizons", "ten"], "positive number of seconds"),
 ])

@@ -204,9 +204,9 @@ def test_turn_toward_dead_reckons_from_the_last_fix_through_headings_without_one
 def test_both_trees_check_and_print_and_draw(tmp_path):
     import subprocess
     import sys
-    from strategy_trees.registry import check_tree
-    check_tree("foraging")
-    check_tree("conflict")  # its layers inhibit foraging drives: known through BUILT_ON
+    from strategy_trees.registry import load_tree
+    load_tree("foraging").check()
+    load_tree("conflict").check()  # its layers inhibit foraging drives: known through built_on
     png = tmp_path / "tree.png"
     out = subprocess.run([sys.executable, "scripts/tree.py", "conflict", "--draw", str(png)],
                          capture_output=True, text=True, timeout=120, cwd=str(__import__("pathlib").Path(__file__).parents[1]))

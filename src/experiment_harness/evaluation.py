@@ -20,16 +20,14 @@ import time
 
 from . import figures, runconfig
 from strategy_trees import viability
-from strategy_trees.registry import tree_module
+from strategy_trees.registry import load_tree
 
 POSE_EVERY = 4  # keep every 4th tick of the pose trace for the path figures
 
 
 def metric_of(tree: str, summary: dict) -> float:
     """The trial's value of the tree's metric."""
-    if tree == "foraging":
-        return float(summary["feedings"])
-    return float(summary["survival_time"])
+    return float(summary[load_tree(tree).metric_field])
 
 
 def feeding_times(summary: dict) -> list[float]:
@@ -182,8 +180,7 @@ class Evaluation:
 
     def write(self, cfg: dict) -> dict:
         """summary.json, table.md, trials.jsonl and the two figures in `out`."""
-        module = tree_module(self.tree)
-        tree = module.TREE
+        tree = load_tree(self.tree)
         os.makedirs(self.out, exist_ok=True)
         by_strategy: dict[str, list[dict]] = {}
         for record in sorted(self.lines, key=lambda r: (tree.names().index(r["strategy"]), r["seed"])):
@@ -193,13 +190,13 @@ class Evaluation:
         for s, recs in by_strategy.items():
             rtf = [r["summary"]["rtf"] for r in recs]
             extra[s] = {"seeds": [r["seed"] for r in recs], "rtf_mean": sum(rtf) / len(rtf)}
-            if self.tree == "conflict":
+            if tree.metric == "survival_time":
                 extra[s]["censored"] = sum(1 for r in recs if r["summary"]["censored"])
         summary = viability.summarize(tree, values, extra, duration=self.duration)
         summary["duration"] = self.duration
         with open(os.path.join(self.out, "table.md"), "w") as handle:
             handle.write(viability.table_markdown(summary))
-        if self.horizons and self.tree == "foraging":
+        if self.horizons and tree.metric == "feeding_rate":
             times = {s: [feeding_times(r["summary"]) for r in recs] for s, recs in by_strategy.items()}
             summary["horizons"] = viability.horizons(tree, times, self.horizons)
             with open(os.path.join(self.out, "horizons.md"), "w") as handle:
@@ -210,7 +207,7 @@ class Evaluation:
             for record in self.lines:
                 handle.write(json.dumps({k: v for k, v in record.items() if k != "poses"}) + "\n")
         typical = {s: typical_trial(recs, values[s], self.tree) for s, recs in by_strategy.items()}
-        if self.tree == "foraging":
+        if tree.metric == "feeding_rate":
             figures.performance_bars(summary, os.path.join(self.out, "feeding_rates.png"), summary["unit"])
             tracks = {s: [(p[2], p[3]) for p in rec["poses"]] for s, rec in typical.items()}
             figures.paths(cfg["world"], tracks, os.path.join(self.out, "paths.png"),

@@ -6,9 +6,14 @@ import math
 import yaml
 
 from .runconfig import ConfigError, default_path
-from strategy_trees.registry import TREES
+from strategy_trees.registry import available_trees
 
 FIELDS = {"trials": int, "duration": float}
+
+
+def settings(name: str, tree, path: str | None = None) -> dict:
+    """Trials and duration for tree `name`: experiments.yaml's entry, else the tree's defaults."""
+    return load(path).get(name) or {"trials": tree.trials, "duration": tree.duration}
 
 
 def load(path: str | None = None) -> dict:
@@ -25,8 +30,8 @@ def load(path: str | None = None) -> dict:
         raise ConfigError(f"{path}: expected a mapping of trees")
     out = {}
     for tree, values in data.items():
-        if tree not in TREES:
-            raise ConfigError(f"{path}: {tree}: unknown tree; valid: {', '.join(TREES)}")
+        if tree not in available_trees():
+            raise ConfigError(f"{path}: {tree}: unknown tree; valid: {', '.join(available_trees())}")
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: {tree}: expected a mapping")
         for key in values:

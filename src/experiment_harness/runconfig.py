@@ -13,7 +13,7 @@ import yaml
 
 from khepera_sim import config as sim_config
 
-from strategy_trees.registry import tree_module
+from strategy_trees.registry import load_tree
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG_DIR = os.path.join(REPO, "config")
@@ -39,26 +39,26 @@ def _read_yaml(path: str):
         raise ConfigError(f"{path}: not valid YAML: {err}") from None
 
 
-def _sections_of(module) -> dict[str, set[str]]:
+def _sections_of(tree, derived: dict) -> dict[str, set[str]]:
     """Which parameters each section of the tree's YAML may hold: the schemas' defaults."""
     allowed: dict[str, set[str]] = {}
-    for spec in module.LAYERS.values():
-        cls, section = spec.drive[1], spec.drive[2]
-        if section:
-            allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
-    for cls, section, *_ in module.SCHEMAS.values():
+    users = [(layer.drive_class, layer.params) for layer in tree.all_layers().values()]
+    users += [(spec.cls, spec.params) for spec in tree.all_schemas().values()]
+    for cls, section in users:
         if section:
             allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
     # These are given to the schemas by the composition (from the world and robot files).
-    injected = {"world", "camera", "injury_rate"}
-    return {section: keys - injected for section, keys in allowed.items()}
+    injected = {"world", "camera"}
+    return {section: keys - injected - set(derived.get(section, {})) for section, keys in allowed.items()}
 
 
-def check_tree_params(path: str, data, module, world: dict) -> dict:
+def check_tree_params(path: str, data, tree, world: dict, derived: dict) -> dict:
     """Refuse unknown sections/fields, non-finite numbers and unknown landmark names."""
+    if data is None:
+        return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
-    allowed = _sections_of(module)
+    allowed = _sections_of(tree, derived)
     landmark_names = {lm["name"] for lm in world.get("landmarks", [])}
     for section, values in data.items():
         if section not in allowed:
@@ -89,38 +89,49 @@ def load(tree: str, world_file: str | None = None, robot_file: str | None = None
     (replay uses the recorded copies). Returns {"world", "robot", "params", "files":
     {role: {"path", "text"}}, ...}.
     """
-    module = tree_module(tree)
+    spec = load_tree(tree)
     world_file = world_file or default_path("world.yaml")
     robot_file = robot_file or default_path("khepera.yaml")
     # A tree's parameters: those of the trees it is built on, then its own file.
-    param_files = list(base_param_files) if base_param_files is not None else [
-        default_path(f"{base}.yaml") for base in getattr(module, "BUILT_ON", ())]
-    param_files.append(params_file or default_path(f"{tree}.yaml"))
-    overrides = {**getattr(module, "ROBOT_OVERRIDES", {}), **(robot_overrides or {})}
+    below = spec.built_on.param_files() if spec.built_on else []
+    own = params_file or spec.params_file
+    param_files = (list(base_param_files) if base_param_files is not None else below) + ([own] if own else [])
+    overrides = {**_overrides_of(spec), **(robot_overrides or {})}
     try:
         sim = sim_config.load_config(world_file, robot_file, robot_overrides=overrides or None)
     except sim_config.ConfigError as err:
         raise ConfigError(str(err)) from None
     world, robot = sim.world, sim.robot
+    derived = spec.derive_params({"world": world, "robot": robot})
     params: dict = {}
     files = {"world": world_file, "robot": robot_file}
     for i, path in enumerate(param_files):
         data, _ = _read_yaml(path)
-        params.update(check_tree_params(path, data, module, world))
+        params.update(check_tree_params(path, data, spec, world, derived))
         files[f"params{i}" if i < len(param_files) - 1 else "params"] = path
     texts = {}
     for role, path in files.items():
         with open(path) as handle:
-            texts[role] = {"path": os.path.relpath(path, REPO), "text": handle.read()}
+            texts[role] = {"path": _recorded_path(path), "text": handle.read()}
     return {"tree": tree, "world": world, "robot": robot, "params": params, "files": texts,
             "robot_overrides": overrides}
 
 
+def _overrides_of(tree) -> dict:
+    """Robot-file changes of the tree and of the trees it is built on (its own win)."""
+    below = _overrides_of(tree.built_on) if tree.built_on else {}
+    return {**below, **tree.robot_overrides}
+
+
+def _recorded_path(path: str) -> str:
+    """Paths inside the checkout are kept relative to it (a recording stays portable)."""
+    path = os.path.abspath(path)
+    return os.path.relpath(path, REPO) if path.startswith(REPO + os.sep) else path
+
+
 def build_graphs(tree: str, strategy: str, cfg: dict) -> list:
     """One schema graph per robot of the world, for the given strategy of the tree."""
-    module = tree_module(tree)
-    module.TREE.strategy(strategy)  # refuses unknown names with the list of valid ones
-    return module.build_graphs(strategy, cfg)
+    return load_tree(tree).build_graphs(strategy, cfg)
 
 
 def abs_path(path: str) -> str:

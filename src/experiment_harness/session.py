@@ -15,7 +15,7 @@ from schema_nodes.hosting import Host
 
 from . import faults as fault_mod
 from . import runconfig
-from strategy_trees.registry import tree_module
+from strategy_trees.registry import load_tree
 
 
 class TrialTimeout(RuntimeError):
@@ -37,7 +37,7 @@ class Session:
                  duration: float = 120.0, seed: int = 0, extra_nodes=(), record_poses: bool = False,
                  child_log=None, install_signal_handlers: bool = False, faults=(), local_inputs: bool = True):
         self.tree, self.strategy, self.cfg = tree, strategy, cfg
-        self.module = tree_module(tree)
+        self.spec = load_tree(tree)
         self.graphs = runconfig.build_graphs(tree, strategy, cfg)
         self.duration = duration
         self.hosting = hosting
@@ -49,12 +49,12 @@ class Session:
         files = cfg["files"]
 
         # Conflict: the trial is over once the weak robot (the metric's subject) is dead.
-        names = [r["name"] for r in cfg["world"]["robots"][:self.module.ROBOTS]]
-        end_when_dead = (weakest_robot(cfg["world"], names),) if tree == "conflict" else ()
+        names = [r["name"] for r in cfg["world"]["robots"][:self.spec.robots]]
+        end_when_dead = (weakest_robot(cfg["world"], names),) if self.spec.metric == "survival_time" else ()
 
         def simulator(context):
             sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks, end_when_dead=end_when_dead,
-                                 robots=self.module.ROBOTS, world=runconfig.abs_path(files["world"]["path"]),
+                                 robots=self.spec.robots, world=runconfig.abs_path(files["world"]["path"]),
                                  robot_config=runconfig.abs_path(files["robot"]["path"]),
                                  robot_overrides=cfg.get("robot_overrides") or None, context=context)
             if record_poses:
@@ -140,7 +140,7 @@ class Session:
             "command_timeouts": stats["command_timeouts"],
             "faults": self.injector.summary() if self.injector is not None else [],
         }
-        if self.tree == "conflict":
+        if self.spec.metric == "survival_time":
             weak = weakest_robot(self.cfg["world"], robots)
             death = stats["death_time"][weak]
             summary["weak_robot"] = weak

@@ -12,11 +12,9 @@ import math
 from schema_nodes import Competence, Drive, Memory, Sense
 from schema_nodes.schema import thaw
 
-from . import foraging
-from . import vision
-from strategy_trees.composition import LayerSpec, compose, tree_layer
+from . import foraging, vision
 from .shared import image_of, wrap
-from strategy_trees.tree import Strategy, StrategyTree
+from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 
 # ------------------------------------------------------------------- senses and memories
 
@@ -226,52 +224,43 @@ FORAGING_DRIVES = [
     "structured_exploration_drive", "move_drive",
 ]
 
-LAYERS = {
-    **foraging.LAYERS,
-    "uncritical_fighting": LayerSpec(
-        drive=("fight_drive", FightDrive, "uncritical_fighting"),
-        sources=[("khepera_sense", 1.0)],
-        competences=["approach_object"],
-        inhibits=FORAGING_DRIVES,
-        own=["khepera_sense"],
-    ),
-    "reactive_yielding": LayerSpec(
-        drive=("yield_drive", YieldDrive, None),
-        sources=[("weak_sense", 1.0)],
-        competences=[],
-        inhibits=["fight_drive"],
-        own=["weak_sense"],
-    ),
-    "pecking_order_adherence": LayerSpec(
-        drive=("avoid_opponent_drive", AvoidOpponentDrive, "pecking_order_adherence"),
-        # Fires with the memory and either the opponent in view or an attack felt.
-        sources=[("weak_memory", 1.0), ("khepera_sense", 1.0), ("weak_sense", 1.0), ("obstacle_sense", 0.0)],
-        threshold=2.0,
-        competences=["approach_object"],
-        inhibits=["fight_drive"] + FORAGING_DRIVES,
-        own=["weak_memory"],
-    ),
-    "stylized_hierarchy_formation": LayerSpec(
-        drive=("display_drive", DisplayDrive, "stylized_hierarchy_formation"),
-        sources=[("injury_sensor", 1.0), ("opponent_memory", 0.0), ("weak_memory", 0.0)],
-        competences=["stand_still"],
-        inhibits=["avoid_opponent_drive", "yield_drive", "fight_drive"] + FORAGING_DRIVES,
-        own=["opponent_memory", "stand_still"],
-    ),
-}
+UNCRITICAL_FIGHTING = Layer(
+    "uncritical_fighting", drive="fight_drive", drive_class=FightDrive, params="uncritical_fighting",
+    sources=[("khepera_sense", 1.0)], competences=["approach_object"], inhibits=FORAGING_DRIVES,
+    owns=["khepera_sense"],
+)
+REACTIVE_YIELDING = Layer(
+    "reactive_yielding", drive="yield_drive", drive_class=YieldDrive,
+    sources=[("weak_sense", 1.0)], inhibits=["fight_drive"], owns=["weak_sense"],
+)
+PECKING_ORDER_ADHERENCE = Layer(
+    "pecking_order_adherence", drive="avoid_opponent_drive", drive_class=AvoidOpponentDrive,
+    params="pecking_order_adherence",
+    # Fires with the memory and either the opponent in view or an attack felt.
+    sources=[("weak_memory", 1.0), ("khepera_sense", 1.0), ("weak_sense", 1.0), ("obstacle_sense", 0.0)],
+    threshold=2.0, competences=["approach_object"], inhibits=["fight_drive"] + FORAGING_DRIVES,
+    owns=["weak_memory"],
+)
+STYLIZED_HIERARCHY_FORMATION = Layer(
+    "stylized_hierarchy_formation", drive="display_drive", drive_class=DisplayDrive,
+    params="stylized_hierarchy_formation",
+    sources=[("injury_sensor", 1.0), ("opponent_memory", 0.0), ("weak_memory", 0.0)],
+    competences=["stand_still"],
+    inhibits=["avoid_opponent_drive", "yield_drive", "fight_drive"] + FORAGING_DRIVES,
+    owns=["opponent_memory", "stand_still"],
+)
 
-SCHEMAS = {
-    **foraging.SCHEMAS,
-    "khepera_sense": (KheperaSense, None, [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
-    "weak_sense": (WeakSense, "weak_sense", [("injury_sensor", 1.0)], 1.0, ["injury_sensor"]),
-    # In pecking order adherence the weak memory echoes the weak sense only; the
-    # stylized layer adds the opponent memory as a second source (see build_graph).
-    "weak_memory": (WeakMemory, None, [("injury_sensor", 1.0), ("weak_sense", 0.0)], 1.0, ["weak_sense"]),
-    "opponent_memory": (OpponentMemory, "stylized_hierarchy_formation",
-                        [("injury_sensor", 1.0), ("khepera_sense", 0.0)], 1.0,
-                        ["khepera_sense", "injury_sensor"]),
-    "stand_still": (StandStill, None, [], 1.0, []),
-}
+SCHEMAS = [
+    SchemaSpec("khepera_sense", KheperaSense, None, [("camera_sensor", 1.0)], reads=["camera_sensor"]),
+    SchemaSpec("weak_sense", WeakSense, "weak_sense", [("injury_sensor", 1.0)], reads=["injury_sensor"]),
+    # In pecking order adherence the weak memory echoes the weak sense only; with the
+    # stylized layer the opponent memory (the display read) imprints it too.
+    SchemaSpec("weak_memory", WeakMemory, None, [("injury_sensor", 1.0), ("weak_sense", 0.0)],
+               reads=["weak_sense"], if_present=[("opponent_memory", 0.0)]),
+    SchemaSpec("opponent_memory", OpponentMemory, "stylized_hierarchy_formation",
+               [("injury_sensor", 1.0), ("khepera_sense", 0.0)], reads=["khepera_sense", "injury_sensor"]),
+    SchemaSpec("stand_still", StandStill, None),
+]
 
 FORAGING_ROOT = "approach_general_feeder_position"
 
@@ -285,7 +274,7 @@ TREE = StrategyTree(
             name="uncritical_fighting",
             description="Attack the other robot on sight and keep fighting until one dies.",
             skills=("opponent recognition", "attack"),
-            layers=(tree_layer(LAYERS, "uncritical_fighting", ("khepera_sense",)),),
+            layers=(UNCRITICAL_FIGHTING,),
             shared_schemas=("khepera_sense", "approach_object"),
             evaluation="baseline: survival of the weak robot when everybody fights",
         ),
@@ -293,7 +282,7 @@ TREE = StrategyTree(
             name="reactive_yielding",
             description="Stop fighting while sensing directly that the opponent is stronger.",
             skills=("sense weakness", "escape"),
-            layers=(tree_layer(LAYERS, "reactive_yielding", ("weak_sense",)),),
+            layers=(REACTIVE_YIELDING,),
             supporting=("uncritical_fighting",),
             shared_schemas=("weak_sense",),
             evaluation="aborting fights shortens them",
@@ -302,7 +291,7 @@ TREE = StrategyTree(
             name="pecking_order_adherence",
             description="Remember being weaker and avoid the opponent instead of fighting it.",
             skills=("remember social position", "avoid opponent"),
-            layers=(tree_layer(LAYERS, "pecking_order_adherence", ("weak_memory",)),),
+            layers=(PECKING_ORDER_ADHERENCE,),
             supporting=("reactive_yielding",),
             shared_schemas=("weak_memory",),
             evaluation="fewer fights once the hierarchy is known",
@@ -312,11 +301,20 @@ TREE = StrategyTree(
             description="Display (stand still for a time proportional to strength) on meeting an unknown "
                         "robot; read the opponent's display and imprint the weak memory without a fight.",
             skills=("display", "display interpretation"),
-            layers=(tree_layer(LAYERS, "stylized_hierarchy_formation", ("opponent_memory", "stand_still")),),
+            layers=(STYLIZED_HIERARCHY_FORMATION,),
             supporting=("pecking_order_adherence", "uncritical_fighting"),
             evaluation="no physical test of strength: the weak robot starts avoiding unhurt",
         ),
     ),
+    schemas=SCHEMAS,
+    # Both robots of the world, each with its own full graph, on top of the foraging root.
+    robots=2,
+    built_on=foraging.TREE,
+    base_strategy=FORAGING_ROOT,
+    params_file="conflict.yaml",
+    # Paper 6.1: "The energy reduction rate was for this experiment set to 0.0".
+    robot_overrides={"energy": {"decay_per_tick": 0.0}},
+    derived_params=lambda cfg: {"weak_sense": {"injury_rate": cfg["robot"]["injury"]["rate"]}},
     paper={
         "uncritical_fighting": (63.4, 25.0),
         "reactive_yielding": (73.9, 37.1),
@@ -325,33 +323,5 @@ TREE = StrategyTree(
     },
 )
 
-ROBOTS = 2  # both robots of the world, each with its own full graph
-BUILT_ON = ("foraging",)  # config/foraging.yaml applies to the foraging layers below
-# Paper 6.1: "The energy reduction rate was for this experiment set to 0.0".
-ROBOT_OVERRIDES = {"energy": {"decay_per_tick": 0.0}}
-
-
-def layer_names(strategy: str) -> list[str]:
-    """The foraging controller's layers, then the conflict layers of the strategy."""
-    foraging_layers = [layer.name for layer in foraging.TREE.layers(FORAGING_ROOT)]
-    return foraging_layers + [layer.name for layer in TREE.layers(strategy)]
-
-
-def build_graph(strategy: str, robot: str, params: dict, world: dict, camera: dict, injury_rate: float):
-    """The graph of one robot running `strategy` on top of the foraging controller."""
-    names = layer_names(strategy)
-    schemas = dict(SCHEMAS)
-    if "stylized_hierarchy_formation" in names:
-        cls, sect, sources, thr, providers = schemas["weak_memory"]
-        schemas["weak_memory"] = (cls, sect, sources + [("opponent_memory", 0.0)], thr,
-                                  providers + ["opponent_memory"])
-    params = {**params, "weak_sense": {**(params.get("weak_sense") or {}), "injury_rate": injury_rate}}
-    return compose(robot, names, LAYERS, schemas, params, world, camera)
-
-
-def build_graphs(strategy: str, cfg: dict) -> list:
-    """One graph per robot (both robots follow the same strategy, as in the paper)."""
-    world, camera = cfg["world"], cfg["robot"]["camera"]
-    rate = cfg["robot"]["injury"]["rate"]
-    return [build_graph(strategy, r["name"], cfg["params"], world, camera, rate)
-            for r in world["robots"][:ROBOTS]]
+# Every layer by name, the foraging layers below included.
+LAYERS = TREE.all_layers()

@@ -12,7 +12,6 @@ import math
 from schema_nodes import Drive, Memory
 from schema_nodes.schema import thaw
 
-from strategy_trees.composition import LayerSpec, compose, tree_layer
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
@@ -27,7 +26,7 @@ from .shared import (
     TurnToward,
     bearing_from,
 )
-from strategy_trees.tree import Strategy, StrategyTree
+from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 
 # --------------------------------------------------------------------------- drives
 # Drives are listed from the highest priority down; each inhibits every drive below it
@@ -217,84 +216,76 @@ class MoveDrive(Drive):
 
 # --------------------------------------------------------------------------- layers
 
-SEARCH_DRIVES = ["approach_general_feeder_position_drive", "structured_exploration_drive", "move_drive"]
+SEARCH_DRIVES = ("approach_general_feeder_position_drive", "structured_exploration_drive", "move_drive")
 
-LAYERS = {
-    "move": LayerSpec(
-        drive=("move_drive", MoveDrive, "move"),
-        sources=[("energy_sensor", 1.0)],
-        competences=["move_forward"],
-        inhibits=[],
-    ),
-    "avoid_obstacles": LayerSpec(
-        drive=("avoid_obstacles_drive", AvoidObstaclesDrive, None),
-        sources=[("obstacle_sense", 1.0)],
-        competences=["turn_away"],
-        inhibits=["approach_full_feeders_drive", "approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
-    ),
-    "approach_full_feeders": LayerSpec(
-        drive=("approach_full_feeders_drive", ApproachFullFeedersDrive, "approach_full_feeders"),
-        sources=[("full_feeder_sense", 1.0)],
-        competences=["approach_object"],
-        inhibits=["approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
-    ),
-    "touch_full_feeders": LayerSpec(
-        drive=("touch_full_feeders_drive", TouchFullFeedersDrive, "touch_full_feeders"),
-        sources=[("full_feeder_sense", 1.0)],
-        competences=["approach_object"],
-        inhibits=["avoid_obstacles_drive", "approach_full_feeders_drive",
-                  "approach_visible_feeder_position_drive"] + SEARCH_DRIVES,
-    ),
-    "structured_exploration": LayerSpec(
-        drive=("structured_exploration_drive", StructuredExplorationDrive, "structured_exploration"),
-        sources=[("energy_sensor", 1.0), ("position_sense", 0.0), ("exploration_memory", 0.0)],
-        competences=["approach_object"],
-        memories=["obstacle_memory"],
-        inhibits=["move_drive"],
-        own=["exploration_memory", "obstacle_memory"],
-    ),
-    "approach_visible_feeder_position": LayerSpec(
-        drive=("approach_visible_feeder_position_drive", ApproachVisibleFeederPositionDrive,
-               "approach_visible_feeder_position"),
-        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0)],
-        threshold=3.0,
-        competences=["approach_object"],
-        inhibits=SEARCH_DRIVES,
-        own=["low_energy_sense", "feeder_position_memory"],
-    ),
-    "approach_general_feeder_position": LayerSpec(
-        drive=("approach_general_feeder_position_drive", ApproachGeneralFeederPositionDrive, "turn_toward"),
-        sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 0.0)],
-        memories=["turn_memory", "obstacle_memory"],
-        threshold=2.0,
-        competences=["turn_toward"],
-        inhibits=["structured_exploration_drive", "move_drive"],
-        own=["turn_memory"],
-    ),
-}
+MOVE = Layer(
+    "move", drive="move_drive", drive_class=MoveDrive, params="move",
+    sources=[("energy_sensor", 1.0)], competences=["move_forward"], owns=["move_forward"],
+)
+AVOID_OBSTACLES = Layer(
+    "avoid_obstacles", drive="avoid_obstacles_drive", drive_class=AvoidObstaclesDrive,
+    sources=[("obstacle_sense", 1.0)], competences=["turn_away"],
+    inhibits=("approach_full_feeders_drive", "approach_visible_feeder_position_drive") + SEARCH_DRIVES,
+    owns=["obstacle_sense", "turn_away"],
+)
+APPROACH_FULL_FEEDERS = Layer(
+    "approach_full_feeders", drive="approach_full_feeders_drive", drive_class=ApproachFullFeedersDrive,
+    params="approach_full_feeders", sources=[("full_feeder_sense", 1.0)], competences=["approach_object"],
+    inhibits=("approach_visible_feeder_position_drive",) + SEARCH_DRIVES,
+    owns=["full_feeder_sense", "approach_object"],
+)
+TOUCH_FULL_FEEDERS = Layer(
+    "touch_full_feeders", drive="touch_full_feeders_drive", drive_class=TouchFullFeedersDrive,
+    params="touch_full_feeders", sources=[("full_feeder_sense", 1.0)], competences=["approach_object"],
+    inhibits=("avoid_obstacles_drive", "approach_full_feeders_drive",
+              "approach_visible_feeder_position_drive") + SEARCH_DRIVES,
+)
+STRUCTURED_EXPLORATION = Layer(
+    "structured_exploration", drive="structured_exploration_drive", drive_class=StructuredExplorationDrive,
+    params="structured_exploration",
+    sources=[("energy_sensor", 1.0), ("position_sense", 0.0), ("exploration_memory", 0.0)],
+    competences=["approach_object"], memories=["obstacle_memory"], inhibits=["move_drive"],
+    owns=["position_sense", "exploration_memory", "obstacle_memory"],
+)
+APPROACH_VISIBLE_FEEDER_POSITION = Layer(
+    "approach_visible_feeder_position", drive="approach_visible_feeder_position_drive",
+    drive_class=ApproachVisibleFeederPositionDrive, params="approach_visible_feeder_position",
+    sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0)],
+    threshold=3.0, competences=["approach_object"], inhibits=SEARCH_DRIVES,
+    owns=["low_energy_sense", "feeder_position_memory"],
+)
+APPROACH_GENERAL_FEEDER_POSITION = Layer(
+    "approach_general_feeder_position", drive="approach_general_feeder_position_drive",
+    drive_class=ApproachGeneralFeederPositionDrive, params="turn_toward",
+    sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 0.0)],
+    memories=["turn_memory", "obstacle_memory"], threshold=2.0, competences=["turn_toward"],
+    inhibits=["structured_exploration_drive", "move_drive"], owns=["turn_toward", "turn_memory"],
+)
 
-# Shared schemas: name -> (class, params section of config/foraging.yaml, activation sources
-# (name, weight), threshold, percept providers it requests from).
-SCHEMAS = {
-    "obstacle_sense": (ObstacleSense, "avoid_obstacles", [("ir_sensor", 1.0)], 1.0, ["ir_sensor"]),
-    "full_feeder_sense": (FullFeederSense, "approach_full_feeders", [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
-    "position_sense": (PositionSense, None, [("camera_sensor", 1.0)], 1.0, ["camera_sensor"]),
-    "low_energy_sense": (LowEnergySense, "low_energy", [("energy_sensor", 1.0)], 1.0, ["energy_sensor"]),
-    "feeder_position_memory": (FeederPositionMemory, None,
-                               [("energy_sensor", 1.0), ("position_sense", 0.0)], 1.0,
-                               ["energy_sensor", "position_sense"]),
-    "exploration_memory": (ExplorationMemory, "structured_exploration",
-                           [("energy_sensor", 1.0), ("position_sense", 0.0)], 1.0, ["position_sense"]),
-    "move_forward": (MoveForward, "move", [], 1.0, []),
-    "turn_away": (TurnAway, "avoid_obstacles", [], 1.0, ["obstacle_sense"]),
-    "approach_object": (ApproachObject, "approach_object", [], 1.0, []),
-    "turn_toward": (TurnToward, "turn_toward", [], 1.0, ["position_sense", "turn_memory"]),
+# The senses, memories and competences the layers use, each with its parameter section of
+# foraging.yaml, its activation sources (name, weight), threshold and percept providers.
+SCHEMAS = [
+    SchemaSpec("obstacle_sense", ObstacleSense, "avoid_obstacles", [("ir_sensor", 1.0)], reads=["ir_sensor"]),
+    SchemaSpec("full_feeder_sense", FullFeederSense, "approach_full_feeders", [("camera_sensor", 1.0)],
+               reads=["camera_sensor"]),
+    SchemaSpec("position_sense", PositionSense, None, [("camera_sensor", 1.0)], reads=["camera_sensor"]),
+    SchemaSpec("low_energy_sense", LowEnergySense, "low_energy", [("energy_sensor", 1.0)],
+               reads=["energy_sensor"]),
+    SchemaSpec("feeder_position_memory", FeederPositionMemory, None,
+               [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["energy_sensor", "position_sense"]),
+    SchemaSpec("exploration_memory", ExplorationMemory, "structured_exploration",
+               [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["position_sense"]),
+    SchemaSpec("move_forward", MoveForward, "move"),
+    SchemaSpec("turn_away", TurnAway, "avoid_obstacles", reads=["obstacle_sense"]),
+    SchemaSpec("approach_object", ApproachObject, "approach_object"),
+    SchemaSpec("turn_toward", TurnToward, "turn_toward", reads=["position_sense", "turn_memory"]),
     # Follows turn_toward (so it reads this tick's command); turn_toward reads it back as of
     # the tick before, which the framework allows for memories only.
-    "obstacle_memory": (ObstacleMemory, None, [("energy_sensor", 1.0), ("obstacle_sense", 0.0)], 1.0,
-                        ["obstacle_sense"]),
-    "turn_memory": (TurnMemory, None, [("energy_sensor", 1.0), ("turn_toward", 0.0)], 1.0, ["turn_toward"]),
-}
+    SchemaSpec("obstacle_memory", ObstacleMemory, None, [("energy_sensor", 1.0), ("obstacle_sense", 0.0)],
+               reads=["obstacle_sense"]),
+    SchemaSpec("turn_memory", TurnMemory, None, [("energy_sensor", 1.0), ("turn_toward", 0.0)],
+               reads=["turn_toward"]),
+]
 
 # --------------------------------------------------------------------------- the tree
 
@@ -308,12 +299,7 @@ TREE = StrategyTree(
             name="random_wandering",
             description="Go forward until an obstacle, then turn away; approach and touch full feeders on sight.",
             skills=("obstacle avoidance", "feeder recognition", "approach object", "move"),
-            layers=(
-                tree_layer(LAYERS, "move", ("move_forward",)),
-                tree_layer(LAYERS, "avoid_obstacles", ("obstacle_sense", "turn_away")),
-                tree_layer(LAYERS, "approach_full_feeders", ("full_feeder_sense", "approach_object")),
-                tree_layer(LAYERS, "touch_full_feeders"),
-            ),
+            layers=(MOVE, AVOID_OBSTACLES, APPROACH_FULL_FEEDERS, TOUCH_FULL_FEEDERS),
             shared_schemas=("obstacle_sense", "full_feeder_sense", "approach_object"),
             evaluation="baseline: feeding relies on chance",
         ),
@@ -321,8 +307,7 @@ TREE = StrategyTree(
             name="structured_exploration",
             description="Localise from the landmarks and follow a square along the boundary, right turn at every corner.",
             skills=("localisation", "follow a landmark sequence"),
-            layers=(tree_layer(LAYERS, "structured_exploration",
-                               ("position_sense", "exploration_memory", "obstacle_memory")),),
+            layers=(STRUCTURED_EXPLORATION,),
             supporting=("random_wandering",),
             shared_schemas=("position_sense", "obstacle_memory"),
             evaluation="a structured search passes the feeder at regular intervals",
@@ -331,7 +316,7 @@ TREE = StrategyTree(
             name="approach_visible_feeder_position",
             description="With low energy, head for the remembered feeding position when it is in view.",
             skills=("sense low energy", "remember feeder positions"),
-            layers=(tree_layer(LAYERS, "approach_visible_feeder_position", ("low_energy_sense", "feeder_position_memory")),),
+            layers=(APPROACH_VISIBLE_FEEDER_POSITION,),
             supporting=("structured_exploration", "random_wandering"),
             shared_schemas=("low_energy_sense", "feeder_position_memory"),
             evaluation="returning to a known feeder when energy is low beats exploring on",
@@ -340,11 +325,13 @@ TREE = StrategyTree(
             name="approach_general_feeder_position",
             description="With low energy, turn toward the remembered feeding position from anywhere.",
             skills=("turn toward a location",),
-            layers=(tree_layer(LAYERS, "approach_general_feeder_position", ("turn_toward", "turn_memory")),),
+            layers=(APPROACH_GENERAL_FEEDER_POSITION,),
             supporting=("approach_visible_feeder_position", "structured_exploration"),
             evaluation="orienting toward the feeder at once cuts the return path short",
         ),
     ),
+    schemas=SCHEMAS,
+    params_file="foraging.yaml",
     paper={
         "random_wandering": (1.5, 0.95),
         "structured_exploration": (2.7, 0.5),
@@ -354,16 +341,5 @@ TREE = StrategyTree(
 )
 
 
-def build_graph(strategy: str, robot: str, params: dict, world: dict, camera: dict):
-    """The schema graph of the self-contained controller for `strategy` on `robot`."""
-    layers = [layer.name for layer in TREE.layers(strategy)]
-    return compose(robot, layers, LAYERS, SCHEMAS, params, world, camera)
-
-
-ROBOTS = 1  # the foraging experiments use the first robot of the world only
-
-
-def build_graphs(strategy: str, cfg: dict) -> list:
-    """The graph of the world's first robot running `strategy`."""
-    world, camera = cfg["world"], cfg["robot"]["camera"]
-    return [build_graph(strategy, r["name"], cfg["params"], world, camera) for r in world["robots"][:ROBOTS]]
+# Every layer by name.
+LAYERS = TREE.all_layers()

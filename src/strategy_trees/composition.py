@@ -1,18 +1,20 @@
-"""Composing behavioural layers into one robot's schema graph.
+"""Composing behavioural layers into one robot's schema graph (the implementation phase).
 
-A strategy tree module declares its layers (`LayerSpec`) and its shared schemas as data;
-`compose` takes the layers of one self-contained controller and pulls in exactly the
-shared schemas they need, transitively, each once. Inhibitions of drives that are not
-part of the controller are dropped: a lower strategy runs without the layers above it.
+`compose` takes the layers of one self-contained controller (`StrategyTree.controller_layers`)
+and pulls in exactly the schemas they need, transitively, each once. Inhibitions of drives
+that are not part of the controller are dropped: a lower strategy runs without the layers
+above it. The graph is validated here, and a problem is reported with the file and line of
+the declarations it names.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import re
 
-from schema_nodes import Graph
+from schema_nodes import Graph, GraphError
 from schema_nodes.schemas import CameraSensor, EnergySensor, InjurySensor, RangeRingSensor, WheelActuator
 
-from .tree import Layer
+from .layer import Layer
+from .tree import StrategyTree, TreeError
 
 # The framework's sensor and actuator schemas, wrapping the simulator's topics.
 SENSORS = {
@@ -22,100 +24,126 @@ SENSORS = {
     "injury_sensor": InjurySensor,
 }
 ACTUATOR = "wheels"
+# Given to every schema whose class declares them (world and camera are fair knowledge).
+INJECTED = ("world", "camera")
 
 
-@dataclass
-class LayerSpec:
-    """One behavioural layer: its drive, what activates it, what it commands, what it inhibits.
-
-    drive: (schema name, Drive class, params section or None)
-    sources: activation edges into the drive, (schema, weight); the drive also requests
-        the percept of every source.
-    competences: the competences the drive activates (and that request its percept).
-    own: schemas owned by this layer (not shared), for the drawings.
-    memories: memories the drive reads without being activated by them (as of the tick
-        before, when they do not precede it).
-    """
-
-    drive: tuple
-    sources: list
-    competences: list
-    inhibits: list
-    threshold: float = 1.0
-    own: list = field(default_factory=list)
-    memories: list = field(default_factory=list)
+def _params_for(cls, section, params: dict, common: dict) -> dict:
+    """The section's values this class knows (several schemas share a section), plus the
+    world/camera for schemas that declare them."""
+    known = getattr(cls, "defaults", {})
+    values = {k: v for k, v in (params.get(section) or {}).items() if k in known} if section else {}
+    values.update({k: v for k, v in common.items() if k in known})
+    return values
 
 
-def tree_layer(layers: dict, name: str, schemas=()) -> Layer:
-    """The strategy tree's record of layer `name`: its drive and inhibitions come from the
-    LayerSpec, so the tree and the composed graphs cannot disagree."""
-    spec = layers[name]
-    return Layer(name, spec.drive[0], tuple(spec.inhibits), tuple(schemas))
+class _Composer:
+    """Builds one graph: each schema once, its sources and percept providers first."""
 
+    def __init__(self, tree: StrategyTree, robot: str, params: dict, common: dict):
+        self.schemas = tree.all_schemas()
+        self.graph = Graph(robot)
+        self.params, self.common = params, common
+        self.added: set[str] = set()
 
-def compose(robot: str, layer_names, layers: dict, schemas: dict, params: dict, world: dict, camera: dict) -> Graph:
-    """Build the graph of the given layers: drives, shared schemas, sensors and the actuator."""
-    graph = Graph(robot)
-    common = {"world": world, "camera": camera}
-    added: set[str] = set()
-
-    def params_for(cls, name):
-        """The YAML section's values this class knows (several schemas share a section),
-        plus the world/camera for schemas that need them."""
-        known = getattr(cls, "defaults", {})
-        values = {k: v for k, v in (params.get(name) or {}).items() if k in known} if name else {}
-        values.update({k: v for k, v in common.items() if k in known})
-        return values
-
-    def need(name: str) -> None:
-        """Add schema `name` and, first, everything it depends on."""
-        if name in added:
+    def need(self, name: str, by: str) -> None:
+        if name in self.added:
             return
         if name in SENSORS:
-            graph.add(SENSORS[name](name))
-            added.add(name)
+            self.graph.add(SENSORS[name](name))
+            self.added.add(name)
             return
-        cls, sect, sources, threshold, providers = schemas[name]
-        graph.add(cls(name, threshold=threshold, params=params_for(cls, sect)))
-        added.add(name)  # before recursing: a memory may read back a schema that feeds it
-        for source, _ in sources:
-            need(source)
-        for provider in providers:
-            need(provider)
-        for source, weight in sources:
-            graph.connect(source, name, weight=weight)
-        for provider in providers:
-            graph.request(name, provider)
-
-    present_drives = {layers[n].drive[0] for n in layer_names}
-    users: dict[str, list[str]] = {}
-    for lname in layer_names:
-        spec = layers[lname]
+        spec = self.schemas.get(name)
+        if spec is None:
+            raise TreeError(f"{by}: unknown schema {name!r}")
+        self.graph.add(spec.cls(name, threshold=spec.threshold,
+                                params=_params_for(spec.cls, spec.params, self.params, self.common)))
+        self.added.add(name)  # before recursing: a memory may read back a schema that feeds it
         for source, _ in spec.sources:
-            need(source)
-        for competence in spec.competences:
-            need(competence)
-            users.setdefault(competence, []).append(spec.drive[0])
-    graph.add(WheelActuator(ACTUATOR))
-
-    for lname in layer_names:
-        spec = layers[lname]
-        dname, dcls, sect = spec.drive
-        drive = dcls(dname, threshold=spec.threshold, params=params_for(dcls, sect))
-        own = [s for s in spec.own if s in added]
-        graph.layer(lname, drive=drive, schemas=own,
-                    suppresses=[d for d in spec.inhibits if d in present_drives])
+            self.need(source, spec.origin)
+        for provider in spec.reads:
+            self.need(provider, spec.origin)
         for source, weight in spec.sources:
-            graph.connect(source, dname, weight=weight)
-            graph.request(dname, source)
-        for memory in spec.memories:
-            need(memory)
-            graph.request(dname, memory)
-        for competence in spec.competences:
-            graph.connect(dname, competence, weight=1.0)
-            graph.request(competence, dname)
+            self.graph.connect(source, name, weight=weight)
+        for provider in spec.reads:
+            self.graph.request(name, provider)
 
+    def add_layer_schemas(self, layer: Layer) -> None:
+        where = f"{layer.origin}: layer {layer.name}"
+        for name in [s for s, _ in layer.sources] + list(layer.competences):
+            self.need(name, where)
+
+    def add_drive(self, layer: Layer, present_drives: set) -> None:
+        drive = layer.drive_class(layer.drive, threshold=layer.threshold,
+                                  params=_params_for(layer.drive_class, layer.params, self.params, self.common))
+        self.graph.layer(layer.name, drive=drive, suppresses=[d for d in layer.inhibits if d in present_drives])
+        for source, weight in layer.sources:
+            self.graph.connect(source, layer.drive, weight=weight)
+            self.graph.request(layer.drive, source)
+        for memory in layer.memories:
+            self.need(memory, f"{layer.origin}: layer {layer.name}")
+            self.graph.request(layer.drive, memory)
+        for competence in layer.competences:
+            self.graph.connect(layer.drive, competence, weight=1.0)
+            self.graph.request(competence, layer.drive)
+
+    def assign_owners(self, layers) -> None:
+        """Each layer owns what it brought into this graph, its memories included (set once
+        every schema is in: a memory may enter the graph after its layer's drive)."""
+        for layer in layers:
+            self.graph.layers[layer.name].schemas = [s for s in layer.owns if s in self.added]
+
+    def add_conditional_edges(self) -> None:
+        """Edges from schemas that only some controllers have (SchemaSpec.if_present)."""
+        for name in list(self.added):
+            spec = self.schemas.get(name)
+            for source, weight in (spec.if_present if spec else ()):
+                if source in self.added:
+                    self.graph.connect(source, name, weight=weight)
+                    self.graph.request(name, source)
+
+
+def compose(tree: StrategyTree, strategy: str, robot: str, params: dict, world: dict, camera: dict) -> Graph:
+    """The validated graph of `strategy`'s controller on `robot`: drives, schemas, sensors, wheels."""
+    layers = tree.controller_layers(strategy)
+    composer = _Composer(tree, robot, params, {"world": world, "camera": camera})
+    users: dict[str, list[str]] = {}
+    for layer in layers:
+        composer.add_layer_schemas(layer)
+        for competence in layer.competences:
+            users.setdefault(competence, []).append(layer.drive)
+    composer.graph.add(WheelActuator(ACTUATOR))
+    present = {layer.drive for layer in layers}
+    for layer in layers:
+        composer.add_drive(layer, present)
+    composer.assign_owners(layers)
+    composer.add_conditional_edges()
     for competence in users:
-        graph.connect(competence, ACTUATOR, weight=1.0)
-        graph.request(ACTUATOR, competence)
-    return graph
+        composer.graph.connect(competence, ACTUATOR, weight=1.0)
+        composer.graph.request(ACTUATOR, competence)
+    try:
+        return composer.graph.validate()
+    except GraphError as err:
+        raise TreeError(located(tree, strategy, err)) from None
+
+
+def located(tree: StrategyTree, strategy: str, err: GraphError) -> str:
+    """The graph's problems, each followed by where the schemas it names were declared."""
+    origins = {layer.drive: layer.origin for layer in tree.all_layers().values()}
+    origins.update({name: spec.origin for name, spec in tree.all_schemas().items()})
+    lines = [f"{tree.name} tree, strategy {strategy}: invalid schema graph:"]
+    for problem in err.problems:
+        named = [n for n in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", problem) if n in origins]
+        where = sorted({origins[n] for n in named})
+        lines.append(f"  - {problem}" + (f"  [declared at {', '.join(where)}]" if where else ""))
+    return "\n".join(lines)
+
+
+def build_graphs(tree: StrategyTree, strategy: str, cfg: dict) -> list:
+    """One graph per robot of the world (the first `tree.robots`), all running `strategy`."""
+    tree.strategy(strategy)  # refuses unknown names with the list of valid ones
+    world, camera = cfg["world"], cfg["robot"]["camera"]
+    params = dict(cfg["params"])
+    for section, values in tree.derive_params(cfg).items():
+        params[section] = {**(params.get(section) or {}), **values}
+    return [compose(tree, strategy, r["name"], params, world, camera) for r in world["robots"][:tree.robots]]
