@@ -241,6 +241,12 @@ _new_tuple = tuple.__new__      # NamedTuple(...) without its Python-level __new
 _ENVELOPE = 120
 
 
+def raised_at(err: BaseException) -> str:
+    """'file:line' where user code raised (the innermost frame of the traceback)."""
+    frames = traceback.extract_tb(err.__traceback__)
+    return f"{frames[-1].filename}:{frames[-1].lineno}" if frames else "<unknown>"
+
+
 def _frozen(answer: codec.Percept) -> codec.Percept:
     """A decoded percept answer with its values frozen (what in-process answers hold)."""
     previous = None if answer.previous is None else (answer.previous[0], freeze(answer.previous[1]))
@@ -554,8 +560,8 @@ class SchemaNode(Node):
                 else:
                     result = self.schema.evaluate(ctx)
             except Exception as err:  # noqa: BLE001 - user code must not stop the tick
-                self._log.warn(("raised", name), f"{name}: evaluate() raised {type(err).__name__}: {err}; "
-                                                 "treating as not firing")
+                self._log.warn(("raised", name), f"{name}: evaluate() raised {type(err).__name__}: {err} "
+                                                 f"at {raised_at(err)}; treating as not firing")
                 result = None
         fired = result is not None
         if self.kind == "actuator":
