@@ -1,5 +1,8 @@
 """Load and validate the simulator's YAML files (config/world.yaml, config/khepera.yaml).
 
+World geometry is checked too (arena.py): everything inside the arena, nothing overlapping,
+landmarks on the walls, every start a seed can draw in free space.
+
 Validation is declarative: a spec is a dict of field -> validator (nested dicts for
 sub-mappings, `ListOf` for lists). Every mistake raises `ConfigError` naming the file and the
 dotted field path, e.g. "config/world.yaml: feeder.radius: must be > 0, got -0.1", so the
@@ -14,6 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+
+from .arena import (WALL_NAMES, box_corners, corner_walls, half_extents, landmark_panels,
+                    point_polygon_distance, polygon_distance, square)
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_WORLD = CONFIG_DIR / "world.yaml"
@@ -143,14 +149,44 @@ def _check(spec, value, path):
 
 # ---------------------------------------------------------------- specs
 
+def arena_size(value, path):
+    """A square's side (a number > 0) or a rectangle's [width, height]."""
+    if isinstance(value, list):
+        return vec(2, pos)(value, path)
+    return pos(value, path)
+
+
+def one_of(*choices):
+    """A string among `choices`."""
+    def check(value, path):
+        if value not in choices:
+            raise _FieldError(path, f"must be one of {', '.join(choices)}, got {value!r}")
+        return value
+    return check
+
+
+_CORNER_PANEL = {"name": string, "corner": vec(2), "colour": colour, "extent": pos}
+_WALL_PANEL = {"name": string, "wall": one_of(*WALL_NAMES), "at": num, "colour": colour, "extent": pos}
+
+
+def landmark(value, path):
+    """A corner panel ({name, corner, extent, colour}) or a wall panel ({name, wall, at, extent, colour})."""
+    if isinstance(value, dict) and "wall" in value:
+        return _check(_WALL_PANEL, value, path)
+    if isinstance(value, dict) and "corner" not in value:
+        raise _FieldError(path, "needs `corner: [x, y]` (a corner panel) or `wall: north|east|south|west` "
+                                "with `at` (a wall panel)")
+    return _check(_CORNER_PANEL, value, path)
+
+
 WORLD_SPEC = {
     "arena": {
-        "size": pos,
+        "size": arena_size,
         "wall_thickness": pos,
         "wall_colour": colour,
         "shading": {"north": fraction, "east": fraction, "south": fraction, "west": fraction},
     },
-    "landmarks": ListOf({"name": string, "corner": vec(2), "colour": colour, "extent": pos}),
+    "landmarks": ListOf(landmark),
     "feeder": {
         "position": vec(2),
         "radius": pos,
@@ -187,24 +223,119 @@ ROBOT_SPEC = {
 
 # ---------------------------------------------------------------- semantic checks
 
-def _check_world(cfg):
-    half = cfg["arena"]["size"] / 2.0
-    for i, lm in enumerate(cfg["landmarks"]):
-        x, y = lm["corner"]
-        if not (math.isclose(abs(x), half, abs_tol=1e-9) and math.isclose(abs(y), half, abs_tol=1e-9)):
-            raise _FieldError(f"landmarks[{i}].corner", f"must be an arena corner (+/-{half:g}, +/-{half:g}), got {lm['corner']}")
-        if lm["extent"] > 2 * half:
-            raise _FieldError(f"landmarks[{i}].extent", f"must be <= arena size {2 * half:g}, got {lm['extent']:g}")
-    fx, fy = cfg["feeder"]["position"]
-    if max(abs(fx), abs(fy)) + cfg["feeder"]["radius"] > half:
-        raise _FieldError("feeder.position", f"feeder must lie inside the arena, got {cfg['feeder']['position']}")
-    names = [r["name"] for r in cfg["robots"]]
-    for i, r in enumerate(cfg["robots"]):
-        if names.index(r["name"]) != i:
-            raise _FieldError(f"robots[{i}].name", f"duplicate robot name {r['name']!r}")
-        if max(abs(r["pose"][0]), abs(r["pose"][1])) >= half:
-            raise _FieldError(f"robots[{i}].pose", f"must lie inside the arena, got {r['pose']}")
+def _check_world(cfg, robot_radius: float = 0.0):
+    """Geometry a world must have: everything inside the arena, nothing overlapping, landmarks
+    on the walls, start boxes (pose +/- jitter_xy, plus the robot's radius) in free space."""
+    hx, hy = half_extents(cfg["arena"])
+    _check_landmarks(cfg, hx, hy)
+    boxes = [box_corners(ob["centre"], ob["size"], ob["yaw"]) for ob in cfg["obstacles"]]
+    _check_obstacles(cfg, boxes, hx, hy)
+    _check_feeder(cfg, boxes, hx, hy)
+    _check_starts(cfg, boxes, hx, hy, robot_radius)
 
+
+def _unique_names(items, field):
+    names = [it["name"] for it in items]
+    for i, name in enumerate(names):
+        if names.index(name) != i:
+            raise _FieldError(f"{field}[{i}].name", f"duplicate name {name!r}")
+
+
+def _check_landmarks(cfg, hx, hy):
+    _unique_names(cfg["landmarks"], "landmarks")
+    for i, lm in enumerate(cfg["landmarks"]):
+        if "corner" in lm:
+            if corner_walls(lm["corner"], hx, hy) is None:
+                raise _FieldError(f"landmarks[{i}].corner",
+                                  f"must be an arena corner (+/-{hx:g}, +/-{hy:g}), got {lm['corner']}")
+            if lm["extent"] > 2 * min(hx, hy):
+                raise _FieldError(f"landmarks[{i}].extent",
+                                  f"must be <= the shorter wall ({2 * min(hx, hy):g} m), got {lm['extent']:g}")
+        else:
+            half_wall = hx if lm["wall"] in ("north", "south") else hy
+            if abs(lm["at"]) + lm["extent"] / 2 > half_wall + 1e-9:
+                raise _FieldError(f"landmarks[{i}].at", f"panel ({lm['at']:g} +/- {lm['extent'] / 2:g} m) must lie "
+                                  f"on the {lm['wall']} wall (+/-{half_wall:g} m)")
+    by_wall = {}
+    for p in landmark_panels(cfg):
+        by_wall.setdefault(p.wall, []).append(p)
+    for wall, panels in by_wall.items():
+        panels.sort(key=lambda p: p.d0)
+        for a, b in zip(panels, panels[1:]):
+            if b.d0 < a.d1 - 1e-9:
+                later, first = (a, b) if a.landmark > b.landmark else (b, a)   # name the later entry
+                raise _FieldError(f"landmarks[{later.landmark}]", f"overlaps landmark {first.name!r} on the {wall} wall")
+
+
+def _inside(points, hx, hy, margin=0.0):
+    return all(abs(x) + margin <= hx and abs(y) + margin <= hy for x, y in points)
+
+
+def _check_obstacles(cfg, boxes, hx, hy):
+    for i, box in enumerate(boxes):
+        if not _inside(box, hx, hy):
+            raise _FieldError(f"obstacles[{i}].centre", "obstacle must lie inside the arena "
+                              f"(+/-{hx:g}, +/-{hy:g}); its corners reach {_furthest(box)}")
+        for j in range(i):
+            if polygon_distance(box, boxes[j]) <= 0.0:
+                raise _FieldError(f"obstacles[{i}]", f"overlaps obstacle {cfg['obstacles'][j]['name']!r}")
+
+
+def _furthest(points):
+    x, y = max(points, key=lambda p: max(abs(p[0]), abs(p[1])))
+    return f"({x:.3f}, {y:.3f})"
+
+
+def _check_feeder(cfg, boxes, hx, hy):
+    f = cfg["feeder"]
+    if not _inside([f["position"]], hx, hy, f["radius"]):
+        raise _FieldError("feeder.position", f"feeder must lie inside the arena, got {f['position']}")
+    for j, box in enumerate(boxes):
+        if point_polygon_distance(f["position"], box) <= f["radius"]:
+            raise _FieldError("feeder.position", f"feeder overlaps obstacle {cfg['obstacles'][j]['name']!r}")
+
+
+def _check_starts(cfg, boxes, hx, hy, r):
+    """Every start a trial can draw (pose +/- jitter_xy) must leave the robot's body free."""
+    _unique_names(cfg["robots"], "robots")
+    f = cfg["feeder"]
+    starts = []
+    for i, rb in enumerate(cfg["robots"]):
+        x, y = rb["pose"][0], rb["pose"][1]
+        if not _inside([(x, y)], hx, hy, r):
+            raise _FieldError(f"robots[{i}].pose", f"must lie inside the arena, got {rb['pose']}")
+        for j, box in enumerate(boxes):
+            if point_polygon_distance((x, y), box) < r:
+                raise _FieldError(f"robots[{i}].pose", f"start inside obstacle {cfg['obstacles'][j]['name']!r}")
+        if math.hypot(x - f["position"][0], y - f["position"][1]) < r + f["radius"]:
+            raise _FieldError(f"robots[{i}].pose", "start inside the feeder")
+        j_xy = rb["jitter_xy"]
+        box = square(x, y, j_xy)
+        if not _inside(box, hx, hy, r):
+            raise _FieldError(f"robots[{i}].jitter_xy", f"a start within +/-{j_xy:g} m of {rb['pose'][:2]} "
+                              "puts the robot past a wall")
+        for j, ob in enumerate(boxes):
+            if polygon_distance(box, ob) < r:
+                raise _FieldError(f"robots[{i}].jitter_xy", f"a start within +/-{j_xy:g} m of {rb['pose'][:2]} "
+                                  f"puts the robot into obstacle {cfg['obstacles'][j]['name']!r}")
+        if point_polygon_distance(f["position"], box) < r + f["radius"]:
+            raise _FieldError(f"robots[{i}].jitter_xy", f"a start within +/-{j_xy:g} m of {rb['pose'][:2]} "
+                              "puts the robot into the feeder")
+        for k, other in enumerate(starts):
+            if polygon_distance(box, other) < 2 * r:
+                raise _FieldError(f"robots[{i}].jitter_xy", f"its start box lets it start overlapping robot "
+                                  f"{cfg['robots'][k]['name']!r}")
+        starts.append(box)
+
+
+def validate_world(data, shown: str, robot_radius: float) -> dict:
+    """Validate a world mapping (as parsed from YAML); ConfigError naming `shown` and the field."""
+    try:
+        cfg = _check(WORLD_SPEC, data, "")
+        _check_world(cfg, robot_radius)
+    except _FieldError as exc:
+        raise ConfigError(f"{shown}: {exc.path}: {exc.message}") from None
+    return cfg
 
 def _check_robot(cfg):
     ir = cfg["ir"]
@@ -284,6 +415,7 @@ def load_config(world_path=None, robot_path=None, robot_overrides=None, world_ov
     """
     world_path = Path(world_path) if world_path else DEFAULT_WORLD
     robot_path = Path(robot_path) if robot_path else DEFAULT_ROBOT
-    world = load_yaml(world_path, WORLD_SPEC, _check_world, world_overrides)
     robot = load_yaml(robot_path, ROBOT_SPEC, _check_robot, robot_overrides)
+    radius = robot["body"]["diameter"] / 2.0   # start poses must leave the body free
+    world = load_yaml(world_path, WORLD_SPEC, lambda cfg: _check_world(cfg, radius), world_overrides)
     return SimConfig(world, robot, str(world_path), str(robot_path))
