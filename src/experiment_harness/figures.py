@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
 
+from khepera_sim.arena import half_extents, landmark_panels, wall_point  # noqa: E402
+
 
 def performance_bars(summary: dict, path: str, ylabel: str) -> None:
     """Means with standard-deviation error bars, measured beside the paper's."""
@@ -35,14 +37,12 @@ def performance_bars(summary: dict, path: str, ylabel: str) -> None:
 
 def draw_arena(ax, world: dict) -> None:
     """Walls, landmark panels, feeder and obstacles of a world description."""
-    half = world["arena"]["size"] / 2.0
-    ax.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=2, ec="0.4"))
-    for lm in world["landmarks"]:
-        cx, cy = lm["corner"]
-        e = lm["extent"]
-        colour = [c / 255 for c in lm["colour"]]
-        sx, sy = -math.copysign(e, cx), -math.copysign(e, cy)
-        ax.plot([cx + sx, cx, cx], [cy, cy, cy + sy], color=colour, lw=5, solid_capstyle="butt")
+    hx, hy = half_extents(world["arena"])
+    ax.add_patch(Rectangle((-hx, -hy), 2 * hx, 2 * hy, fill=False, lw=2, ec="0.4"))
+    for p in landmark_panels(world):
+        colour = [c / 255 for c in world["landmarks"][p.landmark]["colour"]]
+        (x0, y0), (x1, y1) = wall_point(p.wall, p.d0, hx, hy), wall_point(p.wall, p.d1, hx, hy)
+        ax.plot([x0, x1], [y0, y1], color=colour, lw=5, solid_capstyle="butt")
     f = world["feeder"]
     ax.add_patch(Circle(f["position"], f["radius"], color=[c / 255 for c in f["colour_full"]]))
     for ob in world["obstacles"]:
@@ -51,8 +51,8 @@ def draw_arena(ax, world: dict) -> None:
         corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
                    for dx, dy in ((-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2))]
         ax.add_patch(Polygon(corners, closed=True, color="0.75"))
-    ax.set_xlim(-half - 0.05, half + 0.05)
-    ax.set_ylim(-half - 0.05, half + 0.05)
+    ax.set_xlim(-hx - 0.05, hx + 0.05)
+    ax.set_ylim(-hy - 0.05, hy + 0.05)
     ax.set_aspect("equal")
 
 

@@ -6,6 +6,8 @@ import math
 from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .arena import half_extents, landmark_panels, wall_point
+
 _HEIGHT = 0.05  # [m] drawn height of walls and objects (display only)
 
 
@@ -50,20 +52,19 @@ def build_scenery(world, stamp) -> list:
 
 
 def _scenery(out, wc, stamp):
-    h, th = wc["arena"]["size"] / 2, wc["arena"]["wall_thickness"]
-    walls = [(0, h + th / 2, 2 * h + 2 * th, th), (0, -h - th / 2, 2 * h + 2 * th, th),
-             (h + th / 2, 0, th, 2 * h), (-h - th / 2, 0, th, 2 * h)]
+    (hx, hy), th = half_extents(wc["arena"]), wc["arena"]["wall_thickness"]
+    walls = [(0, hy + th / 2, 2 * hx + 2 * th, th), (0, -hy - th / 2, 2 * hx + 2 * th, th),
+             (hx + th / 2, 0, th, 2 * hy), (-hx - th / 2, 0, th, 2 * hy)]
     for i, (x, y, sx, sy) in enumerate(walls):
         out.markers.append(_marker("arena", i, Marker.CUBE, x, y, 0.0, sx, sy, wc["arena"]["wall_colour"], stamp))
-    for i, lm in enumerate(wc["landmarks"]):
-        cx, cy = lm["corner"]
-        e = lm["extent"]
-        sxn, syn = math.copysign(1, cx), math.copysign(1, cy)
-        # One panel along each of the two walls meeting at the corner, just inside the face.
-        out.markers.append(_marker("landmarks", 2 * i, Marker.CUBE, cx - sxn * e / 2, cy - syn * 0.002, 0.0,
-                                   e, 0.004, lm["colour"], stamp))
-        out.markers.append(_marker("landmarks", 2 * i + 1, Marker.CUBE, cx - sxn * 0.002, cy - syn * e / 2, 0.0,
-                                   0.004, e, lm["colour"], stamp))
+    for i, p in enumerate(landmark_panels(wc)):
+        # Each panel (a corner landmark has one on each of its walls) just inside the face.
+        x, y = wall_point(p.wall, (p.d0 + p.d1) / 2, hx, hy)
+        inward = {"north": (0, -1), "south": (0, 1), "east": (-1, 0), "west": (1, 0)}[p.wall]
+        length = p.d1 - p.d0
+        sx, sy = (length, 0.004) if p.wall in ("north", "south") else (0.004, length)
+        out.markers.append(_marker("landmarks", i, Marker.CUBE, x + 0.002 * inward[0], y + 0.002 * inward[1], 0.0,
+                                   sx, sy, wc["landmarks"][p.landmark]["colour"], stamp))
     for i, ob in enumerate(wc["obstacles"]):
         out.markers.append(_marker("obstacles", i, Marker.CUBE, *ob["centre"], ob["yaw"], *ob["size"], ob["colour"], stamp))
 

@@ -20,6 +20,7 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk_cffi import lib as _cp
 
+from .arena import half_extents, panels_by_wall
 from .camera import CameraModel
 from .config import SimConfig, load_config
 from .ir import IRModel
@@ -111,34 +112,21 @@ class World:
         """Camera/IR geometry: the four wall faces and the obstacle box edges.
 
         Colour of a segment hit at parameter s (0..1 along it): `lo_colour` if s < lo,
-        `hi_colour` if s > hi, else `colour`. Walls use lo/hi for the landmark panels that
-        run `extent` from a corner; everything is pre-multiplied by its shading factor.
+        `hi_colour` if s > hi, else `colour`. Walls use these for the landmark panels
+        (`_wall_pieces`); everything is pre-multiplied by its shading factor.
         """
         arena = self.wcfg["arena"]
-        h = arena["size"] / 2.0
+        half = half_extents(arena)
         shading = arena["shading"]
         wall_colour = np.asarray(arena["wall_colour"], dtype=float)
+        panels = panels_by_wall(self.wcfg)
         starts, ends, mid, lo_c, hi_c, lo, hi = [], [], [], [], [], [], []
         for name, (p0, p1) in _WALLS.items():
-            a = np.array(p0, dtype=float) * h
-            b = np.array(p1, dtype=float) * h
-            length = float(np.linalg.norm(b - a))
-            shade = shading[name]
-            col = wall_colour * shade
-            lo_t, hi_t, col_lo, col_hi = 0.0, 1.0, col, col
-            for lm in self.wcfg["landmarks"]:
-                c = np.asarray(lm["corner"], dtype=float)
-                if np.allclose(c, a):
-                    lo_t, col_lo = min(lm["extent"] / length, 1.0), np.asarray(lm["colour"], dtype=float) * shade
-                elif np.allclose(c, b):
-                    hi_t, col_hi = max(1.0 - lm["extent"] / length, 0.0), np.asarray(lm["colour"], dtype=float) * shade
-            starts.append(a)
-            ends.append(b)
-            mid.append(col)
-            lo_c.append(col_lo)
-            hi_c.append(col_hi)
-            lo.append(lo_t)
-            hi.append(hi_t)
+            a = np.array(p0, dtype=float) * half
+            b = np.array(p1, dtype=float) * half
+            for piece in self._wall_pieces(a, b, panels[name], wall_colour, shading[name]):
+                for out, value in zip((starts, ends, mid, lo_c, hi_c, lo, hi), piece):
+                    out.append(value)
         self._obstacle_polys = []
         for ob in self.wcfg["obstacles"]:
             corners = self._box_corners(ob["centre"], ob["size"], ob["yaw"])
@@ -165,6 +153,34 @@ class World:
         self._circle_colour_cache = {}
         self._ray_bearings = np.ascontiguousarray(np.concatenate((self.camera.bearings, self.ir.angles)))
         self._scratch = {}
+
+    def _wall_pieces(self, a, b, panels, wall_colour, shade):
+        """Segments (start, end, plain, lo colour, hi colour, lo, hi) of one wall face a -> b.
+
+        Panels only at the face's ends (corner panels: the default world) make one segment
+        whose lo/hi parts are the panels. Otherwise the face is cut halfway between
+        neighbouring panels, one segment per panel with the panel as its middle part.
+        """
+        length = float(np.linalg.norm(b - a))
+        col = wall_colour * shade
+        colour = [np.asarray(self.wcfg["landmarks"][p.landmark]["colour"], dtype=float) * shade for p in panels]
+        n_start = sum(p.at_start for p in panels)
+        n_end = sum(p.at_end and not p.at_start for p in panels)
+        if n_start <= 1 and n_end <= 1 and n_start + n_end == len(panels):
+            lo_t, hi_t, col_lo, col_hi = 0.0, 1.0, col, col
+            for p, c in zip(panels, colour):
+                if p.at_start:
+                    lo_t, col_lo = min(p.extent / length, 1.0), c
+                else:
+                    hi_t, col_hi = max(1.0 - p.extent / length, 0.0), c
+            return [(a, b, col, col_lo, col_hi, lo_t, hi_t)]
+        cuts = [0.0] + [(p.d1 + q.d0) / 2.0 for p, q in zip(panels, panels[1:])] + [length]
+        pieces = []
+        for p, c, c0, c1 in zip(panels, colour, cuts, cuts[1:]):
+            span = c1 - c0
+            pieces.append((a + (b - a) * (c0 / length), a + (b - a) * (c1 / length), c, col, col,
+                           (p.d0 - c0) / span, (p.d1 - c0) / span))
+        return pieces
 
     def _circle_colours(self, live):
         """Colours of the circles raycast.cast tests: the feeder (full or empty), then the live robots."""
@@ -202,12 +218,12 @@ class World:
         space.collision_bias = rc["collision_bias"]
         static = space.static_body
         arena = self.wcfg["arena"]
-        h, th = arena["size"] / 2.0, arena["wall_thickness"]
+        (hx, hy), th = half_extents(arena), arena["wall_thickness"]
         walls = [
-            [(-h - th, h), (h + th, h), (h + th, h + th), (-h - th, h + th)],
-            [(-h - th, -h - th), (h + th, -h - th), (h + th, -h), (-h - th, -h)],
-            [(h, -h - th), (h + th, -h - th), (h + th, h + th), (h, h + th)],
-            [(-h - th, -h - th), (-h, -h - th), (-h, h + th), (-h - th, h + th)],
+            [(-hx - th, hy), (hx + th, hy), (hx + th, hy + th), (-hx - th, hy + th)],
+            [(-hx - th, -hy - th), (hx + th, -hy - th), (hx + th, -hy), (-hx - th, -hy)],
+            [(hx, -hy - th), (hx + th, -hy - th), (hx + th, hy + th), (hx, hy + th)],
+            [(-hx - th, -hy - th), (-hx, -hy - th), (-hx, hy + th), (-hx - th, hy + th)],
         ]
         shapes = [pymunk.Poly(static, w) for w in walls]
         shapes += [pymunk.Poly(static, [tuple(p) for p in poly]) for poly in self._obstacle_polys]

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from khepera_sim.arena import half_extents, landmark_panels, wall_point
+
 from .bagreader import TICK_S, load_run
 
 FEEDING_WINDOW_S = 120.0
@@ -139,16 +141,14 @@ def _world(run):
 def plot_trajectory(run, path):
     plt = _mpl()
     world = _world(run)
-    half = float((world.get("arena") or {}).get("size", 1.5)) / 2
+    hx, hy = half_extents(world.get("arena") or {"size": 1.5})
     fig, ax = plt.subplots(figsize=(6, 6))
-    ax.add_patch(plt.Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=2,
+    ax.add_patch(plt.Rectangle((-hx, -hy), 2 * hx, 2 * hy, fill=False, lw=2,
                                color="0.4"))
-    for lm in world.get("landmarks") or []:
-        c = np.array(lm.get("colour", [0, 0, 0])) / 255
-        cx, cy = lm["corner"]
-        e = lm.get("extent", 0.3)
-        ax.plot([cx, cx - np.sign(cx) * e], [cy, cy], color=c, lw=6)
-        ax.plot([cx, cx], [cy, cy - np.sign(cy) * e], color=c, lw=6)
+    for p in landmark_panels(world) if world.get("arena") else []:
+        c = np.array(world["landmarks"][p.landmark].get("colour", [0, 0, 0])) / 255
+        (x0, y0), (x1, y1) = wall_point(p.wall, p.d0, hx, hy), wall_point(p.wall, p.d1, hx, hy)
+        ax.plot([x0, x1], [y0, y1], color=c, lw=6)
     feeder = world.get("feeder")
     if feeder:
         ax.add_patch(plt.Circle(feeder["position"], feeder.get("radius", 0.03),
@@ -171,8 +171,8 @@ def plot_trajectory(run, path):
             idx = np.searchsorted(p["ticks"], fed).clip(0, len(p["ticks"]) - 1)
             if len(fed):
                 ax.plot(p["x"][idx], p["y"][idx], "*", ms=12, color=line.get_color())
-    ax.set_xlim(-half - 0.05, half + 0.05)
-    ax.set_ylim(-half - 0.05, half + 0.05)
+    ax.set_xlim(-hx - 0.05, hx + 0.05)
+    ax.set_ylim(-hy - 0.05, hy + 0.05)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m] (east)")
     ax.set_ylabel("y [m] (north)")
