@@ -13,6 +13,7 @@ from schema_nodes import Drive, Memory
 from schema_nodes.schema import thaw
 
 from strategy_trees.composition import LayerSpec, compose, tree_layer
+from .localization import landmark_point
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
@@ -100,8 +101,8 @@ class ApproachVisibleFeederPositionDrive(Drive):
 
 
 def landmark_near(world, point, radius):
-    """The landmark whose corner lies within `radius` of the point (the nearest), or None."""
-    dist, name = min((math.hypot(l["corner"][0] - point["x"], l["corner"][1] - point["y"]), l["name"])
+    """The landmark whose corner (wall panel: centre) lies within `radius` of the point (the nearest), or None."""
+    dist, name = min((math.dist(landmark_point(l, world), (point["x"], point["y"])), l["name"])
                      for l in world["landmarks"])
     return name if dist < radius else None
 
@@ -150,7 +151,7 @@ def exploration_target(sequence, reached, landmarks):
 def corner_reached(name, position, world, params) -> bool:
     """Whether the robot is at the corner of landmark `name`."""
     if position.get("pose"):
-        corner = next(l["corner"] for l in world["landmarks"] if l["name"] == name)
+        corner = landmark_point(next(l for l in world["landmarks"] if l["name"] == name), world)
         pose = position["pose"]
         if math.hypot(corner[0] - pose["x"], corner[1] - pose["y"]) < params["reach_distance"]:
             return True

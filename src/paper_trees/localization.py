@@ -1,11 +1,13 @@
 """Position sense: robot pose (x, y, yaw) from one 1-D camera image of the landmark panels.
 
-Known points. Each landmark is a coloured panel running `extent` metres along both walls of
-its arena corner; every wall has its own shading factor. So a panel yields up to three
-image features with known world positions:
-  - its two ends: panel colour <-> wall grey, `extent` from the corner along each wall;
-  - the corner: the brightness step inside the panel between its two differently shaded
-    walls.
+Known points, from the world file's landmark map (any rectangle centred at the origin, see
+docs/worlds.md). A landmark is a coloured panel, either in an arena corner running `extent`
+metres along both walls, or on one wall centred at `at`; every wall has its own shading
+factor. So a panel yields up to three image features with known world positions:
+  - its two ends: panel colour <-> wall grey (`extent` from the corner along each wall, or
+    `at` -/+ extent/2 along its wall);
+  - for a corner panel, the corner: the brightness step inside the panel between its two
+    differently shaded walls.
 A transition is used only when it is a genuine panel/wall boundary: the pixel on the other
 side must be wall grey at the shading of the *same* wall (an occluding obstacle, feeder or
 robot cuts the panel at its own silhouette, which is not a known point), resp. the other
@@ -58,48 +60,90 @@ def in_field_of_view(pose, point, fov: float, margin: float = 0.0) -> bool:
 
 # ---------------------------------------------------------------- world geometry
 
+# The world file's wall convention (docs/worlds.md, khepera_sim.arena, which the robot side
+# does not import): inner faces traversed clockwise, each wall's start on the left as seen
+# from inside facing it. Per wall: its start and direction as multiples of the half extents.
+_WALL_START = {"north": ((-1, 1), (1, 0)), "east": ((1, 1), (0, -1)),
+               "south": ((1, -1), (-1, 0)), "west": ((-1, -1), (0, 1))}
+# Corner (sx, sy) -> (wall ending there, wall starting there).
+_CORNER_WALLS = {(1, 1): ("north", "east"), (1, -1): ("east", "south"),
+                 (-1, -1): ("south", "west"), (-1, 1): ("west", "north")}
+
+
+def arena_half(arena) -> tuple:
+    """(half width, half height) of the arena: `size` is a number or [width, height]."""
+    size = arena["size"]
+    if isinstance(size, (list, tuple)):
+        return float(size[0]) / 2.0, float(size[1]) / 2.0
+    return float(size) / 2.0, float(size) / 2.0
+
+
+def _wall_point(wall, along, hx, hy):
+    """The point of `wall` whose along-wall coordinate (x on north/south, y on east/west) is `along`."""
+    (sx, sy), _ = _WALL_START[wall]
+    return (along, sy * hy) if wall in ("north", "south") else (sx * hx, along)
+
+
+def landmark_point(lm: Mapping, world: dict) -> tuple:
+    """Where a landmark is: its corner (a corner panel) or its panel's centre (a wall panel)."""
+    if "corner" in lm:
+        return float(lm["corner"][0]), float(lm["corner"][1])
+    hx, hy = arena_half(world["arena"])
+    return _wall_point(lm["wall"], float(lm["at"]), hx, hy)
+
+
 class LandmarkGeometry:
     """Known points of one world: per landmark its walls (left/right as seen from inside),
-    the world positions of both panel ends and the corner; plus the unmarked corners."""
+    the world positions of both panel ends and, for a corner panel, the corner; plus the
+    corners without a corner panel."""
 
     def __init__(self, world: dict):
         arena = world["arena"]
-        half = float(arena["size"]) / 2.0
-        self.half = half
+        hx, hy = arena_half(arena)
+        self.half = (hx, hy)
         shading = arena.get("shading") or {}
         self.shading = {w: float(shading.get(w, 1.0)) for w in ("north", "east", "south", "west")}
         self.landmarks = []
         marked = set()
         for lm in world.get("landmarks", []):
-            cx, cy = float(lm["corner"][0]), float(lm["corner"][1])
-            sx, sy = (1.0 if cx > 0 else -1.0), (1.0 if cy > 0 else -1.0)
-            marked.add((sx, sy))
-            ext = float(lm["extent"])
-            h_wall = "north" if sy > 0 else "south"
-            v_wall = "east" if sx > 0 else "west"
-            h_end = (cx - sx * ext, cy)   # end of the panel along the horizontal wall
-            v_end = (cx, cy - sy * ext)   # ... along the vertical wall
-            # Seen from inside the square, the wall that follows the corner in the
-            # counter-clockwise boundary order appears on the left (larger bearing): the
-            # horizontal wall at NE and SW, the vertical wall at SE and NW.
-            if sx * sy > 0:
-                left, right, left_end, right_end = h_wall, v_wall, h_end, v_end
+            if "corner" in lm:
+                entry = self._corner_panel(lm, marked)
             else:
-                left, right, left_end, right_end = v_wall, h_wall, v_end, h_end
-            self.landmarks.append({
-                "name": lm["name"], "label": landmark_label(lm["name"]), "corner": (cx, cy),
-                "left": left, "right": right, "left_end": left_end, "right_end": right_end,
-                "s_left": self.shading[left], "s_right": self.shading[right],
-            })
+                entry = self._wall_panel(lm, hx, hy)
+            entry.update(name=lm["name"], label=landmark_label(lm["name"]),
+                         s_left=self.shading[entry["left"]], s_right=self.shading[entry["right"]])
+            self.landmarks.append(entry)
         self.plain_corners = []
-        for sx, sy in ((1, 1), (1, -1), (-1, -1), (-1, 1)):
+        for (sx, sy), (left, right) in _CORNER_WALLS.items():
             if (sx, sy) in marked:
                 continue
-            h_wall = "north" if sy > 0 else "south"
-            v_wall = "east" if sx > 0 else "west"
-            left, right = (h_wall, v_wall) if sx * sy > 0 else (v_wall, h_wall)
-            self.plain_corners.append({"corner": (sx * half, sy * half), "left": left, "right": right,
+            self.plain_corners.append({"corner": (sx * hx, sy * hy), "left": left, "right": right,
                                        "s_left": self.shading[left], "s_right": self.shading[right]})
+
+    @staticmethod
+    def _corner_panel(lm, marked):
+        cx, cy = float(lm["corner"][0]), float(lm["corner"][1])
+        sx, sy = (1 if cx > 0 else -1), (1 if cy > 0 else -1)
+        marked.add((sx, sy))
+        ext = float(lm["extent"])
+        # Facing the corner, the wall ending there is on the left, the one starting there
+        # on the right; each end lies `extent` from the corner along its wall.
+        left, right = _CORNER_WALLS[(sx, sy)]
+        ends = {}
+        for wall in (left, right):
+            horizontal = wall in ("north", "south")
+            ends[wall] = (cx - sx * ext, cy) if horizontal else (cx, cy - sy * ext)
+        return {"corner": (cx, cy), "left": left, "right": right,
+                "left_end": ends[left], "right_end": ends[right]}
+
+    @staticmethod
+    def _wall_panel(lm, hx, hy):
+        wall, at, ext = lm["wall"], float(lm["at"]), float(lm["extent"])
+        _, (dx, dy) = _WALL_START[wall]
+        step = (dx + dy) * ext / 2.0      # the along-wall coordinate grows (+1) or falls (-1) along the wall
+        # Both ends on one wall (one shading): no corner inside the panel.
+        return {"corner": None, "left": wall, "right": wall,
+                "left_end": _wall_point(wall, at - step, hx, hy), "right_end": _wall_point(wall, at + step, hx, hy)}
 
 
 _GEOMS: dict = {}
@@ -198,8 +242,11 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
             continue
         k_lm = K[:, j]
         col = pal.colours[j]
+        # The corner is a brightness step only if the two walls' shading levels are 6 sigmas
+        # of the pixel noise in k apart (k noise: noise_sd / |colour|); closer levels, as in
+        # a world whose adjacent walls are lit alike, fake steps anywhere in the panel.
+        distinct = abs(lm["s_left"] - lm["s_right"]) > max(0.03, 6.0 * pal.noise_sd / math.sqrt(pal.cc[j]))
         for s, e in runs_of.get(j, ()):
-            distinct = abs(lm["s_left"] - lm["s_right"]) > 0.03
             if distinct:
                 # Which wall each panel pixel lies on: the nearer of the two shading levels.
                 s_left, s_right = lm["s_left"], lm["s_right"]
@@ -221,7 +268,7 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
                 if i is not None:
                     u = edge_u(px, e, i, col * lm["s_right"], wall_grey * lm["s_right"])
                     feats.append((u, lm["right_end"], "right_end", lm["name"]))
-            if distinct and has_left and has_right:
+            if distinct and has_left and has_right and lm["corner"] is not None:
                 c = s + m
                 u = edge_u(px, c - 1, c, col * lm["s_left"], col * lm["s_right"])
                 feats.append((u, lm["corner"], "corner", lm["name"]))
@@ -370,8 +417,8 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
     pose, r, JtJ = sol
     if np.max(np.abs(r)) > limit:
         return None
-    half = geo.half
-    if abs(pose[0]) > half + margin or abs(pose[1]) > half + margin:
+    hx, hy = geo.half
+    if abs(pose[0]) > hx + margin or abs(pose[1]) > hy + margin:
         return None
     # Quantisation noise of a point-sampled edge: uniform over one pixel, std pix / sqrt(12).
     try:
