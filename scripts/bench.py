@@ -7,6 +7,8 @@
                                                   (what --record costs a run: issue 6's measure)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
+    python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, the encoder it
+                                                  replaced and msgspec (same messages, same run)
     python scripts/bench.py all   [--json FILE]
 
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
@@ -26,6 +28,7 @@ BENCHES = {
     "graph": "schema_nodes.bench",
     "stack": "experiment_harness.bench",
     "record": "recording.bench",
+    "codec": "schema_nodes.codec_bench",
 }
 
 

@@ -8,6 +8,10 @@ Formats (docs/interfaces.md, "Schemas"):
   ``"previous": {"tick", "percept"}``)
 - drive in control: ``{"tick", "stamp", "drive": str|null, "competence": str|null}``
 
+Text: every message is ``json.dumps(message, separators=(",", ":"), allow_nan=False)``
+of its dict, as it always was (bags and ``ros2 topic echo`` show it); orjson makes that
+text where it certainly is the same (see ``_dumps``), json makes the rest.
+
 Every ``decode_*`` raises :class:`CodecError` with a readable reason; callers in ROS
 callbacks catch it and log through a :class:`LogLimiter`, so malformed input never
 raises into the executor.
@@ -18,6 +22,10 @@ import time
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any, NamedTuple, Optional
+
+import orjson
+
+_isfinite = math.isfinite
 
 TICK_NS = 64_000_000            # one control tick = 64 ms of simulated time
 TICK_S = TICK_NS / 1e9
@@ -114,7 +122,7 @@ def _load(text, limit: int, what: str) -> dict:
     if len(text) > limit:
         raise CodecError(f"{what}: message of {len(text)} characters exceeds {limit}")
     try:
-        data = json.loads(text)
+        data = json.loads(text)     # (orjson.loads reads ints beyond 64 bits as floats)
     except (ValueError, RecursionError) as err:
         raise CodecError(f"{what}: bad JSON ({err})") from None
     if not isinstance(data, dict):
@@ -159,65 +167,46 @@ def _bool(data: dict, what: str, key: str) -> bool:
 
 def _frozen_mapping(value):
     """JSON encoder hook: a frozen mapping (schema.freeze) is encoded as the dict it views;
-    frozen lists are tuples, which the encoder writes as arrays anyway."""
+    frozen lists are tuples, which both encoders write as arrays anyway."""
     if type(value) is MappingProxyType or isinstance(value, Mapping):   # the ABC check is slow
         return dict(value)
     raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
 
 
-# One encoder for every message (json.dumps with options builds a new one per call).
-# allow_nan=False: a NaN percept would be unreadable JSON for every other client.
-# check_circular=False: percepts are frozen first (schema.freeze_json), which a cyclic
-# value cannot pass, and the check costs a quarter of the encoding time.
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_frozen_mapping,
-                            check_circular=False)
+# The reference encoder: every message's text is json.dumps(data, separators=(",", ":"),
+# allow_nan=False) of its dict (what users and bags have always seen). allow_nan=False: a
+# NaN percept would be unreadable JSON for every other client. check_circular=False:
+# a cyclic value ends in RecursionError, reported as not JSON-able.
+_STDLIB = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_frozen_mapping,
+                           check_circular=False)
+
+# orjson does the encoding where its text is certainly the reference's: plain JSON data,
+# finite floats. Subclasses, dataclasses and datetimes go to the hook, which refuses them,
+# and so to the reference encoder (json.dumps accepts int/str/list/dict subclasses).
+_ORJSON_OPTIONS = (orjson.OPT_NON_STR_KEYS | orjson.OPT_PASSTHROUGH_SUBCLASS
+                   | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME)
+# Where orjson's text may differ: bytes json.dumps escapes (non-ASCII, DEL), and floats
+# below 1e-4, which orjson writes 0.00001 / 1e-7 where json.dumps writes 1e-05 / 1e-07.
+# Such a message (rare: names are ASCII, levels and stamps are not that small) is
+# encoded by the reference encoder.
 
 
-_json_string = json.encoder.encode_basestring_ascii   # what json.dumps writes for a str
-_float_repr = float.__repr__                          # ... and for a finite float
-
-
-# The C encoder JSONEncoder.encode makes on every call, made once (with a closure and
-# the encoder object, making it was a third of encoding a small percept).
-_C_ENCODE = None if json.encoder.c_make_encoder is None else json.encoder.c_make_encoder(
-    None, _frozen_mapping, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, False)
-
-
-def _dumps(data: dict) -> str:
-    """Compact JSON of plain or frozen data (the same text as json.dumps of the thawed data)."""
-    if _C_ENCODE is None:
-        return _ENCODER.encode(data)
-    return "".join(_C_ENCODE(data, 0))
-
-
-# Pieces of the hand-formatted messages, made once: a graph sends ~50 of them per tick,
-# all of one tick, from a few dozen senders. Bounded (any string may be a sender).
-_CACHE_MAX = 4096
-_NAME_JSON: dict = {}
-_TARGETS_JSON: dict = {}
-_LEVEL_JSON = {1.0: "1.0", 0.0: "0.0"}
-_head_of_tick = (None, "")       # (tick, '{"tick":..,"stamp":..,"sender":'): one tuple, thread-safe
-
-
-def _name_json(name: str) -> str:
-    text = _NAME_JSON.get(name)
-    if text is None:
-        text = _json_string(name)
-        if len(_NAME_JSON) < _CACHE_MAX:
-            _NAME_JSON[name] = text
-    return text
-
-
-def _head(tick) -> str:
-    """'{"tick":<tick>,"stamp":<stamp>,"sender":' of a message of ``tick``."""
-    global _head_of_tick
-    tick = int(tick)
-    last = _head_of_tick
-    if last[0] == tick:
-        return last[1]
-    head = f'{{"tick":{tick},"stamp":{_float_repr(stamp_s(tick))},"sender":'
-    _head_of_tick = (tick, head)
-    return head
+def _dumps(data, plain: bool = True) -> str:
+    """Compact JSON of ``data`` (plain or frozen), the same text as json.dumps of the thawed
+    data with allow_nan=False. ``plain``: the caller knows ``data`` holds only JSON types
+    with finite floats (orjson writes NaN as null instead of refusing it), and frozen
+    mappings. Raises TypeError, ValueError or RecursionError for what is not JSON-able."""
+    if plain:
+        try:
+            out = orjson.dumps(data, default=_frozen_mapping, option=_ORJSON_OPTIONS)
+        except orjson.JSONEncodeError:
+            pass                  # e.g. ints beyond 64 bits, nesting deeper than 254
+        else:
+            if out.isascii():
+                text = out.decode("ascii")       # (str's "in" is ~8x faster than bytes')
+                if "e-" not in text and "0.0000" not in text and "\x7f" not in text:
+                    return text
+    return _STDLIB.encode(data)
 
 
 def check_level(level) -> float:
@@ -228,17 +217,11 @@ def check_level(level) -> float:
 # ---------------------------------------------------------------------------- activation
 
 def encode_activation(tick: int, sender: str, level: float) -> str:
-    """Activation JSON; raises CodecError for a non-finite level.
-
-    Formatted directly (the same text as _dumps of the dict, tested): a graph sends ~40
-    activations per tick, and the generic encoder takes twice as long.
-    """
-    text = _LEVEL_JSON.get(level) if level.__class__ is float else None   # (NaN is never found)
-    if text is None or (level == 0.0 and math.copysign(1.0, level) < 0.0):   # -0.0 finds "0.0"
-        text = _float_repr(check_level(level))
-    last = _head_of_tick                   # (_head and _name_json inlined: ~25 calls a tick)
-    head = last[1] if last[0] == tick else _head(tick)
-    return f'{head}{_NAME_JSON.get(sender) or _name_json(sender)},"level":{text}}}'
+    """Activation JSON; raises CodecError for a non-finite level."""
+    if level.__class__ is not float or not _isfinite(level):   # (~40 calls a tick)
+        level = check_level(level)
+    tick = int(tick)
+    return _dumps({"tick": tick, "stamp": tick * TICK_NS / 1e9, "sender": sender, "level": level})
 
 
 def decode_activation(text: str) -> Activation:
@@ -250,14 +233,10 @@ def decode_activation(text: str) -> Activation:
 # ---------------------------------------------------------------------------- suppression
 
 def encode_suppression(tick: int, sender: str, active: bool, suppresses) -> str:
-    """Suppression JSON of one drive for one tick (formatted directly, as activations)."""
-    key = suppresses if type(suppresses) is tuple else tuple(suppresses)   # (a drive's list)
-    targets = _TARGETS_JSON.get(key)
-    if targets is None:
-        targets = ",".join(_json_string(t) for t in sorted(suppresses))
-        if len(_TARGETS_JSON) < _CACHE_MAX:
-            _TARGETS_JSON[key] = targets
-    return f'{_head(tick)}{_name_json(sender)},"active":{"true" if active else "false"},"suppresses":[{targets}]}}'
+    """Suppression JSON of one drive for one tick (the suppressed drives sorted)."""
+    tick = int(tick)
+    return _dumps({"tick": tick, "stamp": stamp_s(tick), "sender": sender, "active": bool(active),
+                   "suppresses": sorted(suppresses)})
 
 
 def decode_suppression(text: str) -> Suppression:
@@ -272,16 +251,21 @@ def decode_suppression(text: str) -> Suppression:
 
 # ---------------------------------------------------------------------------- percept
 
-def encode_percept(tick: int, sender: str, fired: bool, percept, previous: Optional[tuple] = None) -> str:
-    """Percept JSON; ``previous=(tick, percept)`` for memories. CodecError if not JSON-able."""
-    # Formatted around the percept's JSON: the same text as _dumps of the message's dict.
+def encode_percept(tick: int, sender: str, fired: bool, percept, previous: Optional[tuple] = None,
+                   plain: bool = False) -> str:
+    """Percept JSON; ``previous=(tick, percept)`` for memories. CodecError if not JSON-able.
+
+    ``plain=True``: the caller vouches that the values are plain JSON data with finite
+    floats (schema.freeze_json checked them, or they came from json.loads); anything else
+    is encoded by the reference encoder, which also decides what is JSON-able."""
+    tick = int(tick)
+    data = {"tick": tick, "stamp": stamp_s(tick), "sender": sender, "fired": bool(fired), "percept": percept}
+    if previous is not None:
+        data["previous"] = {"tick": int(previous[0]), "percept": previous[1]}
     try:
-        body = _dumps(percept)
-        if previous is not None:
-            body += f',"previous":{{"tick":{int(previous[0])},"percept":{_dumps(previous[1])}}}'
+        text = _dumps(data, plain)
     except (TypeError, ValueError, RecursionError) as err:   # RecursionError: a cyclic value
         raise CodecError(f"percept of {sender}: not JSON-able ({err})") from None
-    text = f'{_head(tick)}{_name_json(sender)},"fired":{"true" if fired else "false"},"percept":{body}}}'
     if len(text) > MAX_PERCEPT_CHARS:
         raise CodecError(f"percept of {sender}: {len(text)} characters exceeds {MAX_PERCEPT_CHARS}")
     return text
@@ -305,7 +289,8 @@ def decode_percept(text: str) -> Percept:
 
 def encode_drive_in_control(tick: int, drive: Optional[str], competence: Optional[str]) -> str:
     """Drive-in-control JSON published by the actuator every tick."""
-    return _dumps({"tick": int(tick), "stamp": stamp_s(tick), "drive": drive, "competence": competence})
+    tick = int(tick)
+    return _dumps({"tick": tick, "stamp": stamp_s(tick), "drive": drive, "competence": competence})
 
 
 def decode_drive_in_control(text: str) -> DriveInControl:

@@ -234,8 +234,6 @@ class CountedPublisher:
         self.pub.handle.publish(msg)     # rclpy's wrapper only re-checks the type we made
 
 
-_new_tuple = tuple.__new__      # NamedTuple(...) without its Python-level __new__
-
 # Longest percept message around the percept itself: {"tick":..,"stamp":..,"sender":"",
 # "fired":false,"percept":} with the largest tick and stamp (the sender is added apart).
 _ENVELOPE = 120
@@ -589,7 +587,8 @@ class SchemaNode(Node):
                         pass
                 if not checked:
                     # Encoding checks the percept is JSON-able and not too large.
-                    text = codec.encode_percept(ev.tick, name, fired, value, previous)
+                    text = codec.encode_percept(ev.tick, name, fired, value, previous,
+                                                plain=self.kind == "memory")   # json.loads made it
         except (codec.CodecError, TypeError, ValueError) as err:
             self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
             fired, value, text, checked = False, (self._state if self.kind == "memory" else None), None, False
@@ -601,7 +600,7 @@ class SchemaNode(Node):
             frozen = self._state_frozen if value is not None else None
         elif not checked:
             frozen = None if value is None else freeze(value)
-        self._answer_obj = _new_tuple(codec.Percept, (ev.tick, name, fired, frozen, frozen_previous))
+        self._answer_obj = codec.Percept(ev.tick, name, fired, frozen, frozen_previous)
         self._answer_text = text
         self._fired, self._settled = fired, ev.tick
         bus = self._bus
@@ -616,7 +615,7 @@ class SchemaNode(Node):
                 if text is None and checked:
                     # The plain value the schema returned (checked JSON data) encodes to the
                     # same text as its frozen copy, without the encoder's hook per mapping.
-                    text = self._answer_text = codec.encode_percept(ev.tick, name, fired, value)
+                    text = self._answer_text = codec.encode_percept(ev.tick, name, fired, value, plain=True)
                 self._send(self._percept_pub, self._answer, dds)
         if self._supp_pub is not None:
             if bus is not None:
