@@ -5,10 +5,6 @@ import math
 
 import numpy as np
 import pymunk
-# pymunk's own C binding: Body's Python properties build a Vec2d and check their argument
-# on every access, which costs more than the physics step of a tick; the per-tick reads
-# and writes below call the same chipmunk functions directly (pymunk is pinned).
-from pymunk._chipmunk_cffi import lib as _cp
 
 from .noise import NoiseStream
 
@@ -33,7 +29,6 @@ class Robot:
         self.body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, self.radius))
         self.body.position = (float(pose[0]), float(pose[1]))
         self.body.angle = float(pose[2])
-        self._cbody = self.body._body  # the cpBody behind self.body (see _cp)
         self.sync()
         self.shape = pymunk.Circle(self.body, self.radius)
         self.shape.friction = 0.0
@@ -60,9 +55,10 @@ class Robot:
     def sync(self):
         """Cache the pose from the physics body (after each step / teleport): pymunk
         property access is slow and the pose is read several times per tick."""
-        p = _cp.cpBodyGetPosition(self._cbody)
-        yaw = (_cp.cpBodyGetAngle(self._cbody) + math.pi) % (2.0 * math.pi) - math.pi
-        self.pose = (p.x, p.y, yaw)
+        body = self.body
+        x, y = body.position
+        yaw = (body.angle + math.pi) % (2.0 * math.pi) - math.pi
+        self.pose = (x, y, yaw)
 
     def drive(self, linear: float, angular: float, period: float):
         """Set this tick's wheel speeds from a (validated, finite) velocity command and the
@@ -85,6 +81,7 @@ class Robot:
         w = self.w = (right - left) / self.base
         half = 0.5 * w * period
         speed = v * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
-        a = _cp.cpBodyGetAngle(self._cbody) + half
-        _cp.cpBodySetVelocity(self._cbody, (speed * math.cos(a), speed * math.sin(a)))
-        _cp.cpBodySetAngularVelocity(self._cbody, w)
+        body = self.body
+        a = body.angle + half
+        body.velocity = (speed * math.cos(a), speed * math.sin(a))
+        body.angular_velocity = w

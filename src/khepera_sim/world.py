@@ -6,9 +6,7 @@ dispatches between this class and topics.
 
 Sensing runs in compiled kernels (`raycast`, numba), three calls per tick for all live
 robots: the camera and IR rays with the IR exponent, the noisy pixels with the noisy IR
-values, the IR ranges; numpy's exp and log run between them. Physics is pymunk; the per-tick body reads and writes and the
-space step call chipmunk's C functions directly (see `robot`), because pymunk's Python
-properties cost more than the physics itself at >= 1000x real time.
+values, the IR ranges; numpy's exp and log run between them. Physics is pymunk, through its public API.
 """
 from __future__ import annotations
 
@@ -18,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk_cffi import lib as _cp
 
 from .camera import CameraModel
 from .config import SimConfig, load_config
@@ -367,9 +364,9 @@ class World:
             r.drive(float(v), float(w), period)
         substeps = self.rcfg["physics_substeps"]
         dt = period / substeps
-        space = self.space._space  # cpSpaceStep directly: see robot._cp (no callbacks are used)
+        step = self.space.step
         for _ in range(substeps):
-            _cp.cpSpaceStep(space, dt)
+            step(dt)
         for r in live:
             r.sync()
         self.tick += 1
