@@ -1,7 +1,6 @@
 """Recording from the in-process schema bus (Recorder local_taps) gives the bag recording
-over DDS gives, and the recorder's fast MCAP helpers write the bytes rosbags writes."""
-import tempfile
-from functools import partial
+over DDS gives; the storage writers (mcap library, sqlite3) write bags rosbags reads back,
+and a flushed MCAP file is readable without its summary."""
 from pathlib import Path
 
 import pytest
@@ -9,15 +8,13 @@ import pytest
 pytest.importorskip("rclpy")
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
-from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from recording import recorder as rec_mod  # noqa: E402
 from recording.recorder import Recorder, string_cdr, type_info  # noqa: E402
+from recording.storage import STORAGE_CLASSES  # noqa: E402
 
 STRATEGY = "approach_general_feeder_position"
-needs_fast = pytest.mark.skipif(rec_mod._rosbags_version() != rec_mod._FAST_VERSION,
-                                reason="the fast paths are only used with the pinned rosbags")
 
 
 @pytest.mark.parametrize("text", ["", "a", "ab", "abc", "abcd", '{"tick":3,"level":0.5}', "é€" * 7])
@@ -25,49 +22,63 @@ def test_string_cdr_is_what_rclpy_serializes(text):
     assert string_cdr(text) == serialize_message(String(data=text))
 
 
-def _bag_bytes(path, fast):
-    """An MCAP bag written by rosbags' Writer, with or without the recorder's helpers."""
-    w = Writer(path, version=rec_mod.BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
-    w.open()
-    if fast:
-        w.storage.close_chunk = partial(rec_mod._close_chunk, w.storage)
-    qos = [rec_mod._rosbags_qos(rec_mod.PROJECT_QOS)]
-    conns = []
-    for i, msgtype in enumerate(["std_msgs/msg/String", "geometry_msgs/msg/TwistStamped",
-                                 "std_msgs/msg/String"]):
+def _write_storage(bag, storage, close=True):
+    """3000 messages on three topics straight into a storage file, flushed now and then;
+    closed with its metadata.yaml (as the Recorder writes it) unless ``close`` is False."""
+    import yaml
+    bag.mkdir()
+    cls = STORAGE_CLASSES[storage]
+    st = cls(bag / f"{bag.name}{cls.suffix}")
+    qos = rec_mod.qos_dicts(rec_mod.PROJECT_QOS)
+    topics = []
+    for i, msgtype in enumerate(["std_msgs/msg/String", "geometry_msgs/msg/TwistStamped", "std_msgs/msg/String"]):
         msgdef, rihs01, _ = type_info(msgtype)
-        if fast:
-            conns.append(rec_mod._add_connection(w, f"/t{i}", msgtype, msgdef, rihs01, qos))
-        else:
-            conns.append(w.add_connection(f"/t{i}", msgtype, msgdef=msgdef, rihs01=rihs01,
-                                          offered_qos_profiles=qos))
-    st = w.storage
+        topics.append((st.add_connection(f"/t{i}", msgtype, msgdef, rihs01, qos), f"/t{i}", msgtype, rihs01))
+    sent = []
     for k in range(3000):
-        conn, t, data = conns[k % 3], 1000 + k, string_cdr("x" * (k % 50))
-        if fast:    # what Recorder._write_locked does; rosbags' close() brings the counters up to date
-            rec_mod._append_message(st.chunk, conn.id, t, data)
-            st.chunk.message_start_time = min(st.chunk.message_start_time, t)
-            st.chunk.message_end_time = max(st.chunk.message_end_time, t)
-            st.channel_stats[conn.id] += 1
-            w.counts[conn.id] = w.counts.get(conn.id, 0) + 1
-            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t), max(w.max_timestamp, t)
-            st.message_start_time = min(st.message_start_time, t)
-            st.message_end_time = max(st.message_end_time, t)
-            if st.chunk.bio.tell() > 2 ** 20:
-                st.close_chunk()
+        cid, topic, _, _ = topics[k % 3]
+        item = (cid, 1000 + k, string_cdr("x" * (k % 50)))
+        if k % 2:
+            st.write(*item)
         else:
-            w.write(conn, t, data)
+            st.write_many([item])
+        sent.append((topic, 1000 + k, item[2]))
         if k % 777 == 0:
-            st.close_chunk()
-    w.close()
-    return (Path(path) / "bag.mcap").read_bytes(), (Path(path) / "metadata.yaml").read_text()
+            st.flush()
+    st.flush()
+    if close:
+        meta = {"rosbag2_bagfile_information": {
+            "version": 9, "storage_identifier": storage, "relative_file_paths": [st.path.name],
+            "duration": {"nanoseconds": 2999}, "starting_time": {"nanoseconds_since_epoch": 1000},
+            "message_count": 3000, "compression_format": "", "compression_mode": "",
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t, "type": m, "serialization_format": "cdr",
+                                    "offered_qos_profiles": qos, "type_description_hash": h},
+                 "message_count": 1000} for _, t, m, h in topics],
+            "files": [], "custom_data": None, "ros_distro": "jazzy"}}
+        text = yaml.safe_dump(meta, sort_keys=False)
+        st.close(text)
+        (bag / "metadata.yaml").write_text(text)
+    return sent
 
 
-@needs_fast
-def test_fast_chunk_and_connection_writing_is_byte_identical_to_rosbags():
-    plain = _bag_bytes(tempfile.mkdtemp() + "/bag", fast=False)
-    fast = _bag_bytes(tempfile.mkdtemp() + "/bag", fast=True)
-    assert fast == plain
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_storage_files_read_back_with_rosbags(tmp_path, storage):
+    sent = _write_storage(tmp_path / "bag", storage)
+    with AnyReader([tmp_path / "bag"]) as reader:
+        got = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+        assert {c.topic: c.msgtype for c in reader.connections}["/t1"] == "geometry_msgs/msg/TwistStamped"
+    assert got == sent
+
+
+def test_flushed_mcap_is_readable_without_close(tmp_path):
+    """What a killed recorder leaves: every flushed chunk, for a streaming reader and reindex."""
+    from recording.repair import read_mcap_stream
+    sent = _write_storage(tmp_path / "bag", "mcap", close=False)
+    schemas, channels, messages, complete = read_mcap_stream(tmp_path / "bag" / "bag.mcap")
+    assert not complete and len(messages) == len(sent)
+    topic = {cid: ch.topic for cid, ch in channels.items()}
+    assert [(topic[cid], t, data) for cid, t, data in messages] == sent
 
 
 def _record(tmp_path, name, local_taps, topics, seed=2, duration=4.0):

@@ -1,7 +1,8 @@
 """Recording and offline analysis of runs (issue 6).
 
 - :mod:`recording.recorder`: :class:`Recorder`, an rclpy node writing a rosbag2 directory
-  (MCAP by default, sqlite3 optional) with the ``rosbags`` library, raw (serialized)
+  (MCAP by default through the ``mcap`` library, sqlite3 optional through Python's
+  ``sqlite3``: :mod:`recording.storage`), raw (serialized)
   subscriptions, run metadata in ``custom_data`` and on the latched ``/run/config`` topic.
 - :mod:`recording.repair`: make a bag of a killed recorder (SIGKILL, power loss) readable.
 - :mod:`recording.bagreader`: read a bag back (rosbags AnyReader, or the MCAP streaming

@@ -1,4 +1,4 @@
-"""A rosbag2 recorder node: raw subscriptions, rosbags writer, crash-safe flushing.
+"""A rosbag2 recorder node: raw subscriptions, public-API storage writers, crash-safe flushing.
 
 Usage, standalone (what ``scripts/record.py`` does)::
 
@@ -21,7 +21,8 @@ Design (see also docs in scripts/record.py --help):
   deserialized. ``take="poll"`` (default): the subscriptions belong to a second node
   (``<name>_tap``) that no executor sees; a timer of the recorder node takes every pending
   sample every ``drain_period`` (20 ms) in one batch, sorts the batch by DDS reception time
-  and appends it to the MCAP chunk - measured at about half the CPU of one executor
+  and hands it to the storage writer (:mod:`recording.storage`: the ``mcap`` library's
+  ``Writer`` or Python's ``sqlite3``, public APIs only) - measured at about half the CPU of one executor
   callback per message. ``take="callback"``: an ordinary subscription callback per
   message. Either way the writing happens in the executor's thread (no writer thread, no
   queue between threads): an MCAP write is an append to an in-memory chunk.
@@ -63,7 +64,7 @@ Design (see also docs in scripts/record.py --help):
   ``ros2 bag record`` does without ``--use-sim-time``). The analysis never relies on log
   times: it uses the stamps and ticks inside the messages.
 - Durability: every ``flush_period`` wall seconds the pending MCAP chunk is closed and the
-  file flushed (sqlite3: the transaction is committed), and ``metadata.yaml`` is written
+  file flushed (``mcap.writer.Writer.flush``; sqlite3: the transaction is committed), and ``metadata.yaml`` is written
   at open and rewritten whenever a topic is added, so a recorder killed with SIGKILL
   leaves a bag whose flushed part is readable with a streaming MCAP reader and can be
   repaired into a complete bag with ``python scripts/record.py --reindex DIR``
@@ -75,7 +76,6 @@ from __future__ import annotations
 import atexit
 import fnmatch
 import importlib
-import io
 import json
 import operator
 import os
@@ -89,14 +89,17 @@ import threading
 import time
 import weakref
 from collections import deque
-from functools import lru_cache, partial
-from io import StringIO
 from pathlib import Path
+from typing import NamedTuple
+
+import yaml
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
+
+from .storage import StorageError, open_storage
 
 RUN_CONFIG_TOPIC = "/run/config"
 # What scripts/analyze.py uses (plus cmd_vel): recording only these is much cheaper than
@@ -108,10 +111,7 @@ ANALYSIS_TOPICS_WITH_ACTIVATION = ANALYSIS_TOPICS + ("/*/activation",)
 STORAGES = ("mcap", "sqlite3")
 BAG_VERSION = 9                      # rosbag2 metadata version written by Jazzy
 DEFAULT_EXCLUDE = (r"^/parameter_events$",)
-_MSG_HEADER = struct.Struct("<BQHIQQ").pack    # MCAP Message: opcode, length, channel, seq, times
 _STAMP_LE = struct.Struct("<iI").unpack_from     # header stamp at CDR offset 4 (little endian)
-_CHUNK_SIZE = 2 ** 20                            # as rosbags: close a chunk past 1 MiB
-_FAST_VERSION = "0.11.9"                         # the rosbags whose McapWriter we inline
 _CDR_LE = b"\x00\x01\x00\x00"                     # CDR encapsulation header, little endian
 _U32_LE = struct.Struct("<I").pack
 _first = operator.itemgetter(0)
@@ -129,110 +129,6 @@ def string_cdr(text):
     raw = text.encode()
     return b"".join((_CDR_LE, _U32_LE(len(raw) + 1), raw, b"\x00"))
 
-
-def _append_message(chunk, cid, t, data):
-    """rosbags 0.11.9 ``McapWriter.write`` of one message into the pending ``chunk``: one
-    ``struct.pack`` for the record header and a flat index (see _close_chunk). Returns
-    the chunk's buffer."""
-    bio = chunk.bio
-    entries = chunk.msgs[cid]
-    entries.append(t)
-    entries.append(bio.tell())
-    bio.write(_MSG_HEADER(5, 22 + len(data), cid, 0, t, t))
-    bio.write(data)
-    return bio
-
-
-def _close_chunk(st):
-    """rosbags 0.11.9 ``McapWriter.close_chunk`` with the message indexes packed in one
-    ``struct.pack`` each instead of two ``write_uint64`` per message (about 10x cheaper);
-    the bytes written are the same. Our writes keep each channel's index flat (log time,
-    offset, log time, offset, ...): ints, not one tuple per message, which the garbage
-    collector would have to traverse until the chunk closes."""
-    from collections import defaultdict
-
-    from rosbags.rosbag2.storage_mcap import PendingChunk
-    chunk = st.chunk
-    body = chunk.bio.getvalue()
-    compressed = st.compressor(body)
-    comp = st.compression.encode()
-    rec = b"".join((struct.pack("<QQQI", chunk.message_start_time, chunk.message_end_time,
-                                len(body), 0),
-                    struct.pack("<I", len(comp)), comp, struct.pack("<Q", len(compressed)),
-                    compressed))
-    bio = st.bio
-    chunk_start = bio.tell()
-    bio.write(struct.pack("<BQ", 0x06, len(rec)))
-    bio.write(rec)
-    chunk_end = bio.tell()
-    offsets = []
-    parts = []
-    pos = chunk_end
-    for cid, msgs in chunk.msgs.items():
-        offsets.append((cid, pos))
-        n = len(msgs) // 2
-        parts.append(struct.pack(f"<BQHI{2 * n}Q", 0x07, 6 + 16 * n, cid, 16 * n, *msgs))
-        pos += 15 + 16 * n
-    bio.write(b"".join(parts))
-    flat = [x for pair in offsets for x in pair]
-    st.chunks.append(io.BytesIO(b"".join((
-        struct.pack(f"<QQQQI{'HQ' * len(offsets)}", chunk.message_start_time,
-                    chunk.message_end_time, chunk_start, chunk_end - chunk_start,
-                    len(offsets) * 10, *flat),
-        struct.pack("<QI", pos - chunk_end, len(comp)), comp,
-        struct.pack("<QQ", len(compressed), len(body))))))
-    # BytesIO positioned at its end, as rosbags' own index records are when it reads .tell()
-    st.chunks[-1].seek(0, io.SEEK_END)
-    st.chunk = PendingChunk(2**63 - 1, 0, io.BytesIO(), defaultdict(list))
-
-
-_QOS_YAML = {}
-
-
-def _add_connection(writer, topic, msgtype, msgdef, rihs01, offered):
-    """rosbags 0.11.9 ``Writer.add_connection`` with the QoS YAML cached per profile list:
-    rosbags dumps it with a new ruamel.yaml emitter per topic (~5-10 ms each, paid during
-    the run for every topic that appears late); same records, same bytes."""
-    from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
-                                    MessageDefinitionFormat)
-    from rosbags.rosbag2.metadata import dump_qos_v9
-    from ruamel.yaml import YAML
-    from rosbags.rosbag2.errors import WriterError
-
-    key = repr(offered)
-    dumped = _QOS_YAML.get(key)
-    if dumped is None:
-        dumped = dump_qos_v9(list(offered))
-        if not isinstance(dumped, str):         # what rosbags does
-            stream = StringIO()
-            yaml = YAML(typ="safe")
-            yaml.default_flow_style = False
-            yaml.dump(dumped, stream)
-            dumped = stream.getvalue().strip()
-        _QOS_YAML[key] = dumped
-    fmt = MessageDefinitionFormat.IDL if msgdef.startswith("=" * 80 + "\nIDL: ") \
-        else MessageDefinitionFormat.MSG
-    conn = Connection(id=len(writer.connections) + 1, topic=topic, msgtype=msgtype,
-                      msgdef=MessageDefinition(fmt, msgdef), digest=rihs01, msgcount=0,
-                      ext=ConnectionExtRosbag2(serialization_format="cdr",
-                                               offered_qos_profiles=list(offered)),
-                      owner=writer)
-    if any(c.topic == topic and c.msgtype == msgtype and c.ext == conn.ext
-           for c in writer.connections):
-        raise WriterError(f"Connection can only be added once: {conn!r}.")
-    if msgtype not in writer.added_types:
-        writer.storage.add_msgtype(conn)
-        writer.added_types.add(msgtype)
-    writer.storage.add_connection(conn, dumped)
-    writer.connections.append(conn)
-    writer.counts[conn.id] = 0
-    return conn
-
-
-@lru_cache(maxsize=None)
-def _rosbags_version():
-    from importlib.metadata import version
-    return version("rosbags")
 
 _TYPESTORE = None
 _TYPEINFO = {}
@@ -269,7 +165,8 @@ def type_info(msgtype):
 
 def yaml_safe_json(value):
     """Compact JSON with every space written as ``\\u0020``: a YAML emitter folds long
-    scalars only at spaces, and ruamel.yaml (used by rosbags for metadata.yaml) corrupts
+    scalars only at spaces, and ruamel.yaml (used by rosbags, which writes metadata.yaml when
+    a bag is reindexed) corrupts
     a folded double-quoted scalar next to an escape (``\\n`` came back as ``\\ n``).
     ``json.loads`` reads it as usual."""
     return json.dumps(value, sort_keys=True, separators=(",", ":")).replace(" ", "\\u0020")
@@ -332,26 +229,35 @@ def _duration(d):
     return (ns // 1_000_000_000, ns % 1_000_000_000)
 
 
-def _rosbags_qos(profile):
-    """rclpy QoSProfile -> rosbags Qos (for offered_qos_profiles)."""
-    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                    QosReliability, QosTime)
+_POLICY_NAMES = {"SYSTEM_DEFAULT": "system_default", "KEEP_LAST": "keep_last", "KEEP_ALL": "keep_all",
+                 "RELIABLE": "reliable", "BEST_EFFORT": "best_effort", "VOLATILE": "volatile",
+                 "TRANSIENT_LOCAL": "transient_local", "AUTOMATIC": "automatic",
+                 "MANUAL_BY_TOPIC": "manual_by_topic", "BEST_AVAILABLE": "best_available"}
 
-    def enum(cls, value):
-        try:
-            return cls[value.name]
-        except KeyError:
-            return cls.UNKNOWN
-    return Qos(
-        history=enum(QosHistory, profile.history), depth=int(profile.depth),
-        reliability=enum(QosReliability, profile.reliability),
-        durability=enum(QosDurability, profile.durability),
-        deadline=QosTime(*_duration(profile.deadline)),
-        lifespan=QosTime(*_duration(profile.lifespan)),
-        liveliness=enum(QosLiveliness, profile.liveliness),
-        liveliness_lease_duration=QosTime(*_duration(profile.liveliness_lease_duration)),
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
-    )
+
+def qos_dicts(profile):
+    """rclpy QoSProfile -> rosbag2 version 9 offered_qos_profiles (a list of one dict)."""
+    def name(policy):
+        return _POLICY_NAMES.get(policy.name, "unknown")
+
+    def span(d):
+        sec, nsec = _duration(d)
+        return {"sec": sec, "nsec": nsec}
+    return [{"history": name(profile.history), "depth": int(profile.depth),
+             "reliability": name(profile.reliability), "durability": name(profile.durability),
+             "deadline": span(profile.deadline), "lifespan": span(profile.lifespan),
+             "liveliness": name(profile.liveliness),
+             "liveliness_lease_duration": span(profile.liveliness_lease_duration),
+             "avoid_ros_namespace_conventions": bool(profile.avoid_ros_namespace_conventions)}]
+
+
+class Connection(NamedTuple):
+    """A topic of the bag: its storage channel id, name, type, RIHS01 hash and QoS dicts."""
+    id: int
+    topic: str
+    msgtype: str
+    digest: str
+    qos: list
 
 
 PROJECT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
@@ -402,6 +308,7 @@ class Recorder(Node):
         context: the rclpy Context of the process's other nodes (None: default context).
         local_taps: record the topics of this process's schema-node LocalBuses from the
             bus instead of over DDS (see the module docstring); False: all over DDS.
+        compression: None, or "zstd" / "lz4": MCAP chunk compression (not for sqlite3).
 
     Attributes: ``counts`` {topic: messages written}, ``gaps`` {topic: messages known to
     be missing}, ``subscribed_topics``, ``closed``. Methods: ``close()`` (idempotent,
@@ -413,9 +320,6 @@ class Recorder(Node):
                  flush_period=0.5, discovery_period=0.25, exclude=DEFAULT_EXCLUDE,
                  context=None, compression=None, take="poll", drain_period=0.02,
                  local_taps=True):
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.rosbag2.errors import WriterError
-
         if storage not in STORAGES:
             raise RecorderError(f"unknown storage {storage!r}; valid: {', '.join(STORAGES)}")
         if clock not in ("sim", "wall"):
@@ -453,7 +357,7 @@ class Recorder(Node):
         self.closed = False
         self._sim_now = 0
         self.counts = {}                   # topic -> messages written
-        self._conns = {}                   # topic -> rosbags Connection
+        self._conns = {}                   # topic -> Connection
         self._subs = {}                    # topic -> Subscription
         self._use_taps = bool(local_taps)
         self._buses = []                   # LocalBuses whose taps we are in
@@ -470,32 +374,23 @@ class Recorder(Node):
         self._last_flush = time.monotonic()
         self.run_info = dict(run_info) if run_info else None
 
-        self._writer = Writer(out_dir, version=BAG_VERSION,
-                              storage_plugin=StoragePlugin[storage.upper()])
-        if compression:
-            from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-            self._writer.set_compression(CompressionMode[compression.upper()],
-                                         CompressionFormat.ZSTD)
+        self._custom = {}                  # metadata.yaml custom_data
+        self._connections = []             # Connection, in the order they were added
+        self._tmin, self._tmax = 2 ** 63 - 1, 0     # log time range of what was written
         if self.run_info is not None:
-            self._writer.set_custom_data("run_config", yaml_safe_json(self.run_info))
+            self._custom["run_config"] = yaml_safe_json(self.run_info)
             for key, value in self.run_info.items():
                 text = str(value)
                 if (key != "config_files" and isinstance(value, (str, int, float, bool))
                         and len(text) < 60 and "\\" not in text):
-                    self._writer.set_custom_data(str(key), text)
-        self._writer.set_custom_data("recorder_clock", clock)
+                    self._custom[str(key)] = text
+        self._custom["recorder_clock"] = clock
+        self.compression = compression
         try:
-            self._writer.open()
-        except WriterError as err:
+            self._bag = open_storage(out_dir, storage, compression)
+        except StorageError as err:
             raise RecorderError(str(err)) from None
         _OPEN.add(self)
-        self._fast = None
-        self._tmin, self._tmax = 2 ** 63 - 1, 0
-        st = self._writer.storage
-        if (storage == "mcap" and not compression and _rosbags_version() == _FAST_VERSION
-                and hasattr(st, "chunk") and hasattr(st, "channel_stats")):
-            self._fast = st
-            st.close_chunk = partial(_close_chunk, st)     # also used by rosbags' close()
         self._write_metadata_snapshot()
 
         if self.run_info is not None:
@@ -768,12 +663,10 @@ class Recorder(Node):
 
     def _add_connection(self, name, msgtype, offered):
         msgdef, rihs01, _ = type_info(msgtype)
-        qos = [_rosbags_qos(offered)]
-        if self._writer.version == BAG_VERSION and _rosbags_version() == _FAST_VERSION:
-            conn = _add_connection(self._writer, name, msgtype, msgdef, rihs01, qos)
-        else:
-            conn = self._writer.add_connection(name, msgtype, msgdef=msgdef, rihs01=rihs01,
-                                               offered_qos_profiles=qos)
+        qos = qos_dicts(offered)
+        cid = self._bag.add_connection(name, msgtype, msgdef, rihs01, qos)
+        conn = Connection(cid, name, msgtype, rihs01, qos)
+        self._connections.append(conn)
         self._conns[name] = conn
         self.counts[name] = 0
         self._dirty = True
@@ -849,23 +742,18 @@ class Recorder(Node):
         if not batch:
             return
         batch.sort(key=_first)                 # stable: ties keep the take / tap order
-        fast = self._fast
-        if fast is None or self.clock_mode != "sim":
+        if self.clock_mode != "sim":
             counts = self.counts
             for recv, tap, data in batch:
                 counts[tap[0]] -= 1              # _write_locked counts it again
                 self._write_locked(tap[0], tap[3], tap[4], data, recv)
             return
-        # The hot path: sim-time log stamps into the pending MCAP chunk (see _write_locked),
-        # one write for the whole batch; log times never decrease within it.
-        pack = _MSG_HEADER
+        # The hot path: sim-time log stamps (see _write_locked) for the whole batch, handed
+        # to the storage in one call; log times never decrease within it.
         unpack = _STAMP_LE
         now = self._sim_now
-        chunk = fast.chunk
-        bio, index = chunk.bio, chunk.msgs
-        pos = bio.tell()
-        parts = []
-        add = parts.append
+        items = []
+        add = items.append
         for _recv, tap, data in batch:
             if tap[4]:
                 if data[1] == 1:
@@ -875,28 +763,13 @@ class Recorder(Node):
                     t = stamp_ns(data)
                 if t > now:
                     now = t
-            if not parts:
-                first = now                    # the batch's first log time
-            cid = tap[7]
-            entries = index[cid]
-            entries.append(now)                # flat (see _close_chunk)
-            entries.append(pos)
-            size = len(data)
-            add(pack(5, 22 + size, cid, 0, now, now))
-            add(data)
-            pos += 31 + size                   # opcode, length, channel, sequence, 2 times
-        bio.write(b"".join(parts))
-        self._widen(chunk, first, now)
+            add((tap[7], now, data))
+        self._bag.write_many(items)
+        self._widen(items[0][1], now)
         self._sim_now = now
-        if pos > _CHUNK_SIZE:
-            fast.close_chunk()
 
-    def _widen(self, chunk, first, last):
-        """Extend the open chunk's and the bag's time range to cover [first, last] (ns)."""
-        if first < chunk.message_start_time:
-            chunk.message_start_time = first
-        if last > chunk.message_end_time:
-            chunk.message_end_time = last
+    def _widen(self, first, last):
+        """Extend the bag's time range to cover [first, last] (ns)."""
         if first < self._tmin:
             self._tmin = first
         if last > self._tmax:
@@ -911,30 +784,9 @@ class Recorder(Node):
             t = self._sim_now
         else:
             t = recv_ns or time.time_ns()
-        if self._fast is not None:
-            # rosbags McapWriter.write, inlined: one struct.pack instead of a BytesIO and
-            # five small writes per message (about 3x cheaper); the summary counters are
-            # brought up to date in _sync() before any flush or close.
-            chunk = self._fast.chunk
-            bio = _append_message(chunk, conn.id, t, data)
-            self._widen(chunk, t, t)
-            self.counts[topic] += 1
-            if bio.tell() > _CHUNK_SIZE:
-                self._fast.close_chunk()
-        else:
-            self._writer.write(conn, t, data)
-            self.counts[topic] += 1
-
-    def _sync(self):
-        """Copy the fast path's counters into the rosbags writer (under the lock)."""
-        if self._fast is None:
-            return
-        w, st = self._writer, self._fast
-        for topic, conn in self._conns.items():
-            w.counts[conn.id] = st.channel_stats[conn.id] = self.counts[topic]
-        if self._tmax >= self._tmin:
-            w.min_timestamp = st.message_start_time = min(w.min_timestamp, self._tmin)
-            w.max_timestamp = st.message_end_time = max(w.max_timestamp, self._tmax)
+        self._bag.write(conn.id, t, data)
+        self._widen(t, t)
+        self.counts[topic] += 1
 
     def flush(self):
         """Make everything written so far durable (chunk closed, file flushed/committed)."""
@@ -946,14 +798,7 @@ class Recorder(Node):
             if self.closed:
                 return
             self._drain_locked()
-            storage = self._writer.storage
-            self._sync()
-            if self.storage_id == "mcap":
-                if storage.chunk.bio.tell():
-                    storage.close_chunk()
-                storage.bio.flush()
-            else:
-                storage.conn.commit()
+            self._bag.flush()                # MCAP: chunk closed, file flushed; sqlite3: commit
             if self._dirty:
                 self._dirty = False
                 self._write_metadata_snapshot()
@@ -963,47 +808,48 @@ class Recorder(Node):
             if self._close_requested:
                 self.close()
 
-    def _write_metadata_snapshot(self):
-        """metadata.yaml as rosbags writes it at close, with the counts so far.
-
-        Written at open and whenever a topic is added, so that a bag whose recorder was
-        killed still names its storage file, topics, types, hashes and run metadata.
-        """
-        from rosbags.rosbag2.metadata import dump_qos_v9
-
-        w = self._writer
-        fname = w.storage.path.name
-        start = w.min_timestamp if w.counts and sum(w.counts.values()) else 0
-        duration = max(0, w.max_timestamp - w.min_timestamp) if start else 0
-        count = sum(w.counts.values())
-        info = {
-            "version": w.version,
+    def _metadata(self):
+        """The bag's metadata.yaml content (rosbag2 version 9), with the counts so far."""
+        fname = self._bag.path.name
+        count = sum(self.counts[c.topic] for c in self._connections)
+        start = self._tmin if count else 0
+        duration = max(0, self._tmax - self._tmin) if count else 0
+        compressed = bool(self.compression)
+        return {"rosbag2_bagfile_information": {
+            "version": BAG_VERSION,
             "storage_identifier": self.storage_id,
             "relative_file_paths": [fname],
             "duration": {"nanoseconds": duration},
             "starting_time": {"nanoseconds_since_epoch": start},
             "message_count": count,
             "topics_with_message_count": [
-                {"topic_metadata": {"name": c.topic, "type": c.msgtype,
-                                    "serialization_format": c.ext.serialization_format,
-                                    "offered_qos_profiles": dump_qos_v9(c.ext.offered_qos_profiles),
-                                    "type_description_hash": c.digest},
-                 "message_count": w.counts[c.id]}
-                for c in w.connections],
-            "compression_format": "",
-            "compression_mode": "",
+                {"topic_metadata": {"name": c.topic, "type": c.msgtype, "serialization_format": "cdr",
+                                    "offered_qos_profiles": c.qos, "type_description_hash": c.digest},
+                 "message_count": self.counts[c.topic]}
+                for c in self._connections],
+            "compression_format": self.compression if compressed else "",
+            "compression_mode": "storage" if compressed else "",
             "files": [{"path": fname, "starting_time": {"nanoseconds_since_epoch": start},
                        "duration": {"nanoseconds": duration}, "message_count": count}],
-            "custom_data": dict(w.custom_data) or None,
-            "ros_distro": "rosbags",
-        }
-        # JSON is YAML (1.2; flow style, as yaml-cpp and ruamel.yaml read it) and takes
-        # ~0.1 ms, where a YAML emitter takes 5-200 ms of the run; close() writes the
-        # final metadata.yaml as rosbag2 does.
-        text = json.dumps({"rosbag2_bagfile_information": info}) + "\n"
-        tmp = w.metapath.with_suffix(".yaml.tmp")
+            "custom_data": dict(self._custom) or None,
+            "ros_distro": "jazzy",
+        }}
+
+    def _write_metadata_snapshot(self):
+        """metadata.yaml with the counts so far: written at open and whenever a topic is
+        added, so that a bag whose recorder was killed still names its storage file,
+        topics, types, hashes and run metadata.
+
+        JSON is YAML (1.2; flow style, as yaml-cpp and ruamel.yaml read it) and takes
+        ~0.1 ms, where a YAML emitter takes 5-200 ms of the run; close() writes the final
+        metadata.yaml in block style, as rosbag2 does."""
+        self._replace_metadata(json.dumps(self._metadata()) + "\n")
+
+    def _replace_metadata(self, text):
+        path = self.out_dir / "metadata.yaml"
+        tmp = path.with_suffix(".yaml.tmp")
         tmp.write_text(text, "utf8")
-        tmp.replace(w.metapath)
+        tmp.replace(path)
 
     # ---------------------------------------------------------------------- shutdown
     def close(self):
@@ -1027,10 +873,12 @@ class Recorder(Node):
                 pass
             self.closed = True
             self._detach_buses()
-            self._sync()
             if self.gaps:   # messages that never reached us (publisher sequence numbers)
-                self._writer.set_custom_data("recorder_gaps", yaml_safe_json(self.gaps))
-            self._writer.close()
+                self._custom["recorder_gaps"] = yaml_safe_json(self.gaps)
+            text = yaml.safe_dump(self._metadata(), default_flow_style=False, sort_keys=False,
+                                  width=float("inf"))
+            self._bag.close(text)            # the storage keeps a copy (rosbag2 does too)
+            self._replace_metadata(text)
             _OPEN.discard(self)
         finally:
             self._lock.release()
