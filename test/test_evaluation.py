@@ -1,11 +1,13 @@
 """The comparative experiment's outputs: statistics against the predecessor, and what
 evaluate.py writes (summary.json, table.md, horizons.md, trials.jsonl, figures)."""
 import json
+import math
 import os
 import subprocess
 import sys
 
 import pytest
+from scipy import stats
 
 from strategy_trees import viability
 from paper_trees.foraging import TREE
@@ -21,14 +23,74 @@ def test_the_unit_names_the_trial_length():
     assert summary["unit"] == "feedings per 60 s"
 
 
-def test_welch_one_sided_confidence_and_the_degenerate_cases():
+def test_welch_one_sided_known_values():
+    # means 3.5 and 1.5, both sample variances 0.3, n = 6: t = 2 / sqrt(0.1), df = 10
     better = viability.welch_one_sided([3, 3, 4, 4, 3, 4], [1, 2, 1, 2, 2, 1])
-    assert better["t"] > 0 and better["confidence"] > 0.999
+    assert better["test"] == "welch" and better["t"] == pytest.approx(2 / math.sqrt(0.1))
+    assert better["p_one_sided"] == pytest.approx(stats.t.sf(2 / math.sqrt(0.1), 10))
+    assert better["confidence"] > 0.999 and better["reason"] is None
     worse = viability.welch_one_sided([1, 2, 1, 2, 2, 1], [3, 3, 4, 4, 3, 4])
-    assert worse["confidence"] < 0.001
-    # No variance at all: the test is undefined; better by the means or not.
-    assert viability.welch_one_sided([3, 3], [2, 2]) == {"t": None, "p_one_sided": 0.0, "confidence": 1.0}
-    assert viability.welch_one_sided([2, 2], [2, 2])["confidence"] == 0.0
+    assert worse["t"] == pytest.approx(-better["t"]) and worse["confidence"] < 0.001
+
+
+def test_two_constant_samples_are_undefined_never_100_percent():
+    same = viability.welch_one_sided([3, 3, 3], [3, 3, 3])
+    assert (same["t"], same["p_one_sided"], same["confidence"]) == (None, None, None)
+    assert "identical constant samples" in same["reason"]
+    apart = viability.welch_one_sided([3.0] * 20, [2.0] * 20)
+    assert apart["confidence"] is None and "both samples constant (3.00 vs 2.00)" in apart["reason"]
+    assert viability.welch_one_sided([3], [1, 2])["confidence"] is None        # n = 1: no test
+    assert viability.confidence_text(apart) == "n/a" and viability.holds(apart, 0.95) is None
+
+
+def test_a_constant_sample_against_a_varying_one_is_a_one_sample_t_test():
+    # [1, 2, 3, 2]: mean 2, s = sqrt(2/3), se = s / 2: t = (3 - 2) / se = 2.449, df 3
+    new_constant = viability.welch_one_sided([3, 3, 3], [1, 2, 3, 2])
+    assert new_constant["test"] == "one-sample t vs constant 3"
+    assert new_constant["t"] == pytest.approx(1 / (math.sqrt(2 / 3) / 2))
+    assert new_constant["p_one_sided"] == pytest.approx(stats.t.sf(new_constant["t"], 3))
+    assert new_constant["confidence"] == pytest.approx(0.954139, abs=1e-6)
+    old_constant = viability.welch_one_sided([1, 2, 3, 2], [3, 3, 3])          # worse than the constant
+    assert old_constant["t"] == pytest.approx(-new_constant["t"])
+    assert old_constant["confidence"] == pytest.approx(1 - 0.954139, abs=1e-6)
+
+
+def test_logrank_known_value_with_censored_trials():
+    # new: both alive at 10 s (censored); old: deaths at 2 and 4 s. At t = 2: 4 at risk, 2 of
+    # them new, 1 death: E = 1/2, V = 1/2 * 3/4 * 2/3; at t = 4: 3 at risk, 2 new: E = 2/3,
+    # V = 2/3 * 2/3 * 1/2. No deaths in new: z = -(7/6) / sqrt(1/4 + 2/9).
+    r = viability.logrank_one_sided([10, 10], [True, True], [2, 4], [False, False])
+    z = -(7 / 6) / math.sqrt(1 / 4 + 2 / 9)
+    assert r["test"] == "logrank" and r["z"] == pytest.approx(z)
+    assert r["p_one_sided"] == pytest.approx(stats.norm.cdf(z)) and r["confidence"] == pytest.approx(0.95522, abs=1e-5)
+    assert viability.logrank_one_sided([5, 5], [True, True], [5, 5], [True, True])["reason"] == "no deaths in either sample"
+    tie = viability.logrank_one_sided([5, 5], [False, False], [5, 5], [False, False])
+    assert tie["confidence"] is None and "identical" in tie["reason"]
+
+
+def test_kaplan_meier_steps_and_median():
+    km = viability.kaplan_meier([10, 20, 30, 40, 40], [False, False, False, True, True])
+    assert km["times"] == [0.0, 10.0, 20.0, 30.0, 40.0]
+    assert km["survival"] == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.4]) and km["median"] == 30.0
+    # a censored trial leaves the risk set without a step: 2 at risk at 10 s, S = 1/2
+    km = viability.kaplan_meier([5, 10, 20], [True, False, False])
+    assert km["survival"] == pytest.approx([1.0, 1.0, 0.5, 0.0]) and km["median"] == 10.0
+    assert viability.kaplan_meier([50, 60], [True, True])["median"] is None       # never below 1/2
+
+
+def test_survival_summary_and_table_carry_logrank_beside_t_test():
+    from paper_trees.conflict import TREE as CONFLICT
+    a, b = CONFLICT.names()[:2]
+    summary = viability.summarize(CONFLICT, {a: [2.0, 4.0], b: [10.0, 10.0]},
+                                  {a: {"censored": 0}, b: {"censored": 2}}, duration=10.0,
+                                  censored={a: [False, False], b: [True, True]})
+    first, second = summary["strategies"]
+    assert first["logrank_vs_predecessor"] is None and first["censored_trials"] == [False, False]
+    assert second["logrank_vs_predecessor"]["z"] == pytest.approx(-(7 / 6) / math.sqrt(1 / 4 + 2 / 9))
+    assert second["vs_predecessor"]["test"] == "one-sample t vs constant 10"
+    assert second["kaplan_meier"]["median"] is None and first["kaplan_meier"]["median"] == 2.0
+    table = viability.table_markdown(summary)
+    assert "log-rank z" in table and "| not reached | -1.70 | 0.0448 | 95.5% |" in table
 
 
 def test_confidence_levels_are_shown_rounded_down():
@@ -49,7 +111,7 @@ def test_counts_within_a_horizon_cut_the_same_trials_short():
     assert (first["name"], first["mean"], second["mean"]) == (NAMES[0], 0.5, 1.5)
     assert second["vs_predecessor"]["confidence"] > 0.5
     text = viability.horizons_markdown("foraging", "feeding_rate", rows)
-    assert "| 45 | 0.50 +/- 0.71 | 1.50 +/- 0.71 (" in text and "| 100 | 1.00 +/- 0.00 | 2.00 +/- 0.00 (100.0%) |" in text
+    assert "| 45 | 0.50 +/- 0.71 | 1.50 +/- 0.71 (" in text and "| 100 | 1.00 +/- 0.00 | 2.00 +/- 0.00 (n/a) |" in text
 
 
 def test_evaluate_writes_the_summary_table_horizons_and_figures(tmp_path):

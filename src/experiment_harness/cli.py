@@ -42,3 +42,19 @@ def seconds_list(text: str) -> list[float]:
     if not parts:
         raise argparse.ArgumentTypeError(f"expected comma-separated seconds, got {text!r}")
     return [seconds(p) for p in parts]
+
+
+# The seed travels as a ROS int64 parameter (the simulator's `seed`) and seeds numpy:
+# a whole number from 0 to 2^63 - 1.
+SEED_MAX = 2 ** 63 - 1
+
+
+def seed(text: str) -> int:
+    """A trial seed: a whole number from 0 to 2^63 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"expected a seed from 0 to 2^63 - 1, got {value}")
+    return value

@@ -10,6 +10,7 @@ trial. The parent collects the lines, then writes the statistics and the figures
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import selectors
@@ -18,7 +19,7 @@ import subprocess
 import sys
 import time
 
-from . import figures, runconfig
+from . import figures, outputs, runconfig
 from strategy_trees import viability
 from strategy_trees.registry import tree_module
 
@@ -45,8 +46,10 @@ def worker(argv=None) -> int:
     """Run the given trials of one or more strategies and print one JSON line per trial."""
     parser = argparse.ArgumentParser(prog="experiment_harness.evaluation worker")
     parser.add_argument("--tree", required=True)
-    parser.add_argument("--strategy", action="append", required=True)
-    parser.add_argument("--seeds", required=True, help="comma-separated")
+    parser.add_argument("--strategy", action="append", default=[], help="with --seeds: these seeds for each")
+    parser.add_argument("--seeds", default="", help="comma-separated")
+    parser.add_argument("--run", action="append", default=[], metavar="STRATEGY:SEEDS",
+                        help="a strategy and its own comma-separated seeds (repeatable)")
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
     parser.add_argument("--hosting", default="single")
@@ -63,9 +66,8 @@ def worker(argv=None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     cfg = runconfig.load(args.tree, world_file=args.world)
-    seeds = [int(s) for s in args.seeds.split(",") if s != ""]
     try:
-        for strategy in args.strategy:
+        for strategy, seeds in worker_runs(args):
             session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate="max",
                               duration=args.duration, seed=seeds[0], record_poses=True,
                               faults=fault_mod.parse_all(args.fault))
@@ -84,6 +86,19 @@ def worker(argv=None) -> int:
     return 0
 
 
+def parse_seeds(text: str) -> list[int]:
+    return [int(s) for s in text.split(",") if s != ""]
+
+
+def worker_runs(args) -> list[tuple[str, list[int]]]:
+    """(strategy, seeds) pairs of a worker: --strategy with --seeds, then every --run."""
+    runs = [(s, parse_seeds(args.seeds)) for s in args.strategy]
+    for item in args.run:
+        strategy, _, seeds = item.partition(":")
+        runs.append((strategy, parse_seeds(seeds)))
+    return [(s, seeds) for s, seeds in runs if seeds]
+
+
 # --------------------------------------------------------------------------- parent
 
 
@@ -93,20 +108,122 @@ def plan(strategies, trials: int, seed: int, jobs: int) -> list[list[int]]:
     return [seeds[j::jobs] for j in range(jobs) if seeds[j::jobs]]
 
 
+def plan_pending(pending: dict, jobs: int) -> list[list[tuple[str, list[int]]]]:
+    """(strategy, seeds) runs per job for the trials still to do (strategy -> seeds):
+    job j takes every jobs-th pending seed of each strategy; jobs with nothing are left out."""
+    out = []
+    for j in range(jobs):
+        runs = [(s, seeds[j::jobs]) for s, seeds in pending.items() if seeds[j::jobs]]
+        if runs:
+            out.append(runs)
+    return out
+
+
+def config_identity(tree: str, duration: float, hosting: str, faults, cfg: dict) -> dict:
+    """What makes trials of one evaluation comparable: resuming needs all of it equal.
+    (The strategies, trial count and first seed may change: trials are keyed by seed.)"""
+    files = {role: hashlib.sha256(e["text"].encode()).hexdigest() for role, e in sorted(cfg["files"].items())}
+    return {"tree": tree, "duration": float(duration), "hosting": hosting, "faults": list(faults),
+            "config_sha256": files}
+
+
+class TrialLog:
+    """trials.jsonl (one trial summary per line) and poses.jsonl (its pose trace) in the
+    output directory, appended and flushed as each trial ends: a crash keeps what is done."""
+
+    def __init__(self, out: str):
+        self.trials_path = os.path.join(out, "trials.jsonl")
+        self.poses_path = os.path.join(out, "poses.jsonl")
+        self._handles = None
+
+    def exists(self) -> bool:
+        return os.path.exists(self.trials_path)
+
+    def read(self) -> list[dict]:
+        """Every complete trial in the log (a torn last line is skipped), with its poses."""
+        poses = {(p["strategy"], p["seed"]): p["poses"] for p in _jsonl(self.poses_path)}
+        records, seen = [], set()
+        for r in _jsonl(self.trials_path):
+            key = (r["strategy"], r["seed"])
+            if key not in seen:
+                seen.add(key)
+                records.append(dict(r, poses=poses.get(key, [])))
+        return records
+
+    def open(self) -> None:
+        self._handles = (open(self.trials_path, "a"), open(self.poses_path, "a"))
+
+    def append(self, record: dict) -> None:
+        trials, poses = self._handles
+        poses.write(json.dumps({k: record[k] for k in ("strategy", "seed", "poses")}) + "\n")
+        poses.flush()
+        trials.write(json.dumps({k: v for k, v in record.items() if k != "poses"}) + "\n")
+        trials.flush()  # after the poses: a trial in trials.jsonl has its trace
+
+    def close(self) -> None:
+        for handle in self._handles or ():
+            handle.close()
+        self._handles = None
+
+
+def _jsonl(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    out = []
+    with open(path) as handle:
+        for line in handle:
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # the line a crash cut short
+    return out
+
+
 class Evaluation:
     """Runs the workers, collects their trial lines and writes the outputs."""
 
     def __init__(self, tree: str, strategies, trials: int, duration: float, seed: int, jobs: int,
                  world: str | None, out: str, hosting: str = "single", progress=None, faults=(),
-                 horizons=()):
+                 horizons=(), resume: bool = False):
         self.tree, self.strategies, self.trials = tree, list(strategies), trials
         self.horizons = sorted(h for h in horizons if h <= duration)  # foraging: shorter trial lengths
         self.duration, self.seed, self.jobs = duration, seed, jobs
         self.world, self.out, self.hosting = world, out, hosting
         self.progress = progress
         self.faults = [getattr(f, "spec", f) for f in faults]  # spec strings for the workers
+        self.resume = resume
         self.lines: list[dict] = []
+        self.resumed = 0  # trials taken over from an earlier run's trials.jsonl
         self.procs: list[subprocess.Popen] = []
+        self.log = TrialLog(out)
+
+    def planned(self) -> dict[str, list[int]]:
+        """strategy -> seeds of every trial this evaluation consists of."""
+        return {s: [self.seed + i for i in range(self.trials)] for s in self.strategies}
+
+    def prepare(self, cfg: dict) -> None:
+        """Before any trial: the output directory takes files, an earlier run's trials are
+        resumed (only with resume and the same configuration) or refused, and the log opens.
+        Raises outputs.OutputError with one line."""
+        outputs.make_dir(self.out, "--out")
+        identity = config_identity(self.tree, self.duration, self.hosting, self.faults, cfg)
+        run_file = os.path.join(self.out, "run.json")
+        if self.log.exists():
+            if not self.resume:
+                raise outputs.OutputError(f"--out {self.out}: holds the trials of an earlier evaluation "
+                                          "(trials.jsonl); add --resume to continue it, or choose another --out")
+            check_same_run(run_file, identity, self.out)
+            planned = self.planned()
+            self.lines = [r for r in self.log.read() if r["seed"] in planned.get(r["strategy"], ())]
+            self.resumed = len(self.lines)
+        with open(run_file, "w") as handle:
+            json.dump(identity, handle, indent=2)
+        self.log.open()
+
+    def pending(self) -> dict[str, list[int]]:
+        """strategy -> seeds still to run (planned minus those in self.lines)."""
+        done = {(r["strategy"], r["seed"]) for r in self.lines}
+        return {s: [k for k in seeds if (s, k) not in done] for s, seeds in self.planned().items()}
 
     def domains(self) -> list[int]:
         base = int(os.environ.get("ROS_DOMAIN_ID", str(1 + os.getpid() % 90)))
@@ -114,14 +231,13 @@ class Evaluation:
 
     def start(self) -> None:
         src = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        for seeds, domain in zip(plan(self.strategies, self.trials, self.seed, self.jobs), self.domains()):
+        for runs, domain in zip(plan_pending(self.pending(), self.jobs), self.domains()):
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
             env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
             argv = [sys.executable, "-m", "experiment_harness.evaluation", "worker", "--tree", self.tree,
-                    "--seeds", ",".join(map(str, seeds)), "--duration", str(self.duration),
-                    "--hosting", self.hosting]
-            for s in self.strategies:
-                argv += ["--strategy", s]
+                    "--duration", str(self.duration), "--hosting", self.hosting]
+            for strategy, seeds in runs:
+                argv += ["--run", f"{strategy}:{','.join(map(str, seeds))}"]
             if self.world:
                 argv += ["--world", self.world]
             for f in self.faults:
@@ -153,12 +269,14 @@ class Evaluation:
                 except json.JSONDecodeError:
                     continue
                 self.lines.append(record)
+                self.log.append(record)
                 if self.progress:
                     self.progress(record)
         failed = 0
         for proc in self.procs:
             if proc.wait() != 0:
                 failed += 1
+        self.log.close()
         return failed
 
     def stop(self) -> None:
@@ -181,22 +299,11 @@ class Evaluation:
                 proc.wait()
 
     def write(self, cfg: dict) -> dict:
-        """summary.json, table.md, trials.jsonl and the two figures in `out`."""
-        module = tree_module(self.tree)
-        tree = module.TREE
-        os.makedirs(self.out, exist_ok=True)
-        by_strategy: dict[str, list[dict]] = {}
-        for record in sorted(self.lines, key=lambda r: (tree.names().index(r["strategy"]), r["seed"])):
-            by_strategy.setdefault(record["strategy"], []).append(record)
-        values = {s: [metric_of(self.tree, r["summary"]) for r in recs] for s, recs in by_strategy.items()}
-        extra = {}
-        for s, recs in by_strategy.items():
-            rtf = [r["summary"]["rtf"] for r in recs]
-            extra[s] = {"seeds": [r["seed"] for r in recs], "rtf_mean": sum(rtf) / len(rtf)}
-            if self.tree == "conflict":
-                extra[s]["censored"] = sum(1 for r in recs if r["summary"]["censored"])
-        summary = viability.summarize(tree, values, extra, duration=self.duration)
-        summary["duration"] = self.duration
+        """summary.json, table.md (horizons.md) and the figures in `out`; trials.jsonl and
+        poses.jsonl were written as the trials came."""
+        tree = tree_module(self.tree).TREE
+        by_strategy = group_by_strategy(tree, self.lines)
+        summary = self.statistics(tree, by_strategy)
         with open(os.path.join(self.out, "table.md"), "w") as handle:
             handle.write(viability.table_markdown(summary))
         if self.horizons and self.tree == "foraging":
@@ -206,26 +313,74 @@ class Evaluation:
                 handle.write(viability.horizons_markdown(tree.name, tree.metric, summary["horizons"]))
         with open(os.path.join(self.out, "summary.json"), "w") as handle:
             json.dump(summary, handle, indent=2)
-        with open(os.path.join(self.out, "trials.jsonl"), "w") as handle:
-            for record in self.lines:
-                handle.write(json.dumps({k: v for k, v in record.items() if k != "poses"}) + "\n")
+        self.figures(tree, cfg, summary, by_strategy)
+        return summary
+
+    def statistics(self, tree, by_strategy: dict) -> dict:
+        """The summary document: per strategy its values, seeds, mean rtf and the tests
+        (conflict: censored counts, flags, log-rank and Kaplan-Meier too)."""
+        values = {s: [metric_of(self.tree, r["summary"]) for r in recs] for s, recs in by_strategy.items()}
+        extra, censored = {}, None
+        for s, recs in by_strategy.items():
+            rtf = [r["summary"]["rtf"] for r in recs]
+            extra[s] = {"seeds": [r["seed"] for r in recs], "rtf_mean": sum(rtf) / len(rtf)}
+        if self.tree == "conflict":
+            censored = {s: [bool(r["summary"]["censored"]) for r in recs] for s, recs in by_strategy.items()}
+            for s, flags in censored.items():
+                extra[s]["censored"] = sum(flags)
+        summary = viability.summarize(tree, values, extra, duration=self.duration, censored=censored)
+        summary["duration"] = self.duration
+        return summary
+
+    def figures(self, tree, cfg: dict, summary: dict, by_strategy: dict) -> None:
+        """Foraging: feeding rates and typical paths; conflict: survival bars, Kaplan-Meier
+        curves and the poses of a typical trial of the top strategy."""
+        values = {e["name"]: e["values"] for e in summary["strategies"]}
         typical = {s: typical_trial(recs, values[s], self.tree) for s, recs in by_strategy.items()}
         if self.tree == "foraging":
             figures.performance_bars(summary, os.path.join(self.out, "feeding_rates.png"), summary["unit"])
             tracks = {s: [(p[2], p[3]) for p in rec["poses"]] for s, rec in typical.items()}
             figures.paths(cfg["world"], tracks, os.path.join(self.out, "paths.png"),
                           "typical path per strategy (median feeding rate)")
+            return
+        figures.performance_bars(summary, os.path.join(self.out, "survival_times.png"),
+                                 "survival time of the weak robot [s]")
+        figures.kaplan_meier(summary, os.path.join(self.out, "kaplan_meier.png"),
+                             "time [s] (survival of the weak robot)")
+        top = [s for s in tree.names() if s in typical][-1]
+        rec = typical[top]
+        traces: dict[str, list] = {}
+        for t, robot, x, y, yaw in rec["poses"]:
+            traces.setdefault(robot, []).append((t, x, y, yaw))
+        figures.poses_over_time(traces, os.path.join(self.out, "poses.png"),
+                                f"{top}: poses in a typical trial (seed {rec['seed']})")
+
+
+def group_by_strategy(tree, lines) -> dict[str, list[dict]]:
+    """strategy -> its trial records, strategies bottom-up and trials by seed."""
+    by_strategy: dict[str, list[dict]] = {}
+    for record in sorted(lines, key=lambda r: (tree.names().index(r["strategy"]), r["seed"])):
+        by_strategy.setdefault(record["strategy"], []).append(record)
+    return by_strategy
+
+
+def check_same_run(run_file: str, identity: dict, out: str) -> None:
+    """Resuming: the earlier run's run.json must have this run's configuration."""
+    try:
+        with open(run_file) as handle:
+            earlier = json.load(handle)
+    except (OSError, json.JSONDecodeError):
+        raise outputs.OutputError(f"--resume: {out} has trials.jsonl but no readable run.json; "
+                                  "cannot tell its configuration") from None
+    for key, value in identity.items():
+        if earlier.get(key) == value:
+            continue
+        if key == "config_sha256":
+            roles = [r for r in value if (earlier.get(key) or {}).get(r) != value[r]]
+            what = f"the contents of {', '.join(roles)} differ"
         else:
-            figures.performance_bars(summary, os.path.join(self.out, "survival_times.png"),
-                                     "survival time of the weak robot [s]")
-            top = [s for s in tree.names() if s in typical][-1]
-            rec = typical[top]
-            traces: dict[str, list] = {}
-            for t, robot, x, y, yaw in rec["poses"]:
-                traces.setdefault(robot, []).append((t, x, y, yaw))
-            figures.poses_over_time(traces, os.path.join(self.out, "poses.png"),
-                                    f"{top}: poses in a typical trial (seed {rec['seed']})")
-        return summary
+            what = f"{key} is {value!r}, was {earlier.get(key)!r}"
+        raise outputs.OutputError(f"--resume: {out} holds trials of another configuration: {what}")
 
 
 def typical_trial(records, values, tree: str) -> dict:

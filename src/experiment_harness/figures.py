@@ -33,6 +33,35 @@ def performance_bars(summary: dict, path: str, ylabel: str) -> None:
     plt.close(fig)
 
 
+def kaplan_meier(summary: dict, path: str, xlabel: str) -> None:
+    """Kaplan-Meier survival curves, one per strategy; a tick marks each censored trial."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for e in summary["strategies"]:
+        km = e.get("kaplan_meier")
+        if not km or not km["times"]:
+            continue
+        end = max(e["values"]) if e["values"] else km["times"][-1]
+        xs, ys = km["times"] + [end], km["survival"] + [km["survival"][-1]]
+        line, = ax.step(xs, ys, where="post", label=e["name"].replace("_", " "))
+        cens = [v for v, c in zip(e["values"], e["censored_trials"]) if c]
+        level = {x: y for x, y in zip(km["times"], km["survival"])}
+        ax.plot(cens, [_survival_at(level, v) for v in cens], "|", ms=10, color=line.get_color())
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction surviving")
+    n = summary["strategies"][0]["n"] if summary["strategies"] else 0
+    ax.set_title(f"{summary['tree']}: Kaplan-Meier survival (n = {n} per strategy, | = censored)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _survival_at(steps: dict, t: float) -> float:
+    """The step function's value at t (the last step at or before t)."""
+    return min((y for x, y in steps.items() if x <= t), default=1.0)
+
+
 def draw_arena(ax, world: dict) -> None:
     """Walls, landmark panels, feeder and obstacles of a world description."""
     half = world["arena"]["size"] / 2.0
@@ -98,6 +127,41 @@ def poses_over_time(traces: dict, path: str, title: str) -> None:
     axes[2].set_xlabel("time [s]")
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def worlds_steps(doc: dict, path: str) -> None:
+    """Across worlds (worlds.json): per step of the tree, in how many worlds it holds at
+    each level (bars), and each world's confidence (dots; crosses at 0 for undefined)."""
+    steps = doc["steps"]
+    labels = [r["strategy"].replace("_", "\n") for r in steps]
+    xs = list(range(len(steps)))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
+    width = 0.8 / len(doc["levels"])
+    for i, level in enumerate(doc["levels"]):
+        key = f"holds_{round(100 * level)}"
+        left.bar([x - 0.4 + width * (i + 0.5) for x in xs], [r[key] for r in steps], width,
+                 label=f"holds at {100 * level:g}%")
+    left.axhline(len(doc["worlds"]), color="0.5", lw=0.8, ls=":")
+    left.set_xticks(xs)
+    left.set_xticklabels(labels, fontsize=7)
+    left.set_ylabel(f"worlds (of {len(doc['worlds'])})")
+    left.set_title("steps that hold (one-sided t-test vs predecessor)", fontsize=9)
+    left.legend(fontsize=8)
+    for x, r in zip(xs, steps):
+        defined = [c for c in r["confidence"] if c is not None]
+        right.plot([x] * len(defined), defined, "o", ms=4, alpha=0.6, color="#4c72b0")
+        undefined = len(r["confidence"]) - len(defined)
+        right.plot([x] * undefined, [0.0] * undefined, "x", ms=6, color="#c44e52")
+    for level in doc["levels"]:
+        right.axhline(level, color="0.5", lw=0.8, ls="--")
+    right.set_xticks(xs)
+    right.set_xticklabels(labels, fontsize=7)
+    right.set_ylim(-0.05, 1.05)
+    right.set_ylabel("confidence per world (x: undefined)")
+    right.set_title(f"{doc['tree']}: {doc['metric']} across {len(doc['worlds'])} worlds", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

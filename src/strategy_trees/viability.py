@@ -1,7 +1,10 @@
 """The viability test (paper section 3.2): each strategy against its predecessor.
 
 Mean, standard deviation, a one-sided Welch t-test ("is the new strategy better?") and
-the confidence level reached, next to the paper's own figures.
+the confidence level reached, next to the paper's own figures. Two constant samples leave
+the t-test undefined (reported as such, with the reason, never as 100%). Survival times
+with censored trials (alive at the trial's end) are also compared with a one-sided
+log-rank test and summarised by their Kaplan-Meier curves.
 """
 from __future__ import annotations
 
@@ -11,19 +14,100 @@ import numpy as np
 from scipy import stats
 
 
-def welch_one_sided(new, old) -> dict:
-    """One-sided Welch t-test of mean(new) > mean(old).
+def undefined(test: str, reason: str) -> dict:
+    """A comparison the data cannot decide: no statistic, no confidence, and why."""
+    return {"test": test, "t": None, "p_one_sided": None, "confidence": None, "reason": reason}
 
-    Returns {"t", "p_one_sided", "confidence"}; with no variance in either sample the
-    test is undefined and t/p are None (confidence 0).
+
+def _constant(sample) -> bool:
+    return len(sample) > 0 and float(np.ptp(sample)) == 0.0
+
+
+def welch_one_sided(new, old) -> dict:
+    """One-sided test of mean(new) > mean(old): Welch's t-test (the paper's).
+
+    Returns {"test", "t", "p_one_sided", "confidence", "reason"}. Two constant samples give
+    no variance to test against: undefined (confidence None, with the reason), never 100%.
+    A constant sample against a varying one is a one-sample t-test of the varying one
+    against the constant's value (what Welch's test becomes when one variance is zero).
     """
     new, old = np.asarray(new, float), np.asarray(old, float)
-    if len(new) < 2 or len(old) < 2 or (new.std() == 0 and old.std() == 0):
-        better = float(new.mean() > old.mean()) if len(new) and len(old) else 0.0
-        return {"t": None, "p_one_sided": None if not better else 0.0, "confidence": better}
-    result = stats.ttest_ind(new, old, equal_var=False, alternative="greater")
-    t, p = float(result.statistic), float(result.pvalue)
-    return {"t": t, "p_one_sided": p, "confidence": 1.0 - p}
+    if len(new) < 2 or len(old) < 2:
+        return undefined("welch", f"fewer than 2 trials (n = {len(new)} vs {len(old)})")
+    if _constant(new) and _constant(old):
+        if new[0] == old[0]:
+            return undefined("welch", f"identical constant samples ({new[0]:.2f} in every trial of both)")
+        return undefined("welch", f"both samples constant ({new[0]:.2f} vs {old[0]:.2f}): no variance to test")
+    sign = 1.0
+    if _constant(old):
+        result = stats.ttest_1samp(new, old[0], alternative="greater")
+        test = f"one-sample t vs constant {old[0]:g}"
+    elif _constant(new):
+        result = stats.ttest_1samp(old, new[0], alternative="less")
+        test, sign = f"one-sample t vs constant {new[0]:g}", -1.0  # t's sign: mean(new) - mean(old)
+    else:
+        result = stats.ttest_ind(new, old, equal_var=False, alternative="greater")
+        test = "welch"
+    t, p = sign * float(result.statistic), float(result.pvalue)
+    return {"test": test, "t": t, "p_one_sided": p, "confidence": 1.0 - p, "reason": None}
+
+
+def censored_data(times, censored) -> stats.CensoredData:
+    """Survival times with a flag per trial: True = alive at the trial's end (right-censored)."""
+    times = np.asarray(times, float)
+    flags = np.asarray(censored, bool)
+    return stats.CensoredData(uncensored=times[~flags], right=times[flags])
+
+
+def logrank_one_sided(new, new_censored, old, old_censored) -> dict:
+    """One-sided log-rank test: does `new` survive longer than `old`?
+
+    Censored trials (alive at the end) count as at risk until their end, which a t-test
+    on the times cannot express. Returns {"test", "z", "p_one_sided", "confidence",
+    "reason"}; z < 0: fewer deaths in `new` than expected under equal survival.
+    """
+    if len(new) < 1 or len(old) < 1:
+        return {**undefined("logrank", "an empty sample"), "z": None}
+    if all(new_censored) and all(old_censored):
+        return {**undefined("logrank", "no deaths in either sample"), "z": None}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        result = stats.logrank(censored_data(new, new_censored), censored_data(old, old_censored),
+                               alternative="less")  # 'less': new's failure rate is lower
+    z, p = float(result.statistic), float(result.pvalue)
+    if not (math.isfinite(z) and math.isfinite(p)):
+        return {**undefined("logrank", "identical survival times: no variance to test"), "z": None}
+    return {"test": "logrank", "z": z, "t": None, "p_one_sided": p, "confidence": 1.0 - p, "reason": None}
+
+
+def kaplan_meier(times, censored) -> dict:
+    """The Kaplan-Meier estimate of the survival function: steps at each death time.
+
+    Returns {"times": [0, t1, ...], "survival": [1.0, S(t1), ...], "median": the first
+    time S drops to 0.5 or below (None if it never does: more than half censored)}.
+    """
+    if not len(times):
+        return {"times": [], "survival": [], "median": None}
+    if all(censored):
+        return {"times": [0.0], "survival": [1.0], "median": None}
+    sf = stats.ecdf(censored_data(times, censored)).sf
+    xs = [0.0] + [float(x) for x in sf.quantiles]
+    ys = [1.0] + [float(y) for y in sf.probabilities]
+    median = next((x for x, y in zip(xs, ys) if y <= 0.5 + 1e-12), None)
+    return {"times": xs, "survival": ys, "median": median}
+
+
+def holds(vs: dict | None, level: float) -> bool | None:
+    """Whether a comparison reaches `level` (one-sided); None when the test is undefined."""
+    if not vs or vs.get("confidence") is None:
+        return None
+    return vs["confidence"] >= level
+
+
+def confidence_text(vs: dict | None) -> str:
+    """The confidence for a table: rounded down, or 'n/a' when the test is undefined."""
+    if not vs:
+        return ""
+    return "n/a" if vs.get("confidence") is None else percent_down(vs["confidence"])
 
 
 def percent_down(confidence: float) -> str:
@@ -32,12 +116,15 @@ def percent_down(confidence: float) -> str:
     return f"{math.floor(1000 * confidence + 1e-9) / 10:.1f}%"
 
 
-def summarize(tree, metric_values: dict, extra: dict | None = None, duration: float = 120.0) -> dict:
+def summarize(tree, metric_values: dict, extra: dict | None = None, duration: float = 120.0,
+              censored: dict | None = None) -> dict:
     """The summary.json document for a tree: one entry per strategy, bottom-up.
 
     metric_values: strategy -> list of per-trial values. extra: strategy -> dict merged
     into that strategy's entry (e.g. censored counts). duration: the trials' length, which
-    a count per trial names in its unit.
+    a count per trial names in its unit. censored: strategy -> per-trial flags (True =
+    alive at the end) for survival times; adds the log-rank test against the predecessor
+    ("logrank_vs_predecessor") and the Kaplan-Meier curve ("kaplan_meier").
     """
     entries = []
     for name in tree.names():
@@ -58,31 +145,56 @@ def summarize(tree, metric_values: dict, extra: dict | None = None, duration: fl
                                if pred in metric_values else None),
             "paper": {"mean": paper[0], "std": paper[1]} if paper else None,
         }
+        if censored is not None:
+            entry.update(survival_entry(name, pred, metric_values, censored))
         entry.update((extra or {}).get(name, {}))
         entries.append(entry)
     return {"tree": tree.name, "metric": tree.metric, "unit": tree.unit_for(duration), "strategies": entries}
 
 
+def survival_entry(name: str, pred: str | None, times: dict, censored: dict) -> dict:
+    """The survival fields of a strategy's entry: flags, Kaplan-Meier, log-rank vs predecessor."""
+    flags = [bool(c) for c in censored[name]]
+    out = {"censored_trials": flags, "kaplan_meier": kaplan_meier(times[name], flags),
+           "logrank_vs_predecessor": None}
+    if pred in times:
+        out["logrank_vs_predecessor"] = logrank_one_sided(times[name], flags, times[pred], censored[pred])
+    return out
+
+
+def _stat_cells(vs: dict | None, key: str) -> tuple[str, str, str]:
+    """(statistic, p, confidence) cells of a comparison; 'n/a: reason' when undefined."""
+    if not vs:
+        return "", "", ""
+    if vs.get("confidence") is None:
+        return "", "", f"n/a: {vs['reason']}"
+    return f"{vs[key]:.2f}", f"{vs['p_one_sided']:.4f}", percent_down(vs["confidence"])
+
+
 def table_markdown(summary: dict) -> str:
-    """table.md: measured figures beside the paper's, with the test against the predecessor."""
+    """table.md: measured figures beside the paper's, with the test against the predecessor
+    (survival times: the log-rank test beside the paper's t-test, and the median survival)."""
     unit = summary["unit"]
-    lines = [
-        f"# {summary['tree']}: {summary['metric']} ({unit})",
-        "",
-        "| strategy | n | measured mean +/- std | paper mean +/- std | vs predecessor: t | p (one-sided) | confidence |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    survival = any("logrank_vs_predecessor" in e for e in summary["strategies"])
+    head = "| strategy | n | measured mean +/- std | paper mean +/- std | vs predecessor: t | p (one-sided) | confidence |"
+    rule = "|---|---|---|---|---|---|---|"
+    if survival:
+        head += " median survival (Kaplan-Meier) | log-rank z | p (one-sided) | confidence |"
+        rule += "---|---|---|---|"
+    lines = [f"# {summary['tree']}: {summary['metric']} ({unit})", "", head, rule]
     for e in summary["strategies"]:
         paper = e["paper"]
-        vs = e["vs_predecessor"]
-        t = "" if not vs or vs["t"] is None else f"{vs['t']:.2f}"
-        p = "" if not vs or vs["p_one_sided"] is None else f"{vs['p_one_sided']:.4f}"
-        c = "" if not vs else percent_down(vs["confidence"])
+        t, p, c = _stat_cells(e["vs_predecessor"], "t")
         extra = f" ({e['censored']} censored)" if e.get("censored") else ""
-        lines.append(
-            f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
-            f"{paper['mean']} +/- {paper['std']} | {t} | {p} | {c} |"
-        )
+        paper_text = f"{paper['mean']} +/- {paper['std']}" if paper else ""
+        line = (f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
+                f"{paper_text} | {t} | {p} | {c} |")
+        if survival:
+            median = e["kaplan_meier"]["median"]
+            median_text = "not reached" if median is None else f"{median:.1f}"
+            z, lp, lc = _stat_cells(e["logrank_vs_predecessor"], "z")
+            line += f" {median_text} | {z} | {lp} | {lc} |"
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 
@@ -117,7 +229,7 @@ def horizons_markdown(tree_name: str, metric: str, rows: list[dict]) -> str:
         cells = []
         for e in row["strategies"]:
             vs = e["vs_predecessor"]
-            conf = "" if not vs else f" ({percent_down(vs['confidence'])})"
+            conf = "" if not vs else f" ({confidence_text(vs)})"
             cells.append(f"{e['mean']:.2f} +/- {e['std']:.2f}{conf}")
         lines.append(f"| {row['duration']:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
