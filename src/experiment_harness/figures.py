@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 
 def performance_bars(summary: dict, path: str, ylabel: str) -> None:
@@ -145,6 +146,8 @@ def worlds_steps(doc: dict, path: str) -> None:
         left.bar([x - 0.4 + width * (i + 0.5) for x in xs], [r[key] for r in steps], width,
                  label=f"holds at {100 * level:g}%")
     left.axhline(len(doc["worlds"]), color="0.5", lw=0.8, ls=":")
+    left.set_ylim(0, len(doc["worlds"]) + 0.3)
+    left.yaxis.set_major_locator(MaxNLocator(integer=True))
     left.set_xticks(xs)
     left.set_xticklabels(labels, fontsize=7)
     left.set_ylabel(f"worlds (of {len(doc['worlds'])})")
