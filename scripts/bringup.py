@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from experiment_harness.cli import rate as parse_rate, seconds as positive  # noqa: E402
+from experiment_harness.cli import seed as seed_type  # noqa: E402
 from strategy_trees.registry import TREES, tree_module  # noqa: E402
 
 HOSTING = ("single", "per-layer", "per-node")
@@ -40,7 +41,8 @@ def make_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("tree", choices=list(TREES), help="which strategy tree")
     parser.add_argument("--strategy", help="strategy to run (default: the tree's top strategy)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the trial (start pose, noise); default 0")
+    parser.add_argument("--seed", type=seed_type, default=0,
+                        help="seed of the trial (start pose, noise), 0 .. 2^63-1; default 0")
     parser.add_argument("--rate", type=parse_rate, default=1.0,
                         help="1.0 = real time (default), 2.0 = twice as fast, 'max' = as fast as possible")
     parser.add_argument("--duration", type=positive,
@@ -86,8 +88,14 @@ def main(argv=None) -> int:
         print(f"bringup: {err}", file=sys.stderr)
         return 2
 
-    if args.record and os.path.exists(args.record):
-        print(f"bringup: --record {args.record}: already exists; choose a new directory", file=sys.stderr)
+    from experiment_harness import outputs
+    try:  # before the run: a result that cannot be written is refused now, not after the trial
+        if args.summary:
+            outputs.check_file(args.summary, "--summary")
+        if args.record:
+            outputs.check_new_dir(args.record, "--record")
+    except outputs.OutputError as err:
+        print(f"bringup: {err}", file=sys.stderr)
         return 2
 
     robots = [r["name"] for r in cfg["world"]["robots"][:module.ROBOTS]]
@@ -113,6 +121,7 @@ def main(argv=None) -> int:
     status = 0
     session = None
     reason = "finished"
+    record_error = None  # the recording's OSError (full disk): the run stops, the summary is kept
     try:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
@@ -132,6 +141,11 @@ def main(argv=None) -> int:
     except TrialTimeout as err:
         print(f"\nbringup: {err}", file=sys.stderr)
         reason, status = "timeout", 1
+    except OSError as err:
+        if not args.record:
+            raise
+        record_error = err  # the recorder's write failed (a full disk): stop here, keep the summary
+        reason, status = "recording failed", 1
     except Exception as err:  # noqa: BLE001 - a child died or a node failed: report, clean up, fail
         from schema_nodes.hosting import ChildFailed
         if not isinstance(err, ChildFailed):
@@ -146,8 +160,10 @@ def main(argv=None) -> int:
             summary = session.summary()
             summary["end"] = reason
             summary["drive_ticks"] = {r: dict(c) for r, c in monitor["node"].ticks.items()} if monitor else {}
-        if recorder.get("node") is not None:
-            recorder["node"].close()  # before the nodes go: the bag is complete and readable
+        if recorder.get("node") is not None:  # before the nodes go: the bag is complete and readable
+            record_error = recording_setup.close(recorder["node"]) or record_error
+            if record_error is not None:
+                reason, status = "recording failed", 1
         if session is not None and session.sim is not None:
             status = session.close() or status
         signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -159,6 +175,9 @@ def main(argv=None) -> int:
         if args.summary:
             with open(args.summary, "w") as handle:
                 json.dump(summary, handle, indent=2)
+    if record_error is not None:
+        print(f"bringup: --record {args.record}: {recording_setup.describe_failure(record_error, args.record)}",
+              file=sys.stderr)
     return status
 
 

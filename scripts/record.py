@@ -127,6 +127,11 @@ def main(argv=None):
         except RepairError as err:
             print(f"record.py: {err}", file=sys.stderr)
             return 1
+        except OSError as err:  # a full disk: the repair writes a complete copy beside the bag
+            print(f"record.py: --reindex {args.reindex}: {err.strerror or err}; the repair writes a complete "
+                  "copy of the bag, so it needs that much free space (or copy the bag elsewhere first); "
+                  "the bag is unchanged", file=sys.stderr)
+            return 1
         print(json.dumps(result, indent=1))
         return 0
 

@@ -39,3 +39,20 @@ def recorder(out_dir: str, cfg: dict, args, strategy: str, duration: float, faul
     info["config_by_role"] = {role: entry["text"] for role, entry in cfg["files"].items()}
     return Recorder(out_dir, topics=list(RUN_TOPICS), storage=storage, run_info=info, context=context,
                     local_taps=local_taps)
+
+
+def close(rec: Recorder) -> OSError | None:
+    """Close the run's bag; a write that fails (a full disk) is returned, not raised: the
+    run's summary must still be printed and written."""
+    try:
+        rec.close()
+    except OSError as err:
+        return err
+    return None
+
+
+def describe_failure(err: OSError, out_dir: str) -> str:
+    """One line for a recording that failed to write: what, and what is left of the bag."""
+    what = err.strerror or str(err)
+    return (f"{what}; recording stopped, the run with it. The bag holds what was flushed before: "
+            f"`python scripts/record.py --reindex {out_dir}` makes it a complete bag once there is room")
