@@ -87,3 +87,41 @@ def test_a_recording_that_runs_out_of_room_keeps_the_summary_and_a_repairable_ba
         poses = [c for c in reader.connections if c.topic == "/khepera1/pose"]
         assert sum(c.msgcount for c in poses) == len(run.pose["khepera1"]["ticks"])
 
+
+
+@pytest.mark.timeout(400)
+def test_the_bag_of_a_killed_bringup_opens_with_the_standard_readers_after_reindex(tmp_path):
+    import time
+
+    from rosbags.highlevel import AnyReader
+
+    from recording.bagreader import load_run
+
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([sys.executable, BRINGUP, "foraging", "--rate", "1.0", "--duration", "120", "--quiet",
+                             "--seed", "2", "--record", str(bag)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True, cwd=REPO, start_new_session=True)
+    try:
+        assert "ROS_DOMAIN_ID=" in proc.stdout.readline()   # the run has started
+        mcap = bag / "bag.mcap"
+        deadline = time.monotonic() + 300                     # a bound for a hung run only
+        while not (mcap.exists() and mcap.stat().st_size > 200_000):  # chunks flushed (every 0.5 s)
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    with pytest.raises(Exception):                            # no footer: rosbags refuses it as it is
+        with AnyReader([bag]):
+            pass
+    streamed = len(load_run(bag).pose["khepera1"]["ticks"])
+    rep = subprocess.run([sys.executable, RECORD, "--reindex", str(bag)], capture_output=True, text=True,
+                         timeout=120, cwd=REPO)
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    with AnyReader([bag]) as reader:
+        assert reader.message_count > 0
+        poses = [c for c in reader.connections if c.topic == "/khepera1/pose"]
+        assert sum(c.msgcount for c in poses) == streamed > 0
