@@ -6,9 +6,14 @@ seeded trials, each compared with its predecessor (one-sided Welch t-test).
     python scripts/evaluate.py conflict --trials 5 --out runs/conflict-quick
     python scripts/evaluate.py foraging --strategies random_wandering,structured_exploration
     python scripts/evaluate.py foraging --duration 150 --horizons 90,100,110,120
+    python scripts/evaluate.py foraging --worlds worlds/ --trials 10 --out runs/across
+    python scripts/evaluate.py foraging --out runs/across --worlds worlds/ --trials 10 --resume
 
 Writes to --out (default runs/<tree>-<date>): summary.json, table.md, trials.jsonl and the
-figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png, poses.png).
+figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png,
+kaplan_meier.png, poses.png). Conflict survival times, some censored (the weak robot alive
+at the end), are also compared by a one-sided log-rank test beside the paper's t-test; two
+constant samples leave the t-test undefined ("n/a" with the reason, never 100%).
 Foraging with --horizons: also horizons.md, the feeding rates of the same trials cut short
 at each length (a count per trial is a step function of where the trial ends).
 Trial i of every strategy uses seed --seed + i. Jobs run in parallel, each on its own
