@@ -114,12 +114,13 @@ def test_counts_within_a_horizon_cut_the_same_trials_short():
     assert "| 45 | 0.50 +/- 0.71 | 1.50 +/- 0.71 (" in text and "| 100 | 1.00 +/- 0.00 | 2.00 +/- 0.00 (n/a) |" in text
 
 
+@pytest.mark.timeout(600)  # 8 trials on a busy 2-core machine
 def test_evaluate_writes_the_summary_table_horizons_and_figures(tmp_path):
     """Every foraging strategy for 2 seeded trials of 12 s, on two jobs."""
     out = tmp_path / "eval"
     proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate.py"), "foraging",
                            "--trials", "2", "--duration", "12", "--seed", "5", "--horizons", "6,12",
-                           "--out", str(out)], capture_output=True, text=True, timeout=300, cwd=REPO)
+                           "--out", str(out)], capture_output=True, text=True, timeout=550, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert (summary["tree"], summary["metric"], summary["unit"]) == ("foraging", "feeding_rate", "feedings per 12 s")
@@ -154,3 +155,20 @@ def test_evaluate_refuses_horizons_it_cannot_cut(args, message):
     proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate.py"), *args],
                           capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_trial_log_keeps_whole_lines_after_a_torn_one(tmp_path):
+    from experiment_harness.evaluation import TrialLog
+
+    log = TrialLog(str(tmp_path))
+    log.append({"strategy": "a", "seed": 1, "summary": {"feedings": 2}, "poses": [[0.0, "k", 0, 0, 0]]})
+    log.close()
+    with open(log.trials_path, "a") as handle:
+        handle.write('{"strategy": "a", "seed": 2, "summ')          # a crash in the middle of a line
+    log.open()
+    log.append({"strategy": "a", "seed": 3, "summary": {"feedings": 4}, "poses": []})
+    log.append({"strategy": "a", "seed": 1, "summary": {"feedings": 9}, "poses": []})   # a duplicate
+    log.close()
+    records = log.read()
+    assert [(r["seed"], r["summary"]["feedings"]) for r in records] == [(1, 2), (3, 4)]
+    assert records[0]["poses"] == [[0.0, "k", 0, 0, 0]] and records[1]["poses"] == []

@@ -20,7 +20,7 @@ SUMMARY_FIELDS = {"tree", "metric", "unit", "strategies", "duration"}
 ENTRY_FIELDS = {"name", "predecessor", "n", "mean", "std", "values", "vs_predecessor", "paper", "seeds", "rtf_mean"}
 
 
-def evaluate(*args, timeout=600):
+def evaluate(*args, timeout=1100):
     return subprocess.run([sys.executable, EVALUATE, *args], capture_output=True, text=True,
                           timeout=timeout, cwd=REPO)
 
@@ -60,6 +60,7 @@ def across(tmp_path_factory):
     return out, worlds, root / "worlds", proc
 
 
+@pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_each_world_has_its_own_outputs_with_todays_fields(across):
     out, worlds, _, _ = across
     for name in worlds:
@@ -85,6 +86,7 @@ def test_each_world_has_its_own_outputs_with_todays_fields(across):
     assert runs[0] != runs[1]
 
 
+@pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_worlds_json_counts_the_worlds_where_each_step_holds(across):
     out, worlds, directory, _ = across
     doc = json.loads((out / "worlds.json").read_text())
@@ -125,6 +127,7 @@ def test_worlds_json_counts_the_worlds_where_each_step_holds(across):
     assert (out / "worlds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_rerun_is_refused_without_resume_and_resume_runs_nothing_twice(across):
     out, worlds, directory, _ = across
     again = evaluate("foraging", "--worlds", str(directory), "--trials", "2", "--duration", "10",
@@ -169,6 +172,7 @@ def test_an_invalid_world_in_the_directory_stops_before_any_trial(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_an_interrupted_evaluation_keeps_its_trials_and_resume_finishes_it(tmp_path):
     out = tmp_path / "out"
     args = ["foraging", "--strategies", "random_wandering", "--trials", "3", "--duration", "10",

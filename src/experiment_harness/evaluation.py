@@ -137,11 +137,14 @@ class TrialLog:
         self._handles = None
 
     def exists(self) -> bool:
-        return os.path.exists(self.trials_path)
+        """Whether an earlier run left trials here (an empty log holds none)."""
+        return os.path.exists(self.trials_path) and os.path.getsize(self.trials_path) > 0
 
     def read(self) -> list[dict]:
         """Every complete trial in the log (a torn last line is skipped), with its poses."""
-        poses = {(p["strategy"], p["seed"]): p["poses"] for p in _jsonl(self.poses_path)}
+        poses: dict = {}
+        for p in _jsonl(self.poses_path):  # the first line of a trial counts, as in trials.jsonl
+            poses.setdefault((p["strategy"], p["seed"]), p["poses"])
         records, seen = [], set()
         for r in _jsonl(self.trials_path):
             key = (r["strategy"], r["seed"])
@@ -151,9 +154,14 @@ class TrialLog:
         return records
 
     def open(self) -> None:
+        os.makedirs(os.path.dirname(self.trials_path) or ".", exist_ok=True)
+        for path in (self.trials_path, self.poses_path):
+            _end_torn_line(path)
         self._handles = (open(self.trials_path, "a"), open(self.poses_path, "a"))
 
     def append(self, record: dict) -> None:
+        if self._handles is None:  # an Evaluation run without prepare()
+            self.open()
         trials, poses = self._handles
         poses.write(json.dumps({k: record[k] for k in ("strategy", "seed", "poses")}) + "\n")
         poses.flush()
@@ -164,6 +172,16 @@ class TrialLog:
         for handle in self._handles or ():
             handle.close()
         self._handles = None
+
+
+def _end_torn_line(path: str) -> None:
+    """A line a crash cut short ends here, so that the next trial's line stays whole."""
+    if not os.path.exists(path) or os.path.getsize(path) == 0:
+        return
+    with open(path, "rb+") as handle:
+        handle.seek(-1, os.SEEK_END)
+        if handle.read(1) != b"\n":
+            handle.write(b"\n")
 
 
 def _jsonl(path: str) -> list[dict]:
