@@ -83,6 +83,7 @@ injury:
 node:
   markers_every_ticks: 8    # robot/feeder markers every N ticks (static ones at each reset)
   warn_throttle: 1.0        # [wall s] rate limit of repeated warnings
+  teleop_hold_ticks: 8      # a /<robot>/cmd_vel_teleop message drives this many ticks (0.5 s, as twist_mux)
 
 # The built-in trivial wandering controller of scripts/sim.py (for checking the world only).
 wander:

@@ -55,6 +55,9 @@ def make_parser() -> argparse.ArgumentParser:
                              "configuration (for scripts/replay.py and scripts/analyze.py)")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage for --record")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument("--teleop", action="store_true",
+                        help="let a teleoperator drive: geometry_msgs/Twist on /<robot>/cmd_vel_teleop takes "
+                             "priority over the controller for 0.5 s after each message (otherwise refused)")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="inject a fault (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
                              "stuck:ir_<i>@<t>, noise:ir@<t>:x<k> (t = sim seconds since the trial start)")
@@ -117,7 +120,8 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
-                          seed=args.seed, extra_nodes=[*extra, make_monitor], record_poses=False, faults=faults)
+                          seed=args.seed, extra_nodes=[*extra, make_monitor], record_poses=False, faults=faults,
+                          teleop=args.teleop)
         if session.host.pids():
             # For supervisors and tests: every process this run started (stopped at exit).
             print(f"bringup: child pids {' '.join(map(str, session.host.pids()))}", flush=True)
@@ -187,6 +191,13 @@ def print_summary(summary: dict) -> None:
         total = sum(ticks.values()) or 1
         top = ", ".join(f"{d} {100 * n / total:.0f}%" for d, n in sorted(ticks.items(), key=lambda kv: -kv[1]))
         print(f"  {robot} drives in control: {top}")
+    if summary.get("disturbed"):
+        inter = summary["interference"]
+        refused = ", ".join(f"{n} {kind}" for kind, n in inter["refused"].items() if n)
+        teleop = ", ".join(f"{robot} {n} ticks" for robot, n in inter["teleop_ticks"].items() if n)
+        print("  disturbed from outside the run: "
+              + "; ".join(part for part in (f"refused {refused}" if refused else "",
+                                            f"teleop drove {teleop}" if teleop else "") if part))
     print(f"  trajectory sha256 {summary['trajectory_sha256']}")
 
 

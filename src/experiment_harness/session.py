@@ -12,6 +12,7 @@ import time
 
 from khepera_sim.node import KheperaSimNode
 from schema_nodes.hosting import Host
+from schema_nodes.runtoken import RunToken
 
 from . import faults as fault_mod
 from . import runconfig
@@ -30,12 +31,15 @@ class Session:
     factories f(context) -> Node added to this process's executor (monitors, recorders).
     local_inputs (single hosting): the simulator hands its sensor messages to the sensor
     nodes in-process (writing them to DDS only for DDS subscribers) instead of a DDS hop
-    each; False: over DDS.
+    each; False: over DDS. Each session is a run with a fresh token (schema_nodes.runtoken):
+    its simulator takes trials, acks and wheel commands from this run only. teleop: the
+    simulator honours /<robot>/cmd_vel_teleop over the controller (twist_mux style).
     """
 
     def __init__(self, tree: str, strategy: str, cfg: dict, *, hosting: str = "single", rate="max",
                  duration: float = 120.0, seed: int = 0, extra_nodes=(), record_poses: bool = False,
-                 child_log=None, install_signal_handlers: bool = False, faults=(), local_inputs: bool = True):
+                 child_log=None, install_signal_handlers: bool = False, faults=(), local_inputs: bool = True,
+                 teleop: bool = False):
         self.tree, self.strategy, self.cfg = tree, strategy, cfg
         self.module = tree_module(tree)
         self.graphs = runconfig.build_graphs(tree, strategy, cfg)
@@ -45,6 +49,7 @@ class Session:
         self.poses: list = []  # (t, robot, x, y, yaw) of the current trial, when record_poses
         self._record_poses = record_poses
         self._sim: KheperaSimNode | None = None
+        token = RunToken.new()            # fresh per run: nobody else can start or steer its trials
         acks = sum(g.schema_count() for g in self.graphs)
         files = cfg["files"]
 
@@ -56,7 +61,8 @@ class Session:
             sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks, end_when_dead=end_when_dead,
                                  robots=self.module.ROBOTS, world=runconfig.abs_path(files["world"]["path"]),
                                  robot_config=runconfig.abs_path(files["robot"]["path"]),
-                                 robot_overrides=cfg.get("robot_overrides") or None, context=context)
+                                 robot_overrides=cfg.get("robot_overrides") or None, context=context,
+                                 run_token=token, teleop=teleop)
             if record_poses:
                 sim.on_tick.append(self._on_tick)
             self._sim = sim
@@ -69,7 +75,8 @@ class Session:
         # in-process (and to DDS only for DDS subscribers), saving a DDS hop per message.
         self.host = Host(self.graphs, mode=hosting, extra_nodes=[*extra_nodes, simulator],
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
-                         isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs)
+                         isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs,
+                         run_token=token)
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
         # What start-up made (rclpy, numba, the nodes) lives as long as the process: out of
         # the collector's sight, a full collection during a trial takes ~1 ms, not ~100 ms.
@@ -138,6 +145,10 @@ class Session:
                            "death_time": stats["death_time"][r], "energy": stats["energy"][r],
                            "injury": stats["injury"][r]} for r in robots},
             "command_timeouts": stats["command_timeouts"],
+            # Input from outside the run during this trial: refused (changed nothing) or a
+            # teleoperator's commands (docs/interfaces.md, "Run token").
+            "disturbed": stats["disturbed"],
+            "interference": stats["interference"],
             "faults": self.injector.summary() if self.injector is not None else [],
         }
         if self.tree == "conflict":

@@ -180,7 +180,7 @@ ROBOT_SPEC = {
     "camera": {"pixels": pos_int, "fov_deg": pos, "noise_sd": nonneg},
     "energy": {"initial": pos, "max": pos, "decay_per_tick": nonneg},
     "injury": {"proximity": nonneg, "rate": nonneg, "threshold": pos},
-    "node": {"markers_every_ticks": pos_int, "warn_throttle": pos},
+    "node": {"markers_every_ticks": pos_int, "warn_throttle": pos, "teleop_hold_ticks": pos_int},
     "wander": {"speed": num, "turn_rate": num, "obstacle_range": pos},
 }
 

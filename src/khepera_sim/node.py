@@ -16,7 +16,7 @@ import weakref
 import numpy as np
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
@@ -28,6 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import cdr
 from .config import load_config
+from .control import ControlGuard
 from .markers import build_markers, build_scenery
 from .qos import LOCKSTEP_QOS
 from .world import World
@@ -105,11 +106,16 @@ class KheperaSimNode(Node):
     Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
     finished, on_trial_end (list of callables(stats dict)), on_tick (callables(world)),
     attach_local_inputs(sink) (in-process delivery of the sensor topics, see there).
+
+    ``run_token`` (schema_nodes.runtoken.RunToken): the run that owns this simulator; only
+    its signed acks and commands count and the reset service is refused (see
+    control.ControlGuard). ``teleop`` (read-only parameter): honour ``/<robot>/cmd_vel_teleop``.
     """
 
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
-                 end_when_dead=(), node_name: str = "khepera_sim", **node_kwargs):
+                 end_when_dead=(), node_name: str = "khepera_sim", run_token=None, teleop: bool = False,
+                 **node_kwargs):
         super().__init__(node_name, **node_kwargs)
         p = self.declare_parameter
         self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
@@ -119,6 +125,9 @@ class KheperaSimNode(Node):
         n_robots = p("robots", int(robots)).value
         world_file = p("world", str(world or "")).value
         robot_file = p("robot_config", str(robot_config or "")).value
+        # Read-only: enabling the override is the run owner's choice, not any caller's.
+        teleop = p("teleop", bool(teleop), ParameterDescriptor(
+            description="honour /<robot>/cmd_vel_teleop over the controller", read_only=True)).value
         self.rate = parse_rate(rate_s)
         self.duration = float(duration) if duration and duration > 0 else None
         self.expected_acks = int(expected)
@@ -128,6 +137,8 @@ class KheperaSimNode(Node):
         self.start_timeout = rc["start_timeout"]
         self._markers_every = rc["node"]["markers_every_ticks"]
         self._throttle = rc["node"]["warn_throttle"]
+        self.guard = ControlGuard(run_token, self.get_logger(), self._throttle, teleop=teleop,
+                                  hold_ticks=rc["node"]["teleop_hold_ticks"])
         self.world = World(self.config, robots=n_robots, seed=int(self._seed_param.value), start_tick=0)
         self.trial = 0
         self.finished = False
@@ -221,11 +232,15 @@ class KheperaSimNode(Node):
         for spec in self.config.world["robots"]:
             n = spec["name"]
             self.create_subscription(TwistStamped, f"/{n}/cmd_vel", lambda msg, n=n: self._on_cmd(n, msg), q)
+            self.create_subscription(Twist, f"/{n}/cmd_vel_teleop",
+                                     lambda msg, n=n: self.guard.on_teleop(n, msg, self.world.tick), q)
         self._clock_out = SensorOutput(self, Clock, "/clock", q, cdr.pack_clock)
         self._events_pub = self.create_publisher(String, "/sim/events", q)
         self._trial_pub = self.create_publisher(String, "/sim/trial", q)
         self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
         self.create_subscription(String, "/sim/trial_ack", self._on_ack, q)
+        # Our own trials come back here too; anybody else's are counted and logged.
+        self.create_subscription(String, "/sim/trial", self._on_trial_seen, q)
         self.create_service(Trigger, "~/reset", self._on_reset_srv)
 
     def local_topics(self) -> set:
@@ -277,7 +292,11 @@ class KheperaSimNode(Node):
     def _start_trial(self):
         self.finished = False
         self._reported = set()
-        self._trial_pub.publish(String(data=json.dumps(self.trial_info())))
+        self.guard.new_trial()
+        info = self.trial_info()
+        if self.guard.token is not None:
+            info = self.guard.token.sign(info)
+        self._trial_pub.publish(String(data=json.dumps(info)))
         self._publish_markers(self._stamp(), always=True)
         self._acks = set()
         if self.expected_acks > 0:
@@ -325,6 +344,11 @@ class KheperaSimNode(Node):
         return self.trial_info()
 
     def _on_reset_srv(self, request, response):
+        refused = self.guard.reset_refusal()
+        if refused is not None:
+            response.success = False
+            response.message = f"refused: {refused}"
+            return response
         info = self.reset()
         response.success = True
         response.message = json.dumps(info)
@@ -334,6 +358,8 @@ class KheperaSimNode(Node):
         try:
             ack = json.loads(msg.data)
             trial, node = int(ack["trial"]), str(ack["node"])
+            if not self.guard.json_ok("trial_ack", "/sim/trial_ack", ack):
+                return
         except (ValueError, KeyError, TypeError, OverflowError, RecursionError):
             self.get_logger().warning(f"malformed /sim/trial_ack ignored: {msg.data[:200]!r}",
                                       throttle_duration_sec=self._throttle)
@@ -343,6 +369,15 @@ class KheperaSimNode(Node):
         self._acks.add(node)
         if self._state == "acks" and len(self._acks) >= self.expected_acks:
             self._begin()
+
+    def _on_trial_seen(self, msg: String):
+        if self.guard.token is None:
+            return
+        try:
+            data = json.loads(msg.data)
+        except (ValueError, RecursionError):
+            data = None
+        self.guard.json_ok("trial", "/sim/trial", data)
 
     # ------------------------------------------------------------ ticks
 
@@ -431,6 +466,8 @@ class KheperaSimNode(Node):
             bat.present, bat.power_supply_status = alive, status
 
     def _on_cmd(self, name: str, msg: TwistStamped):
+        if not self.guard.command_ok(name, f"/{name}/cmd_vel", msg):
+            return
         tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / self.world.tick_ns)
         log = self.get_logger()
         if name not in self.world.names or not self.world.robots[self.world.names.index(name)].alive:
@@ -461,7 +498,7 @@ class KheperaSimNode(Node):
 
     def _advance(self):
         world = self.world
-        for ev in world.step(self._cmds):
+        for ev in world.step(self.guard.override(self._cmds, world.tick)):
             kind = ev.pop("type")
             self._event(kind, **ev)
             if kind == "death":
@@ -524,5 +561,6 @@ class KheperaSimNode(Node):
         """World.stats() plus trial number, hash and counters."""
         s = self.world.stats()
         s.update(trial=self.trial, trajectory_sha256=self.trajectory_sha256(), finished=self.finished,
-                 command_timeouts=self.timeouts, bad_commands=self.bad_commands)
+                 command_timeouts=self.timeouts, bad_commands=self.bad_commands,
+                 interference=self.guard.summary(), disturbed=self.guard.disturbed())
         return s

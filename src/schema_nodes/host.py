@@ -14,6 +14,7 @@ import rclpy
 from .graph import Graph
 from .hosting import default_executor
 from .node import LocalBus, SchemaNode
+from .runtoken import RunToken
 
 
 def main(argv=None) -> int:
@@ -43,13 +44,14 @@ def main(argv=None) -> int:
     hosted = {(g.robot, n) for g in graphs for n in g.schemas
               if not wanted or n in wanted or f"{g.robot}/{n}" in wanted}
     bus = LocalBus(hosted) if len(hosted) > 1 else None      # several schemas in this process
+    token = RunToken.from_env()                               # the parent run's, if it has one
     nodes = []
     for graph in graphs:
         graph.validate()
         for name in graph.schemas:
             if not wanted or name in wanted or f"{graph.robot}/{name}" in wanted:
                 node = SchemaNode(graph, name, context=context, silent_timeout=args.silent_timeout,
-                                  percept_timeout=args.percept_timeout, local_bus=bus)
+                                  percept_timeout=args.percept_timeout, local_bus=bus, run_token=token)
                 nodes.append(node)
                 executor.add_node(node)
     if not nodes:

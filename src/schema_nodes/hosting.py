@@ -187,14 +187,17 @@ class Host:
     schema nodes in-process (see node.LocalBus); the topics are still published whenever
     anyone else subscribes. ``local_inputs`` (single mode, with the local bus): an extra
     node with ``attach_local_inputs(bus)`` (the simulator) feeds the sensors in-process;
-    sensor inputs it does not deliver are subscribed over DDS. Use as a context manager or
-    call :meth:`shutdown`.
+    sensor inputs it does not deliver are subscribed over DDS. ``run_token``
+    (:class:`~schema_nodes.runtoken.RunToken`): the run's token, handed to every schema node
+    (children get it in their environment): they then take only the run's trials and sign
+    their acks and wheel commands. Use as a context manager or call :meth:`shutdown`.
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
-                 local_bus: bool = True, isolate: Iterable = (), local_inputs: bool = False):
+                 local_bus: bool = True, isolate: Iterable = (), local_inputs: bool = False,
+                 run_token=None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         if not silent_timeout > percept_timeout > 0:
@@ -207,6 +210,7 @@ class Host:
         self.mode = mode
         self._timeouts = (silent_timeout, percept_timeout)
         self._isolate = list(isolate)
+        self.run_token = run_token
         self._doomed: list = []          # killed nodes to destroy outside their callback
         self._own_context = context is None
         self.context = context if context is not None else rclpy.Context()
@@ -228,7 +232,8 @@ class Host:
                         if only is not None and f"{graph.robot}/{name}" not in only:
                             continue      # hosted elsewhere (or deliberately absent)
                         self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
-                                             percept_timeout=percept_timeout, local_bus=self.bus))
+                                             percept_timeout=percept_timeout, local_bus=self.bus,
+                                             run_token=run_token))
             else:
                 self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
             for factory in extra_nodes:
@@ -253,7 +258,7 @@ class Host:
         fd, self._graph_file = tempfile.mkstemp(prefix="schema_graphs_", suffix=".json")
         with os.fdopen(fd, "w") as handle:
             json.dump([g.to_dict() for g in self.graphs], handle)
-        self.supervisor = Supervisor()
+        self.supervisor = Supervisor(dict(os.environ, **self.run_token.env()) if self.run_token else None)
         if install_handlers:
             self.supervisor.install_signal_handlers()
         for name, members in groups(self.graphs, mode, self._isolate).items():
@@ -300,7 +305,7 @@ class Host:
         if self.bus is not None:
             self.bus.hosted.add((robot, schema))
         self._add(SchemaNode(graph, schema, context=self.context, silent_timeout=self._timeouts[0],
-                             percept_timeout=self._timeouts[1], local_bus=self.bus))
+                             percept_timeout=self._timeouts[1], local_bus=self.bus, run_token=self.run_token))
 
     def _reap(self) -> None:
         while self._doomed:

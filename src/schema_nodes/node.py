@@ -21,6 +21,7 @@ from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
+from .runtoken import RunToken, TrialGate
 from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
 
@@ -257,7 +258,8 @@ class SchemaNode(Node):
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
                  percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
-                 percept_topics: bool = True, local_bus: Optional[LocalBus] = None):
+                 percept_topics: bool = True, local_bus: Optional[LocalBus] = None,
+                 run_token: Optional[RunToken] = None):
         super().__init__(name, namespace="/" + graph.robot, context=context,
                          start_parameter_services=False, enable_rosout=enable_rosout)
         self.graph = graph
@@ -282,6 +284,8 @@ class SchemaNode(Node):
         self._futures = {}
         self._trial = None
         self._ack_pending = None
+        self._gate = TrialGate(run_token)    # only the run's own trials reset this node
+        self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
         self._init_state(None)
 
@@ -457,6 +461,12 @@ class SchemaNode(Node):
             return
         if trial["trial"] == self._trial and trial["start_tick"] == self.protocol.start_tick:
             return                                   # the same trial again (transient local)
+        refused = self._gate.refuse(trial)
+        if refused is not None:
+            self._log.warn("foreign-trial", f"{self.schema.name}: refused /sim/trial {trial['trial']!r} "
+                                            f"(start tick {trial['start_tick']}): {refused}")
+            return
+        self._gate.accepted(trial)
         self._trial = trial["trial"]
         self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
@@ -491,7 +501,7 @@ class SchemaNode(Node):
 
     def _try_ack(self) -> None:
         if self.matched():
-            self._send(self._ack_pub, codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
+            self._send(self._ack_pub, self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
 
     # ------------------------------------------------------------------ actions
@@ -671,7 +681,10 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            self._out_pubs[topic].publish(msg)          # checked: the schema made it
+            pub = self._out_pubs[topic]
+            if self._sign is not None:
+                self._sign(f"/{self.robot}/{topic}", msg)       # the simulator takes only the run's commands
+            pub.publish(msg)                            # checked: the schema made it
         # Observers only (ros2 topic echo, the bringup status line, a recorder): on a local bus a
         # DDS write nobody reads is skipped, as for the other topics.
         dds = self._bus is None or self._dic_pub.count > 0
