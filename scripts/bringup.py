@@ -73,6 +73,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
     from experiment_harness import experiments
+    from experiment_harness.console import StatusLine
     from experiment_harness import runconfig
     from experiment_harness import faults as fault_mod
     from experiment_harness.monitor import ControlMonitor
@@ -116,6 +117,8 @@ def main(argv=None) -> int:
     status = 0
     session = None
     reason = "finished"
+    # Log lines (ours and the children's) are printed above the status line, never into it.
+    line = None if args.quiet else StatusLine().__enter__()
     try:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
               f"hosting {args.hosting}, {sum(g.schema_count() for g in session.graphs)} schema nodes, "
               f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
               + (f", faults {' '.join(f.spec for f in faults)}" if faults else ""), flush=True)
-        show = None if args.quiet else (lambda s: print_status(s, monitor["node"]))
+        show = None if line is None else (lambda s: line.show(status_text(s, monitor["node"])))
         summary = session.run_trial(on_progress=show)
     except Stop as stop:
         reason = f"stopped by {stop}"
@@ -154,11 +157,11 @@ def main(argv=None) -> int:
             recorder["node"].close()  # before the nodes go: the bag is complete and readable
         if session is not None and session.sim is not None:
             status = session.close() or status
+        if line is not None:
+            line.__exit__(None, None, None)      # after the children are gone: their last lines are shown
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if summary is not None:
-        if not args.quiet:
-            print()
         print_summary(summary)
         if args.summary:
             with open(args.summary, "w") as handle:
@@ -166,7 +169,7 @@ def main(argv=None) -> int:
     return status
 
 
-def print_status(session, monitor) -> None:
+def status_text(session, monitor) -> str:
     stats = session.sim.stats()
     parts = [f"t={stats['trial_time']:6.1f}s"]
     for robot in stats["energy"]:
@@ -174,8 +177,7 @@ def print_status(session, monitor) -> None:
         alive = "" if stats["alive"][robot] else " DEAD"
         parts.append(f"{robot}: energy {stats['energy'][robot]:.2f} feedings {stats['feedings'][robot]}"
                      f" injury {stats['injury'][robot]:.2f} [{drive}]{alive}")
-    line = "  ".join(parts)
-    print("\r" + line[:200].ljust(120), end="", flush=True)
+    return "  ".join(parts)[:200]
 
 
 def print_summary(summary: dict) -> None:

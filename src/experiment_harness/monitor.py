@@ -4,6 +4,7 @@ from __future__ import annotations
 from collections import Counter
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from schema_nodes import codec
@@ -15,7 +16,8 @@ class ControlMonitor(Node):
     plus how many ticks each drive was in control (the run's subsumption picture)."""
 
     def __init__(self, robots, context=None, node_name: str = "control_monitor"):
-        super().__init__(node_name, context=context)
+        super().__init__(node_name, context=context,
+                         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.latest: dict[str, str | None] = {r: None for r in robots}
         self.ticks: dict[str, Counter] = {r: Counter() for r in robots}
         self.history: dict[str, list] = {r: [] for r in robots}  # (tick, drive) in arrival order

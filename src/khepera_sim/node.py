@@ -18,8 +18,10 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock as WallClock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Image, Range
 from std_msgs.msg import String
@@ -116,6 +118,8 @@ class KheperaSimNode(Node):
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
                  end_when_dead=(), node_name: str = "khepera_sim", run_token=None, teleop: bool = False,
                  **node_kwargs):
+        # Simulated time like every node of a run (its own /clock), unless the caller says otherwise.
+        node_kwargs.setdefault("parameter_overrides", [Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         super().__init__(node_name, **node_kwargs)
         p = self.declare_parameter
         self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
@@ -165,10 +169,12 @@ class KheperaSimNode(Node):
         self.taps = []
         self._scenery = None       # (trial, its scenery markers), made once per trial
         self._build_ros_interfaces()
-        self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
+        # Wall-clock timers (use_sim_time is on): the watchdog must fire while /clock stands still.
+        steady = WallClock(clock_type=ClockType.STEADY_TIME)
+        self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog, clock=steady)
         self._pacer = None
         if self.rate is not None:
-            self._pacer = self.create_timer(self.world.tick_period / self.rate / 4.0, self._on_pacer)
+            self._pacer = self.create_timer(self.world.tick_period / self.rate / 4.0, self._on_pacer, clock=steady)
         self._start_trial()
 
     # ------------------------------------------------------------ ROS plumbing

@@ -14,13 +14,16 @@ from functools import partial
 from types import MappingProxyType
 from typing import Optional
 
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
+from .parameters import SchemaParameters
 from .runtoken import RunToken, TrialGate
 from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
@@ -257,13 +260,16 @@ class SchemaNode(Node):
     """
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
-                 percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
+                 percept_timeout: float = 0.5, enable_rosout: bool = True, local_percepts: bool = True,
                  percept_topics: bool = True, local_bus: Optional[LocalBus] = None,
                  run_token: Optional[RunToken] = None):
-        super().__init__(name, namespace="/" + graph.robot, context=context,
-                         start_parameter_services=False, enable_rosout=enable_rosout)
+        # Parameter services on (ros2 param), simulated time (the simulator's /clock), logs to /rosout.
+        super().__init__(name, namespace="/" + graph.robot, context=context, enable_rosout=enable_rosout,
+                         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.graph = graph
         self.schema = graph.schemas[name]
+        self._params = SchemaParameters(self, self.schema, silent_timeout=silent_timeout,
+                                        percept_timeout=percept_timeout)
         self.kind = kind_of(self.schema)
         self.robot = graph.robot
         self._log = codec.LogLimiter(self.get_logger())
@@ -344,7 +350,8 @@ class SchemaNode(Node):
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
-        self._timer = self.create_timer(period, self._on_timer)
+        # Wall time: the timer must fire while simulated time stands still (a silent source).
+        self._timer = self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ simulator inputs
     def input_topic_names(self) -> list:
@@ -467,6 +474,10 @@ class SchemaNode(Node):
                                             f"(start tick {trial['start_tick']}): {refused}")
             return
         self._gate.accepted(trial)
+        changed = self._params.take_pending()       # parameters set during the last trial
+        if changed is not None:
+            self.schema = changed
+            self.get_logger().info(f"{', '.join(self._params.applied)} in force from trial {trial['trial']!r}")
         self._trial = trial["trial"]
         self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
