@@ -62,6 +62,9 @@ def make_parser() -> argparse.ArgumentParser:
                              "configuration (for scripts/replay.py and scripts/analyze.py)")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage for --record")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument("--teleop", action="store_true",
+                        help="let a teleoperator drive: geometry_msgs/Twist on /<robot>/cmd_vel_teleop takes "
+                             "priority over the controller for 0.5 s after each message (otherwise refused)")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="inject a fault (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
                              "stuck:ir_<i>@<t>, noise:ir@<t>:x<k> (t = sim seconds since the trial start)")
@@ -77,6 +80,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
     from experiment_harness import experiments
+    from experiment_harness.console import StatusLine
     from experiment_harness import runconfig
     from experiment_harness import faults as fault_mod
     from experiment_harness.monitor import ControlMonitor
@@ -128,11 +132,14 @@ def main(argv=None) -> int:
     session = None
     reason = "finished"
     record_error = None  # the recording's OSError (full disk): the run stops, the summary is kept
+    # Log lines (ours and the children's) are printed above the status line, never into it.
+    line = None if args.quiet else StatusLine().__enter__()
     try:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate=args.rate, duration=duration,
-                          seed=args.seed, extra_nodes=[*extra, make_monitor], record_poses=False, faults=faults)
+                          seed=args.seed, extra_nodes=[*extra, make_monitor], record_poses=False, faults=faults,
+                          teleop=args.teleop)
         if session.host.pids():
             # For supervisors and tests: every process this run started (stopped at exit).
             print(f"bringup: child pids {' '.join(map(str, session.host.pids()))}", flush=True)
@@ -140,7 +147,7 @@ def main(argv=None) -> int:
               f"hosting {args.hosting}, {sum(g.schema_count() for g in session.graphs)} schema nodes, "
               f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
               + (f", faults {' '.join(f.spec for f in faults)}" if faults else ""), flush=True)
-        show = None if args.quiet else (lambda s: print_status(s, monitor["node"]))
+        show = None if line is None else (lambda s: line.show(status_text(s, monitor["node"])))
         summary = session.run_trial(on_progress=show)
     except Stop as stop:
         reason = f"stopped by {stop}"
@@ -172,11 +179,11 @@ def main(argv=None) -> int:
                 reason, status = "recording failed", 1
         if session is not None and session.sim is not None:
             status = session.close() or status
+        if line is not None:
+            line.__exit__(None, None, None)      # after the children are gone: their last lines are shown
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if summary is not None:
-        if not args.quiet:
-            print()
         print_summary(summary)
         if args.summary:
             with open(args.summary, "w") as handle:
@@ -187,7 +194,7 @@ def main(argv=None) -> int:
     return status
 
 
-def print_status(session, monitor) -> None:
+def status_text(session, monitor) -> str:
     stats = session.sim.stats()
     parts = [f"t={stats['trial_time']:6.1f}s"]
     for robot in stats["energy"]:
@@ -195,8 +202,7 @@ def print_status(session, monitor) -> None:
         alive = "" if stats["alive"][robot] else " DEAD"
         parts.append(f"{robot}: energy {stats['energy'][robot]:.2f} feedings {stats['feedings'][robot]}"
                      f" injury {stats['injury'][robot]:.2f} [{drive}]{alive}")
-    line = "  ".join(parts)
-    print("\r" + line[:200].ljust(120), end="", flush=True)
+    return "  ".join(parts)[:200]
 
 
 def print_summary(summary: dict) -> None:
@@ -212,6 +218,13 @@ def print_summary(summary: dict) -> None:
         total = sum(ticks.values()) or 1
         top = ", ".join(f"{d} {100 * n / total:.0f}%" for d, n in sorted(ticks.items(), key=lambda kv: -kv[1]))
         print(f"  {robot} drives in control: {top}")
+    if summary.get("disturbed"):
+        inter = summary["interference"]
+        refused = ", ".join(f"{n} {kind}" for kind, n in inter["refused"].items() if n)
+        teleop = ", ".join(f"{robot} {n} ticks" for robot, n in inter["teleop_ticks"].items() if n)
+        print("  disturbed from outside the run: "
+              + "; ".join(part for part in (f"refused {refused}" if refused else "",
+                                            f"teleop drove {teleop}" if teleop else "") if part))
     print(f"  trajectory sha256 {summary['trajectory_sha256']}")
 
 

@@ -14,13 +14,17 @@ from functools import partial
 from types import MappingProxyType
 from typing import Optional
 
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from . import codec
 from .qos import LOCKSTEP_QOS
+from .parameters import SchemaParameters
+from .runtoken import RunToken, TrialGate
 from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
 from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
 
@@ -260,12 +264,16 @@ class SchemaNode(Node):
     """
 
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
-                 percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
-                 percept_topics: bool = True, local_bus: Optional[LocalBus] = None):
-        super().__init__(name, namespace="/" + graph.robot, context=context,
-                         start_parameter_services=False, enable_rosout=enable_rosout)
+                 percept_timeout: float = 0.5, enable_rosout: bool = True, local_percepts: bool = True,
+                 percept_topics: bool = True, local_bus: Optional[LocalBus] = None,
+                 run_token: Optional[RunToken] = None):
+        # Parameter services on (ros2 param), simulated time (the simulator's /clock), logs to /rosout.
+        super().__init__(name, namespace="/" + graph.robot, context=context, enable_rosout=enable_rosout,
+                         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.graph = graph
         self.schema = graph.schemas[name]
+        self._params = SchemaParameters(self, self.schema, silent_timeout=silent_timeout,
+                                        percept_timeout=percept_timeout)
         self.kind = kind_of(self.schema)
         self.robot = graph.robot
         self._log = codec.LogLimiter(self.get_logger())
@@ -286,6 +294,8 @@ class SchemaNode(Node):
         self._futures = {}
         self._trial = None
         self._ack_pending = None
+        self._gate = TrialGate(run_token)    # only the run's own trials reset this node
+        self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
         self._init_state(None)
 
@@ -344,7 +354,8 @@ class SchemaNode(Node):
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
-        self._timer = self.create_timer(period, self._on_timer)
+        # Wall time: the timer must fire while simulated time stands still (a silent source).
+        self._timer = self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ simulator inputs
     def input_topic_names(self) -> list:
@@ -461,6 +472,16 @@ class SchemaNode(Node):
             return
         if trial["trial"] == self._trial and trial["start_tick"] == self.protocol.start_tick:
             return                                   # the same trial again (transient local)
+        refused = self._gate.refuse(trial)
+        if refused is not None:
+            self._log.warn("foreign-trial", f"{self.schema.name}: refused /sim/trial {trial['trial']!r} "
+                                            f"(start tick {trial['start_tick']}): {refused}")
+            return
+        self._gate.accepted(trial)
+        changed = self._params.take_pending()       # parameters set during the last trial
+        if changed is not None:
+            self.schema = changed
+            self.get_logger().info(f"{', '.join(self._params.applied)} in force from trial {trial['trial']!r}")
         self._trial = trial["trial"]
         self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
@@ -495,7 +516,7 @@ class SchemaNode(Node):
 
     def _try_ack(self) -> None:
         if self.matched():
-            self._send(self._ack_pub, codec.encode_trial_ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
+            self._send(self._ack_pub, self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
 
     # ------------------------------------------------------------------ actions
@@ -676,7 +697,10 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            self._out_pubs[topic].publish(msg)          # checked: the schema made it
+            pub = self._out_pubs[topic]
+            if self._sign is not None:
+                self._sign(f"/{self.robot}/{topic}", msg)       # the simulator takes only the run's commands
+            pub.publish(msg)                            # checked: the schema made it
         # Observers only (ros2 topic echo, the bringup status line, a recorder): on a local bus a
         # DDS write nobody reads is skipped, as for the other topics.
         dds = self._bus is None or self._dic_pub.count > 0
