@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from khepera_sim.config import DEFAULT_WORLD
+
 ROOT = Path(__file__).resolve().parents[1]
 TICK = 64_000_000
 
@@ -32,7 +34,7 @@ def _write_bag(path, storage="mcap"):
     Time = T["builtin_interfaces/msg/Time"]
     Header = T["std_msgs/msg/Header"]
     String = T["std_msgs/msg/String"]
-    world = (ROOT / "config" / "world.yaml").read_text()
+    world = DEFAULT_WORLD.read_text()
     writer = Writer(path, version=9, storage_plugin=StoragePlugin[storage.upper()])
     writer.set_custom_data("run_config", yaml_safe_json(
         {"seed": 5, "config_files": {"config/world.yaml": world}}))

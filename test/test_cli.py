@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+from experiment_harness.runconfig import default_path as runconfig_default
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -35,7 +37,7 @@ def test_bringup_refuses_bad_options(args, message):
 
 
 def test_a_malformed_world_file_is_refused_naming_file_and_field(tmp_path):
-    world = open(os.path.join(REPO, "config", "world.yaml")).read().replace("radius: 0.03", "radius: -0.03")
+    world = open(runconfig_default("world.yaml")).read().replace("radius: 0.03", "radius: -0.03")
     path = tmp_path / "bad_world.yaml"
     path.write_text(world)
     out = script("bringup.py", "foraging", "--world", str(path))

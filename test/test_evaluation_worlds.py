@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from paper_trees.foraging import TREE
+from experiment_harness.runconfig import default_path
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EVALUATE = os.path.join(REPO, "scripts", "evaluate.py")
@@ -28,7 +29,7 @@ def evaluate(*args, timeout=1100):
 def world_variants(directory):
     """Two valid variants of config/world.yaml: obstacles moved; the feeder in the
     south-east corner (near both walls), obstacles elsewhere. Landmarks stay in the corners."""
-    with open(os.path.join(REPO, "config", "world.yaml")) as handle:
+    with open(default_path("world.yaml")) as handle:
         base = yaml.safe_load(handle)
     half = base["arena"]["size"] / 2
     moved = json.loads(json.dumps(base))
@@ -145,10 +146,10 @@ def test_rerun_is_refused_without_resume_and_resume_runs_nothing_twice(across):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--world", "config/world.yaml", "--worlds", "config"], "not allowed with argument --world"),
+    (["--world", default_path("world.yaml"), "--worlds", "docs"], "not allowed with argument --world"),
     (["--worlds", "/no/such/dir"], "not a directory"),
     (["--worlds", "docs"], "no world files"),
-    (["--worlds", "config", "--degradation"], "--worlds does not apply to --degradation"),
+    (["--worlds", "docs", "--degradation"], "--worlds does not apply to --degradation"),
     (["--seed", "-1"], "expected a seed from 0 to 2^63 - 1"),
     (["--seed", str(2 ** 64)], "expected a seed from 0 to 2^63 - 1"),
     (["--seed", str(2 ** 63 - 2), "--trials", "3"], "passes 2^63 - 1"),

@@ -23,9 +23,9 @@ def bringup(*args, preexec_fn=None, timeout=300):
 @pytest.mark.parametrize("args, message", [
     (["--summary", "/no/such/dir/s.json"], "--summary /no/such/dir/s.json: no such directory /no/such/dir"),
     (["--summary", "/proc/s.json"], "--summary /proc/s.json: cannot write in /proc"),
-    (["--summary", "config"], "--summary config: is a directory"),
+    (["--summary", "docs"], "--summary docs: is a directory"),
     (["--record", "/no/such/dir/bag"], "--record /no/such/dir/bag: no such directory"),
-    (["--record", "config"], "--record config: already exists"),
+    (["--record", "docs"], "--record docs: already exists"),
     (["--seed", "-1"], "expected a seed from 0 to 2^63 - 1, got -1"),
     (["--seed", str(2 ** 63)], "expected a seed from 0 to 2^63 - 1"),
     (["--seed", "x"], "expected a whole number"),

@@ -16,7 +16,13 @@ from khepera_sim import config as sim_config
 from strategy_trees.registry import load_tree
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CONFIG_DIR = os.path.join(REPO, "config")
+# The defaults ship inside the packages: the simulator's files with the simulator, the
+# experiment settings here, each tree's parameters beside the tree (StrategyTree.params_file).
+DEFAULTS = {
+    "world.yaml": sim_config.DEFAULT_WORLD,
+    "khepera.yaml": sim_config.DEFAULT_ROBOT,
+    "experiments.yaml": os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments.yaml"),
+}
 
 
 class ConfigError(ValueError):
@@ -24,7 +30,8 @@ class ConfigError(ValueError):
 
 
 def default_path(name: str) -> str:
-    return os.path.join(CONFIG_DIR, name)
+    """The packaged default file `name` (world.yaml, khepera.yaml, experiments.yaml)."""
+    return str(DEFAULTS[name])
 
 
 def _read_yaml(path: str):

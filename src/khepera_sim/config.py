@@ -14,6 +14,7 @@ import copy
 import math
 import os
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import yaml
@@ -21,7 +22,9 @@ import yaml
 from .arena import (WALL_NAMES, box_corners, corner_walls, half_extents, landmark_panels,
                     point_polygon_distance, polygon_distance, square)
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+# The default files ship inside the package (found the same way in a checkout and in an
+# installed wheel); a user passes their own with --world / --robot-config.
+CONFIG_DIR = Path(str(resources.files("khepera_sim") / "defaults"))
 DEFAULT_WORLD = CONFIG_DIR / "world.yaml"
 DEFAULT_ROBOT = CONFIG_DIR / "khepera.yaml"
 
