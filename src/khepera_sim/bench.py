@@ -163,7 +163,7 @@ def bench_node(ticks: int = 600) -> dict:
         rclpy.shutdown(context=context)
 
 
-def bench_plain(rounds: int = 5, ticks: int = 3000, plain_ticks: int = 600) -> dict:
+def bench_plain(rounds: int = 5, ticks: int = 3000, plain_ticks: int = 250) -> dict:
     """``rounds`` rounds of the World then the PlainWorld, one after the other."""
     fast, plain = [], []
     bench_world(ticks=200)                     # warm-up: compiled kernels loaded

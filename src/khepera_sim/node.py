@@ -80,7 +80,7 @@ class SensorOutput:
         except UnsupportedEventTypeError:    # an RMW without matched events: always write
             self.pub = node.create_publisher(msg_type, topic, qos)
             self._events = False
-        self.write = self.pub.handle.publish_raw     # serialized bytes, as they are
+        self.write = self.pub.publish     # serialized bytes (rclpy writes bytes as they are)
         self.refresh()
 
     def refresh(self) -> None:

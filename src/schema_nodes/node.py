@@ -231,7 +231,7 @@ class CountedPublisher:
 
     def publish(self, msg) -> None:
         """Write ``msg`` (whether or not anyone listens: the caller checks :attr:`count`)."""
-        self.pub.handle.publish(msg)     # rclpy's wrapper only re-checks the type we made
+        self.pub.publish(msg)
 
 
 # Longest percept message around the percept itself: {"tick":..,"stamp":..,"sender":"",

@@ -91,8 +91,6 @@ class ProtocolSpec(NamedTuple):
                    tuple(inputs), silent_timeout, percept_timeout, topic_providers)
 
 
-_new_tuple = tuple.__new__
-
 # Reports more than this many ticks ahead of the last settled tick are refused: in lockstep a
 # source is at most one tick ahead, so such a stamp is hostile or corrupt; kept, it would be
 # settled by the silent timeout and make every real tick look stale.
@@ -406,6 +404,5 @@ class TickProtocol:
             del self._buffers[buf.tick]
             self.last_done = buf.tick
             # The buffer is gone: its dicts are handed over as they are (no copies).
-            # (tuple.__new__: a NamedTuple's own constructor is a Python-level lambda.)
-            out.append(_new_tuple(Evaluate, (buf.tick, run, level, buf.levels, buf.percepts, buf.inputs,
-                                             suppressed, buf.reports)))
+            out.append(Evaluate(buf.tick, run, level, buf.levels, buf.percepts, buf.inputs,
+                                suppressed, buf.reports))
