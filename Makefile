@@ -11,10 +11,11 @@ ARGS ?=
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt pyproject.toml
+$(STAMP): requirements.txt requirements-ray.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -r requirements.txt
+	# The Ray extra too: its backend's tests run with the rest.
+	$(PY) -m pip install -q -r requirements.txt -r requirements-ray.txt
 	# src/ on the venv's path (a .pth file): no build step, edits take effect at once.
 	$(PY) -c "import os, site; open(os.path.join(site.getsitepackages()[0], 'khepera_schemas.pth'), 'w').write(os.path.abspath('src') + '\\n')"
 	touch $(STAMP)

@@ -7,6 +7,8 @@
                                                   (what --record costs a run: issue 6's measure)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
+    python scripts/bench.py ray   [--json FILE]   the same trials on a local Ray cluster, one worker vs two
+                                                  (speedup: wall time ratio; needs the ray extra)
     python scripts/bench.py all   [--json FILE]
 
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
@@ -26,6 +28,7 @@ BENCHES = {
     "graph": "schema_nodes.bench",
     "stack": "experiment_harness.bench",
     "record": "recording.bench",
+    "ray": "experiment_harness.bench_ray",
 }
 
 

@@ -6,13 +6,16 @@ seeded trials, each compared with its predecessor (one-sided Welch t-test).
     python scripts/evaluate.py conflict --trials 5 --out runs/conflict-quick
     python scripts/evaluate.py foraging --strategies random_wandering,structured_exploration
     python scripts/evaluate.py foraging --duration 150 --horizons 90,100,110,120
+    python scripts/evaluate.py foraging --backend ray                # the same trials on a local Ray cluster
+    python scripts/evaluate.py foraging --backend ray --address HEAD:6379 --jobs 16   # on a cluster
 
 Writes to --out (default runs/<tree>-<date>): summary.json, table.md, trials.jsonl and the
 figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png, poses.png).
 Foraging with --horizons: also horizons.md, the feeding rates of the same trials cut short
 at each length (a count per trial is a step function of where the trial ends).
 Trial i of every strategy uses seed --seed + i. Jobs run in parallel, each on its own
-ROS domain, reusing their nodes across trials through the simulator's reset.
+ROS domain, reusing their nodes across trials through the simulator's reset; with
+--backend ray each job is a Ray task (docs/cluster.md), with the same results.
 """
 import argparse
 import os
@@ -47,6 +50,11 @@ def main(argv=None) -> int:
     parser.add_argument("--horizons", type=seconds_list, metavar="S,S,...",
                         help="foraging: also the feeding rates within the first S seconds of the same trials "
                              "(each S at most --duration); writes horizons.md")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help="where the jobs run: child processes here (default) or Ray tasks "
+                             "(optional extra: pip install .[ray])")
+    parser.add_argument("--address", metavar="HOST:PORT",
+                        help="--backend ray: join this Ray cluster (default: start a local one on 127.0.0.1)")
     parser.add_argument("--degradation", action="store_true",
                         help="the top strategy under single faults vs the lower strategies without the failed part; "
                              "writes degradation.json/.md/.png")
@@ -91,8 +99,14 @@ def main(argv=None) -> int:
         print(f"evaluate: --horizons: {max(args.horizons):g} s is longer than the trials ({duration:g} s)",
               file=sys.stderr)
         return 2
+    from experiment_harness import backends
+    try:  # Ray leaves its cluster (a local one stops) when this process exits
+        backend = backends.make(args.backend, args.address, jobs)
+    except backends.BackendError as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
     if args.degradation:
-        return degradation(args, tree, cfg, trials, duration, out, jobs)
+        return degradation(args, tree, cfg, trials, duration, out, jobs, backend)
 
     total = trials * len(strategies)
     bar = tqdm(total=total, unit="trial", desc=f"{args.tree}", dynamic_ncols=True)
@@ -104,7 +118,8 @@ def main(argv=None) -> int:
         bar.update(1)
 
     evaluation = Evaluation(args.tree, strategies, trials, duration, args.seed, jobs, args.world, out,
-                            hosting=args.hosting, progress=progress, faults=faults, horizons=args.horizons or ())
+                            hosting=args.hosting, progress=progress, faults=faults, horizons=args.horizons or (),
+                            backend=backend)
 
     def on_signal(signum, frame):
         raise KeyboardInterrupt
@@ -141,7 +156,7 @@ def main(argv=None) -> int:
     return 0 if not failed and len(evaluation.lines) == total else 1
 
 
-def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
+def degradation(args, tree, cfg, trials, duration, out, jobs, backend=None) -> int:
     """evaluate.py --degradation: one Evaluation per condition (strategy + single fault)."""
     from experiment_harness import faults as fault_mod
     from experiment_harness import runconfig
@@ -152,7 +167,8 @@ def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
     wall0 = time.monotonic()
     for i, (label, strategy, faults) in enumerate(plan["conditions"]):
         ev = Evaluation(args.tree, [strategy], trials, duration, args.seed, jobs, args.world,
-                        os.path.join(out, "conditions", f"{i:02d}"), hosting=args.hosting, faults=faults)
+                        os.path.join(out, "conditions", f"{i:02d}"), hosting=args.hosting, faults=faults,
+                        backend=backend)
         signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
         try:
             ev.start()

@@ -49,6 +49,7 @@ def worker(argv=None) -> int:
     parser.add_argument("--seeds", required=True, help="comma-separated")
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
+    parser.add_argument("--params", help="the tree's parameter file replacing config/<tree>.yaml (tune.py)")
     parser.add_argument("--hosting", default="single")
     parser.add_argument("--fault", action="append", default=[], help="fault spec (experiment_harness.faults)")
     args = parser.parse_args(argv)
@@ -62,7 +63,7 @@ def worker(argv=None) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
-    cfg = runconfig.load(args.tree, world_file=args.world)
+    cfg = runconfig.load(args.tree, world_file=args.world, params_file=args.params)
     seeds = [int(s) for s in args.seeds.split(",") if s != ""]
     try:
         for strategy in args.strategy:
@@ -98,7 +99,7 @@ class Evaluation:
 
     def __init__(self, tree: str, strategies, trials: int, duration: float, seed: int, jobs: int,
                  world: str | None, out: str, hosting: str = "single", progress=None, faults=(),
-                 horizons=()):
+                 horizons=(), backend=None, params_file=None):
         self.tree, self.strategies, self.trials = tree, list(strategies), trials
         self.horizons = sorted(h for h in horizons if h <= duration)  # foraging: shorter trial lengths
         self.duration, self.seed, self.jobs = duration, seed, jobs
@@ -107,6 +108,8 @@ class Evaluation:
         self.faults = [getattr(f, "spec", f) for f in faults]  # spec strings for the workers
         self.lines: list[dict] = []
         self.procs: list[subprocess.Popen] = []
+        self.backend = backend  # None: worker processes here; else where they run (backends.RayBackend)
+        self.params_file = params_file  # None: config/<tree>.yaml
 
     def domains(self) -> list[int]:
         base = int(os.environ.get("ROS_DOMAIN_ID", str(1 + os.getpid() % 90)))
@@ -124,8 +127,13 @@ class Evaluation:
                 argv += ["--strategy", s]
             if self.world:
                 argv += ["--world", self.world]
+            if self.params_file:
+                argv += ["--params", self.params_file]
             for f in self.faults:
                 argv += ["--fault", f]
+            if self.backend is not None:  # the same command elsewhere, its lines streamed back
+                self.procs.append(self.backend.launch(argv, env))
+                continue
             self.procs.append(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                text=True, start_new_session=True))
 
@@ -163,6 +171,8 @@ class Evaluation:
 
     def stop(self) -> None:
         """Stop every worker's process group (Ctrl-C, SIGTERM, failure)."""
+        if self.backend is not None:
+            return self.backend.stop(self.procs)
         for proc in self.procs:
             if proc.poll() is None:
                 try:
