@@ -1,10 +1,12 @@
 """Benchmark of the Ray backend: the same foraging trials on a local Ray cluster with one
 worker and with two (issue 16: two local workers give about twice one worker's speed).
 
-Each round runs `trials` trials of the top strategy (`duration` simulated seconds each)
-as one job, then as two jobs, on one local cluster started beforehand (its start-up is
-not measured); `speedup` is the one-worker wall time over the two-worker one, measured
-in the same run. Every trajectory hash must agree between the two (`same_trajectories`).
+Runs `trials` trials of the top strategy (`duration` simulated seconds each) as one job,
+then as two jobs, on one local cluster started beforehand (its start-up is not
+measured); `speedup` is the one-worker wall time over the two-worker one, measured in the
+same run. The same with the local backend (`local_speedup`) tells what the machine gives
+two jobs at the time: on a machine busy with other work a second worker gets no CPU of
+its own. Every trajectory hash must agree across all four (`same_trajectories`).
 """
 from __future__ import annotations
 
@@ -31,19 +33,26 @@ def _wall(backend, jobs: int, trials: int, duration: float, out: str):
     return time.monotonic() - t0, hashes
 
 
-def run(trials: int = 4, duration: float = 60.0) -> dict:
+def run(trials: int = 4, duration: float = 30.0) -> dict:
     from . import backends
     if not backends.ray_available():
         return {"skipped": "Ray is not installed (pip install .[ray])"}
+    load0 = os.getloadavg()
     backend = backends.RayBackend(num_cpus=2)
     tmp = tempfile.mkdtemp(prefix="bench_ray_")
     try:
-        one, hashes_one = _wall(backend, 1, trials, duration, os.path.join(tmp, "one"))
-        two, hashes_two = _wall(backend, 2, trials, duration, os.path.join(tmp, "two"))
+        walls, hashes = {}, []
+        for name, where in (("ray", backend), ("local", None)):
+            for jobs in (1, 2):
+                walls[name, jobs], h = _wall(where, jobs, trials, duration, os.path.join(tmp, f"{name}{jobs}"))
+                hashes.append(h)
     finally:
         backend.close()
         shutil.rmtree(tmp, ignore_errors=True)
-    return {"trials": trials, "duration": duration, "wall_one_worker": round(one, 1),
-            "wall_two_workers": round(two, 1), "speedup": round(one / two, 2),
-            "same_trajectories": hashes_one == hashes_two, "cpus": os.cpu_count(),
-            "loadavg": [round(x, 2) for x in os.getloadavg()]}
+    return {"trials": trials, "duration": duration,
+            "wall_one_worker": round(walls["ray", 1], 1), "wall_two_workers": round(walls["ray", 2], 1),
+            "speedup": round(walls["ray", 1] / walls["ray", 2], 2),
+            "local_wall_one_job": round(walls["local", 1], 1), "local_wall_two_jobs": round(walls["local", 2], 1),
+            "local_speedup": round(walls["local", 1] / walls["local", 2], 2),
+            "same_trajectories": all(h == hashes[0] for h in hashes), "cpus": os.cpu_count(),
+            "loadavg_before": [round(x, 2) for x in load0], "loadavg_after": [round(x, 2) for x in os.getloadavg()]}
