@@ -32,6 +32,7 @@ SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LOOPBACK_ONLY = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
 LOCAL_OBJECT_STORE = 128 * 1024 * 1024  # bytes: trial lines are small; Ray's default is 30% of memory
 STOP_GRACE = 10.0                       # s for a cancelled job to stop its worker process
+LOCAL_START_ATTEMPTS = 3
 
 
 class BackendError(RuntimeError):
@@ -144,17 +145,29 @@ class RayBackend:
         runtime_env = {"env_vars": {"PYTHONPATH": SRC}}  # the workers import this module from this checkout
         try:
             if address is None:
-                ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
-                         object_store_memory=LOCAL_OBJECT_STORE, runtime_env=runtime_env,
-                         logging_level="WARNING")
+                self._start_local(num_cpus, runtime_env)
                 self._check_loopback()
             else:
                 ray.init(address=address, log_to_driver=False, runtime_env=runtime_env, logging_level="WARNING")
-        except (ConnectionError, ValueError, RuntimeError) as err:
+        except Exception as err:  # noqa: BLE001 - Ray raises bare Exceptions (e.g. a start-up timeout)
             self.close()
             where = f"cluster at {address}" if address else "local cluster"
             raise BackendError(f"cannot start or join the Ray {where}: {err}") from None
         self._task = ray.remote(num_cpus=1, max_retries=0)(_run_job)
+
+    def _start_local(self, num_cpus, runtime_env) -> None:
+        # Ray gives its raylet a fixed 30 s to register; on a machine loaded far beyond its
+        # cores that can pass, so a local start is tried again (the cluster holds no state yet).
+        for attempt in range(1, LOCAL_START_ATTEMPTS + 1):
+            try:
+                self._ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+                               object_store_memory=LOCAL_OBJECT_STORE, runtime_env=runtime_env,
+                               logging_level="WARNING")
+                return
+            except Exception:  # noqa: BLE001 - Ray raises a bare Exception for the start-up timeout
+                self.close()
+                if attempt == LOCAL_START_ATTEMPTS:
+                    raise
 
     def _check_loopback(self) -> None:
         addresses = {node["NodeManagerAddress"] for node in self._ray.nodes() if node.get("Alive")}
