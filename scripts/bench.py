@@ -9,6 +9,8 @@
                                                   simulator and synthetic loops (no schema nodes)
     python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, the encoder it
                                                   replaced and msgspec (same messages, same run)
+    python scripts/bench.py ray   [--json FILE]   the same trials on a local Ray cluster, one worker vs two
+                                                  (speedup: wall time ratio; needs the ray extra)
     python scripts/bench.py all   [--json FILE]
 
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
@@ -29,6 +31,7 @@ BENCHES = {
     "stack": "experiment_harness.bench",
     "record": "recording.bench",
     "codec": "schema_nodes.codec_bench",
+    "ray": "experiment_harness.bench_ray",
 }
 
 

@@ -8,6 +8,8 @@ seeded trials, each compared with its predecessor (one-sided Welch t-test).
     python scripts/evaluate.py foraging --duration 150 --horizons 90,100,110,120
     python scripts/evaluate.py foraging --worlds worlds/ --trials 10 --out runs/across
     python scripts/evaluate.py foraging --out runs/across --worlds worlds/ --trials 10 --resume
+    python scripts/evaluate.py foraging --backend ray                # the same trials on a local Ray cluster
+    python scripts/evaluate.py foraging --backend ray --address HEAD:6379 --jobs 16   # on a cluster
 
 Writes to --out (default runs/<tree>-<date>): summary.json, table.md, trials.jsonl and the
 figures (foraging: feeding_rates.png, paths.png; conflict: survival_times.png,
@@ -30,6 +32,9 @@ or Ctrl-C keeps every trial done. --resume continues such a run in the same --ou
 skips the trials already in trials.jsonl, provided run.json shows the same configuration
 (tree, duration, hosting, faults, the contents of every configuration file); without
 --resume an --out holding trials.jsonl is refused.
+
+Backends: jobs are local worker processes; with --backend ray each job is a Ray task
+(docs/cluster.md), with the same results.
 """
 import argparse
 import os
@@ -71,6 +76,11 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--horizons", type=seconds_list, metavar="S,S,...",
                         help="foraging: also the feeding rates within the first S seconds of the same trials "
                              "(each S at most --duration); writes horizons.md")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help="where the jobs run: child processes here (default) or Ray tasks "
+                             "(optional extra: pip install .[ray])")
+    parser.add_argument("--address", metavar="HOST:PORT",
+                        help="--backend ray: join this Ray cluster (default: start a local one on 127.0.0.1)")
     parser.add_argument("--degradation", action="store_true",
                         help="the top strategy under single faults vs the lower strategies without the failed part; "
                              "writes degradation.json/.md/.png")
@@ -144,8 +154,14 @@ def main(argv=None) -> int:
         print(f"evaluate: --horizons: {max(args.horizons):g} s is longer than the trials ({duration:g} s)",
               file=sys.stderr)
         return 2
+    from experiment_harness import backends
+    try:  # Ray leaves its cluster (a local one stops) when this process exits
+        backend = backends.make(args.backend, args.address, jobs)
+    except backends.BackendError as err:
+        print(f"evaluate: {err}", file=sys.stderr)
+        return 2
     if args.degradation:
-        return degradation(args, tree, worlds[0][1], trials, duration, out, jobs)
+        return degradation(args, tree, worlds[0][1], trials, duration, out, jobs, backend)
 
     from experiment_harness.across_worlds import world_name
     from experiment_harness.evaluation import Evaluation
@@ -156,7 +172,8 @@ def main(argv=None) -> int:
         for world, cfg in worlds:
             sub = os.path.join(out, world_name(world)) if args.worlds else out
             ev = Evaluation(args.tree, strategies, trials, duration, args.seed, jobs, world, sub,
-                            hosting=args.hosting, faults=faults, horizons=args.horizons or (), resume=args.resume)
+                            hosting=args.hosting, faults=faults, horizons=args.horizons or (), resume=args.resume,
+                            backend=backend)
             ev.prepare(cfg)  # every output checked (and resumed) before the first trial
             evaluations.append((ev, cfg))
     except outputs.OutputError as err:
@@ -254,7 +271,7 @@ def write_across_worlds(tree, out: str, done) -> None:
     print(f"across {len(worlds)} worlds: {out}/worlds.json, worlds.md, worlds.png")
 
 
-def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
+def degradation(args, tree, cfg, trials, duration, out, jobs, backend=None) -> int:
     """evaluate.py --degradation: one Evaluation per condition (strategy + single fault),
     each in out/conditions/NN (its trials.jsonl kept as it grows; --resume continues)."""
     from experiment_harness import faults as fault_mod
@@ -268,7 +285,7 @@ def degradation(args, tree, cfg, trials, duration, out, jobs) -> int:
         for i, (label, strategy, faults) in enumerate(plan["conditions"]):
             ev = Evaluation(args.tree, [strategy], trials, duration, args.seed, jobs, args.world,
                             os.path.join(out, "conditions", f"{i:02d}"), hosting=args.hosting, faults=faults,
-                            resume=args.resume)
+                            resume=args.resume, backend=backend)
             ev.prepare(cfg)
             evaluations.append((label, strategy, ev))
     except outputs.OutputError as err:

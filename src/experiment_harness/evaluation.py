@@ -50,6 +50,7 @@ def worker(argv=None) -> int:
                         help="a strategy and its own comma-separated seeds (repeatable)")
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
+    parser.add_argument("--params", help="the tree's parameter file replacing config/<tree>.yaml (tune.py)")
     parser.add_argument("--hosting", default="single")
     parser.add_argument("--fault", action="append", default=[], help="fault spec (experiment_harness.faults)")
     args = parser.parse_args(argv)
@@ -63,7 +64,7 @@ def worker(argv=None) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
-    cfg = runconfig.load(args.tree, world_file=args.world)
+    cfg = runconfig.load(args.tree, world_file=args.world, params_file=args.params)
     try:
         for strategy, seeds in worker_runs(args):
             session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate="max",
@@ -200,7 +201,7 @@ class Evaluation:
 
     def __init__(self, tree: str, strategies, trials: int, duration: float, seed: int, jobs: int,
                  world: str | None, out: str, hosting: str = "single", progress=None, faults=(),
-                 horizons=(), resume: bool = False):
+                 horizons=(), resume: bool = False, backend=None, params_file=None):
         self.tree, self.strategies, self.trials = tree, list(strategies), trials
         self.horizons = sorted(h for h in horizons if h <= duration)  # foraging: shorter trial lengths
         self.duration, self.seed, self.jobs = duration, seed, jobs
@@ -211,6 +212,8 @@ class Evaluation:
         self.lines: list[dict] = []
         self.resumed = 0  # trials taken over from an earlier run's trials.jsonl
         self.procs: list[subprocess.Popen] = []
+        self.backend = backend  # None: worker processes here; else where they run (backends.RayBackend)
+        self.params_file = params_file  # None: config/<tree>.yaml
         self.log = TrialLog(out)
 
     def planned(self) -> dict[str, list[int]]:
@@ -256,8 +259,13 @@ class Evaluation:
                 argv += ["--run", f"{strategy}:{','.join(map(str, seeds))}"]
             if self.world:
                 argv += ["--world", self.world]
+            if self.params_file:
+                argv += ["--params", self.params_file]
             for f in self.faults:
                 argv += ["--fault", f]
+            if self.backend is not None:  # the same command elsewhere, its lines streamed back
+                self.procs.append(self.backend.launch(argv, env))
+                continue
             self.procs.append(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                text=True, start_new_session=True))
 
@@ -297,6 +305,8 @@ class Evaluation:
 
     def stop(self) -> None:
         """Stop every worker's process group (Ctrl-C, SIGTERM, failure)."""
+        if self.backend is not None:
+            return self.backend.stop(self.procs)
         for proc in self.procs:
             if proc.poll() is None:
                 try:
