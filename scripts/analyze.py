@@ -12,36 +12,12 @@ time (its death event, or censored at the trial's end). Prints a summary of the 
 A bag whose recorder was killed is read up to its last flushed chunk (or repair it first:
 python scripts/record.py --reindex DIR).
 """
-import argparse
-import json
-import os
 import sys
+from pathlib import Path
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
 
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("bag", metavar="DIR", help="rosbag2 directory")
-    parser.add_argument("--out", metavar="OUT", help="output directory (default DIR/analysis)")
-    args = parser.parse_args(argv)
-    if not os.path.isfile(os.path.join(args.bag, "metadata.yaml")):
-        parser.error(f"{args.bag} is not a rosbag2 directory (no metadata.yaml)")
-    from recording.analysis import analyze
-    metrics = analyze(args.bag, args.out)
-    out = args.out or os.path.join(args.bag, "analysis")
-    for t in metrics["trials"]:
-        line = (f"trial {t['trial']} (seed {t['seed']}, ticks {t['start_tick']}..{t['end_tick']},"
-                f" {t['duration_s']:.1f} s): feedings in first 120 s {t['feedings_first_120s']}")
-        if "survival_time_s" in t:
-            line += (f"; weak robot {t['weak_robot']} survived {t['survival_time_s']:.1f} s"
-                     + (" (censored)" if t["censored"] else ""))
-        print(line)
-    print(f"wrote plots, CSVs and metrics.json to {out}")
-    print(json.dumps({"trials": len(metrics["trials"])}))
-    return 0
-
+from experiment_harness.commands.analyze import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

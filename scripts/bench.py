@@ -16,43 +16,12 @@
 Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
 returning a dict); this script only dispatches and merges the JSON.
 """
-import argparse
-import importlib
-import json
-import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))  # run from a checkout without installing
 
-BENCHES = {
-    "sim": "khepera_sim.bench",
-    "graph": "schema_nodes.bench",
-    "stack": "experiment_harness.bench",
-    "record": "recording.bench",
-    "codec": "schema_nodes.codec_bench",
-    "ray": "experiment_harness.bench_ray",
-}
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("which", choices=sorted(BENCHES) + ["all"], help="which benchmark to run")
-    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
-    args = parser.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    names = sorted(BENCHES) if args.which == "all" else [args.which]
-    results = {}
-    for name in names:
-        module = importlib.import_module(BENCHES[name])
-        results[name] = module.run()
-        print(f"{name}: {json.dumps(results[name])}", flush=True)
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(results, handle, indent=2)
-    return 0
-
+from experiment_harness.commands.bench import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -12,6 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# Building and installing into a fresh venv takes a while on a busy machine (build isolation
+# fetches setuptools); the module fixture is counted in the first test.
+pytestmark = pytest.mark.timeout(900)
 
 PLUGIN_TREE = '''\
 from strategy_trees import Layer, Strategy, StrategyTree

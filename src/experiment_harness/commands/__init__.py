@@ -1,0 +1,2 @@
+"""The command-line programs: `scripts/<name>.py` in a checkout, `khepera-<name>` (or
+`python -m experiment_harness.commands.<name>`) once installed. Each module has `main(argv)`."""

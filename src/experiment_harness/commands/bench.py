@@ -1,0 +1,55 @@
+"""Benchmarks (not tests): print real-time factors and per-tick costs.
+
+    python scripts/bench.py sim   [--json FILE]   simulator alone, two robots, all sensors
+    python scripts/bench.py graph [--json FILE]   20-schema graph, one process vs one per node
+    python scripts/bench.py stack [--json FILE]   a foraging trial, without and with recording
+                                                  (what --record costs a run: issue 6's measure)
+    python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
+                                                  simulator and synthetic loops (no schema nodes)
+    python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, the encoder it
+                                                  replaced and msgspec (same messages, same run)
+    python scripts/bench.py ray   [--json FILE]   the same trials on a local Ray cluster, one worker vs two
+                                                  (speedup: wall time ratio; needs the ray extra)
+    python scripts/bench.py all   [--json FILE]
+
+Each benchmark lives next to the code it measures (`<package>/bench.py`, function `run`
+returning a dict); this script only dispatches and merges the JSON.
+"""
+import argparse
+import importlib
+import json
+import os
+import sys
+
+
+BENCHES = {
+    "sim": "khepera_sim.bench",
+    "graph": "schema_nodes.bench",
+    "stack": "experiment_harness.bench",
+    "record": "recording.bench",
+    "codec": "schema_nodes.codec_bench",
+    "ray": "experiment_harness.bench_ray",
+}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("which", choices=sorted(BENCHES) + ["all"], help="which benchmark to run")
+    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    names = sorted(BENCHES) if args.which == "all" else [args.which]
+    results = {}
+    for name in names:
+        module = importlib.import_module(BENCHES[name])
+        results[name] = module.run()
+        print(f"{name}: {json.dumps(results[name])}", flush=True)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
