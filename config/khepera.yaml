@@ -9,8 +9,10 @@ collision_slop: 0.0003      # [m] allowed overlap (pymunk's default 0.1 would be
 # 0.5^60: half of an overlap is pushed out per 1/60 s, so a robot that keeps driving into a
 # wall (velocity set once per tick) rests ~0.5 mm inside it instead of ~3 mm.
 collision_bias: 8.7e-19
-command_timeout: 2.0        # [wall s] no cmd_vel for a tick this long -> zero command + event
-start_timeout: 10.0         # [wall s] longest wait for expected_acks before a trial starts
+# Last resorts, never reached in a healthy run (a killed actuator is announced, not waited
+# out); reaching one marks the trial degraded in its summary (docs/interfaces.md).
+command_timeout: 30.0       # [wall s] no cmd_vel for a tick this long -> zero command + event
+start_timeout: 120.0        # [wall s] longest wait for expected_acks before a trial starts
 watchdog_period: 0.05       # [wall s] how often the node checks the two timeouts above
 
 body:

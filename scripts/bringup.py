@@ -188,6 +188,10 @@ def print_summary(summary: dict) -> None:
         top = ", ".join(f"{d} {100 * n / total:.0f}%" for d, n in sorted(ticks.items(), key=lambda kv: -kv[1]))
         print(f"  {robot} drives in control: {top}")
     print(f"  trajectory sha256 {summary['trajectory_sha256']}")
+    if summary.get("degraded"):
+        first = summary["degraded_by"][0]
+        print(f"  DEGRADED: a last-resort timeout changed this run ({len(summary['degraded_by'])}x; first: "
+              f"{first['node']} at tick {first['tick']}: {first['reason']})")
 
 
 if __name__ == "__main__":

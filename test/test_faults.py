@@ -152,3 +152,55 @@ def test_known_mute_provider_is_asked_but_not_waited_for():
     p.on_percept("m", 1, Percept(1, "m", True, {"x": 1}, (0, None)), 0.8)   # late answer: alive again
     assert not p.muted("m")
     assert not [e for e in p.on_activation("a", 3, 1.0, 0.9) if isinstance(e, Evaluate)]
+
+
+# ------------------------------------------------------------------ announced deaths
+
+def test_a_gone_source_counts_as_not_firing_from_its_tick_at_once_and_is_not_degraded():
+    p = TickProtocol(_spec(providers={"b": PRECEDING}, suppressors=("d",)))
+    for tick in (1, 2):
+        p.on_activation("a", tick, 1.0, 0.0)
+    acts = p.gone("b", 1, 0.0)                       # died before tick 1; d has not reported yet
+    assert not [e for e in acts if isinstance(e, Evaluate)]
+    acts = p.on_suppression("d", 1, False, (), 0.0) + p.on_suppression("d", 2, False, (), 0.0)
+    evs = [e for e in acts if isinstance(e, Evaluate)]
+    assert [(e.tick, e.levels, e.percepts) for e in evs] == [(1, {"a": 1.0, "b": 0.0}, {"b": None}),
+                                                             (2, {"a": 1.0, "b": 0.0}, {"b": None})]
+    assert not [a for a in p.poll(1e6) if not isinstance(a, Log)]        # nothing timed out
+
+
+def test_a_source_gone_later_is_waited_for_before_its_tick():
+    p = TickProtocol(_spec())
+    p.on_activation("a", 1, 1.0, 0.0)
+    assert not [e for e in p.gone("b", 2, 0.0) if isinstance(e, Evaluate)]   # tick 1 still needs b
+    acts = p.on_activation("b", 1, 1.0, 0.0)
+    assert [e.levels for e in acts if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 1.0}]
+    acts = p.on_activation("a", 2, 1.0, 0.0)
+    assert [e.levels for e in acts if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 0.0}]
+    p.reset(10)                                       # a new trial starts healthy: b waited for again
+    assert not [e for e in p.on_activation("a", 10, 1.0, 0.0) if isinstance(e, Evaluate)]
+
+
+def test_a_last_resort_timeout_reports_the_tick_as_degraded():
+    from schema_nodes.tick import Degraded
+    p = TickProtocol(_spec())
+    p.on_activation("a", 1, 1.0, 0.0)
+    assert not [a for a in p.poll(0.5) if isinstance(a, Degraded)]
+    assert [(d.tick, "source b" in d.reason) for d in p.poll(1.1) if isinstance(d, Degraded)] == [(1, True)]
+
+
+@pytest.mark.timeout(300)
+def test_a_killed_node_gives_the_same_trajectory_in_single_and_per_node_hosting_undegraded():
+    """kill:position_sense@2 (top foraging strategy, 8 s): announced on /sim/dead, handled at
+    the same tick in both hosting modes; no timeout is involved, so the run is not degraded."""
+    from experiment_harness.session import Session
+    cfg = runconfig.load("foraging")
+    results = {}
+    for hosting in ("single", "per-node"):
+        with Session("foraging", "approach_general_feeder_position", cfg, hosting=hosting, duration=8.0, seed=2,
+                     faults=[faults.parse("kill:position_sense@2")]) as session:
+            summary = session.run_trial(timeout=240)
+        assert summary["faults"][0]["killed_at"][0]["tick"] == 32, summary["faults"]
+        assert summary["degraded"] is False and summary["command_timeouts"] == 0, summary["degraded_by"]
+        results[hosting] = summary["trajectory_sha256"]
+    assert results["single"] == results["per-node"]

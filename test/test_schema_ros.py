@@ -182,6 +182,7 @@ def test_unanswered_percept_service_and_silent_source_time_out(capfd):
                     enable_rosout=False)
         node.create_publisher(String, "/toy/side_memory/activation", LOCKSTEP_QOS)   # matched, silent
         node.create_subscription(String, "/toy/obstacle_sense/activation", lambda m: None, LOCKSTEP_QOS)
+        node.create_subscription(String, "/toy/obstacle_sense/percept", lambda m: None, LOCKSTEP_QOS)
 
         def never(request, response):
             release.wait(10)

@@ -18,7 +18,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from khepera_sim.node import KheperaSimNode  # noqa: E402
-from khepera_sim.qos import LOCKSTEP_QOS  # noqa: E402
+from khepera_sim.qos import LATCHED_QOS, LOCKSTEP_QOS  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)
 TICK_NS = 64_000_000
@@ -28,14 +28,16 @@ class Harness:
     """A sim node plus a probe node (publishes commands/acks, records clock/events/energy)."""
 
     def __init__(self, context, **options):
-        self.sim = KheperaSimNode(context=context, **options)
+        # The streams are volatile: tick 0 waits until the probe's /clock reader is matched.
+        self.sim = KheperaSimNode(context=context, expected_readers={"/clock": 1}, **options)
         self.probe = rclpy.create_node("probe", context=context)
         self.clock, self.events, self.trials, self.energy = [], [], [], []
         q = LOCKSTEP_QOS
         self.probe.create_subscription(Clock, "/clock", lambda m: self.clock.append(
             m.clock.sec * 1_000_000_000 + m.clock.nanosec), q)
         self.probe.create_subscription(String, "/sim/events", lambda m: self.events.append(json.loads(m.data)), q)
-        self.probe.create_subscription(String, "/sim/trial", lambda m: self.trials.append(json.loads(m.data)), q)
+        self.probe.create_subscription(String, "/sim/trial", lambda m: self.trials.append(json.loads(m.data)),
+                                       LATCHED_QOS)
         self.probe.create_subscription(BatteryState, "/khepera1/energy", self.energy.append, q)
         self.cmd = {n: self.probe.create_publisher(TwistStamped, f"/{n}/cmd_vel", q) for n in ("khepera1", "khepera2")}
         self.ack = self.probe.create_publisher(String, "/sim/trial_ack", q)
@@ -108,7 +110,7 @@ def test_topics_types_and_lockstep(harness):
     assert h.spin_until(all_there), dict(h.probe.get_topic_names_and_types())
     assert "/khepera_sim/reset" in dict(h.probe.get_service_names_and_types())
     markers = []
-    h.probe.create_subscription(MarkerArray, "/sim/markers", markers.append, LOCKSTEP_QOS)
+    h.probe.create_subscription(MarkerArray, "/sim/markers", markers.append, LATCHED_QOS)   # the scenery
     assert h.spin_until(lambda: markers)
     namespaces = {m.ns for m in markers[0].markers}
     assert {"arena", "landmarks", "feeder", "obstacles", "robots"} <= namespaces

@@ -15,8 +15,11 @@ both raise :class:`FaultSpecError` with a one-line message that lists the valid 
 :class:`FaultInjector` carries a list of faults out on a running session: it gives the
 sensor faults to the simulator (``khepera_sim.faults``) and kills schema nodes from the
 simulator's ``on_tick_start`` hook, i.e. before the first tick at or after ``t`` is
-sensed, so the kill lands on a tick boundary. On every reset killed nodes are revived
-(each trial starts healthy and fails again at ``t``).
+sensed, so the kill lands on a tick boundary. Once the node is gone (its process reaped
+by the supervisor) the death is announced with that tick on ``/sim/dead`` (latched), and
+the other schema nodes count it as not firing from that tick on: no wall-clock timeout
+decides when (a killed actuator: the simulator takes a zero command at once). On every
+reset killed nodes are revived (each trial starts healthy and fails again at ``t``).
 """
 from __future__ import annotations
 
@@ -159,7 +162,13 @@ class FaultInjector:
         self.killed: list[tuple[str, str]] = []
         self.events: list[dict] = []
         self._trial_key = None
+        self._dead_pub = None
         if self._kills:
+            from schema_nodes.node import DEAD_TOPIC
+            from schema_nodes.qos import LATCHED_QOS
+            from std_msgs.msg import String
+            self._string = String
+            self._dead_pub = sim.create_publisher(String, DEAD_TOPIC, LATCHED_QOS)
             sim.on_tick_start.append(self._on_tick_start)
 
     def _on_tick_start(self, world) -> None:
@@ -176,6 +185,17 @@ class FaultInjector:
             self.killed.append((robot, schema))
             self.events.append({"time": world.time, "tick": world.tick, "kill": f"{robot}/{schema}"})
             self.log(f"fault: killed {robot}/{schema} at t={world.time:.3f} s (tick {world.tick})")
+            self._announce(robot, schema)
+
+    def _announce(self, robot: str, schema: str) -> None:
+        """Tell the other nodes (and the simulator, for an actuator) who is gone from which tick."""
+        import json
+        graph = next(g for g in self.graphs if g.robot == robot)
+        if graph.kind(schema) == "actuator":
+            self.sim.silent_robots.add(robot)
+        dead = [{"robot": e["kill"].split("/")[0], "schema": e["kill"].split("/")[1], "tick": e["tick"]}
+                for e in self.events]
+        self._dead_pub.publish(self._string(data=json.dumps({"trial": self.sim.trial, "dead": dead})))
 
     def revive(self) -> None:
         """Bring every killed node back (before a reset: each trial starts healthy)."""
@@ -183,6 +203,7 @@ class FaultInjector:
             self.host.revive(robot, schema)
         self.killed = []
         self.events = []
+        self.sim.silent_robots.clear()
 
     def summary(self) -> list[dict]:
         """The --summary JSON's "faults" list."""

@@ -7,8 +7,10 @@ here or below; the scripts only parse arguments and print.
 from __future__ import annotations
 
 import gc
+import json
 import math
 import time
+from collections import Counter
 
 from khepera_sim.node import KheperaSimNode
 from schema_nodes.hosting import Host
@@ -71,6 +73,12 @@ class Session:
                          child_log=child_log, install_signal_handlers=install_signal_handlers,
                          isolate=fault_mod.kill_targets(faults, self.graphs), local_inputs=local_inputs)
         self.injector = fault_mod.FaultInjector(faults, self.graphs, self.host, self._sim) if faults else None
+        self._sim.expect_readers(self._sensor_readers())
+        self._degraded: list = []      # schema nodes' last-resort timeouts (DEGRADED_TOPIC)
+        from schema_nodes.node import DEGRADED_TOPIC
+        from schema_nodes.qos import STREAM_QOS
+        from std_msgs.msg import String
+        self._sim.create_subscription(String, DEGRADED_TOPIC, self._on_degraded, STREAM_QOS)
         # What start-up made (rclpy, numba, the nodes) lives as long as the process: out of
         # the collector's sight, a full collection during a trial takes ~1 ms, not ~100 ms.
         gc.freeze()
@@ -79,6 +87,29 @@ class Session:
     @property
     def sim(self) -> KheperaSimNode:
         return self._sim
+
+    def _sensor_readers(self) -> Counter:
+        """{sensor topic: sensor nodes reading it over DDS}: the simulator's first tick of a
+        trial waits until its writers have matched them (volatile streams replay nothing)."""
+        bus = self.host.bus
+        counts = Counter()
+        for graph in self.graphs:
+            for name, schema in graph.schemas.items():
+                if graph.kind(name) != "sensor":
+                    continue
+                for topic, _ in schema.input_topics().values():
+                    topic = f"/{graph.robot}/{topic}"
+                    if bus is None or not bus.takes_local(topic):
+                        counts[topic] += 1
+        return counts
+
+    def _on_degraded(self, msg) -> None:
+        try:
+            report = json.loads(msg.data)
+            if report["trial"] == self.sim.trial:
+                self._degraded.append({k: report[k] for k in ("node", "tick", "reason")})
+        except (ValueError, KeyError, TypeError):
+            pass                          # not ours to judge: the reporting node logged it
 
     def _on_tick(self, world) -> None:
         for robot in world.robots:
@@ -89,6 +120,7 @@ class Session:
     def reset(self, seed: int) -> dict:
         """Start a new trial with `seed` on the running nodes."""
         self.poses = []
+        self._degraded = []
         if self.injector is not None:
             self.injector.revive()  # every trial starts healthy
         self.wall_start = time.monotonic()
@@ -114,6 +146,9 @@ class Session:
             if on_progress and time.monotonic() >= next_progress:
                 on_progress(self)
                 next_progress = time.monotonic() + progress_every
+        # Degraded reports of the last ticks may still be on their way (they only matter
+        # when a last-resort timeout fired): take what has arrived.
+        self.host.spin_until(lambda: False, 0.05)
         return self.summary()
 
     def summary(self) -> dict:
@@ -138,6 +173,9 @@ class Session:
                            "death_time": stats["death_time"][r], "energy": stats["energy"][r],
                            "injury": stats["injury"][r]} for r in robots},
             "command_timeouts": stats["command_timeouts"],
+            # A last-resort wall-clock timeout changed this trial (empty list: it did not).
+            "degraded": bool(stats["degraded"] or self._degraded),
+            "degraded_by": stats["degraded"] + sorted(self._degraded, key=lambda d: (d["tick"], d["node"])),
             "faults": self.injector.summary() if self.injector is not None else [],
         }
         if self.tree == "conflict":

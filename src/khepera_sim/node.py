@@ -29,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from . import cdr
 from .config import load_config
 from .markers import build_markers, build_scenery
-from .qos import LOCKSTEP_QOS
+from .qos import CLOCK_QOS, LATCHED_QOS, STREAM_QOS
 from .world import World
 
 
@@ -57,9 +57,8 @@ class SensorOutput:
 
     The write is skipped only for a topic delivered in-process (attach_local_inputs) while
     no DDS subscriber is matched: its lockstep readers are in this process then. Any other
-    topic is always written, because a lockstep reader in another process may be matched
-    on its side (and ack) a moment before the writer sees it, and TRANSIENT_LOCAL history
-    delivers what was written in between.
+    topic is always written (cheap next to the readers' work); a trial's first tick waits
+    until the writer has matched its lockstep readers (KheperaSimNode.expect_readers).
     """
 
     __slots__ = ("topic", "msgtype", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
@@ -100,6 +99,7 @@ class KheperaSimNode(Node):
     duration (sim s per trial, 0 = unlimited), expected_acks, robots (count), world and
     robot_config (YAML paths, '' = config/). `robot_overrides` (nested dict) is merged
     over khepera.yaml, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict domain.
+    `expected_readers` ({topic: n}): see expect_readers.
     Raises config.ConfigError for bad config files.
 
     Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
@@ -109,7 +109,7 @@ class KheperaSimNode(Node):
 
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
-                 end_when_dead=(), node_name: str = "khepera_sim", **node_kwargs):
+                 end_when_dead=(), node_name: str = "khepera_sim", expected_readers=None, **node_kwargs):
         super().__init__(node_name, **node_kwargs)
         p = self.declare_parameter
         self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
@@ -143,6 +143,11 @@ class KheperaSimNode(Node):
         self._pending = set()
         self._cmds = {}
         self._acks = set()
+        self._readers = {}         # topic -> lockstep readers to match before a trial starts
+        # Robots whose actuator is known to be gone (a killed node, announced by the fault
+        # injector): their command is zero at once, not after command_timeout.
+        self.silent_robots = set()
+        self.degraded = []         # last-resort timeouts of the current trial (stats()["degraded"])
         self._reported = set()     # robots with a bad_command event this trial
         self._tick_wall = 0.0
         self._ack_deadline = 0.0
@@ -154,6 +159,7 @@ class KheperaSimNode(Node):
         self.taps = []
         self._scenery = None       # (trial, its scenery markers), made once per trial
         self._build_ros_interfaces()
+        self.expect_readers(expected_readers or {})
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog)
         self._pacer = None
         if self.rate is not None:
@@ -163,7 +169,7 @@ class KheperaSimNode(Node):
     # ------------------------------------------------------------ ROS plumbing
 
     def _build_ros_interfaces(self):
-        q = LOCKSTEP_QOS
+        q = STREAM_QOS
         ir = self.world.ir
         self._outs = {}
         self._msgs = {}
@@ -221,9 +227,12 @@ class KheperaSimNode(Node):
         for spec in self.config.world["robots"]:
             n = spec["name"]
             self.create_subscription(TwistStamped, f"/{n}/cmd_vel", lambda msg, n=n: self._on_cmd(n, msg), q)
-        self._clock_out = SensorOutput(self, Clock, "/clock", q, cdr.pack_clock)
+        self._clock_out = SensorOutput(self, Clock, "/clock", CLOCK_QOS, cdr.pack_clock)
         self._events_pub = self.create_publisher(String, "/sim/events", q)
-        self._trial_pub = self.create_publisher(String, "/sim/trial", q)
+        self._trial_pub = self.create_publisher(String, "/sim/trial", LATCHED_QOS)
+        # Two writers on /sim/markers: the full scenery latched (a late RViz gets it), the
+        # feeder and robots in between as a stream.
+        self._scenery_pub = self.create_publisher(MarkerArray, "/sim/markers", LATCHED_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
         self.create_subscription(String, "/sim/trial_ack", self._on_ack, q)
         self.create_service(Trigger, "~/reset", self._on_reset_srv)
@@ -277,13 +286,33 @@ class KheperaSimNode(Node):
     def _start_trial(self):
         self.finished = False
         self._reported = set()
+        self.degraded = []
         self._trial_pub.publish(String(data=json.dumps(self.trial_info())))
         self._publish_markers(self._stamp(), always=True)
         self._acks = set()
-        if self.expected_acks > 0:
+        if self.expected_acks > 0 or self._readers:
             self._state = "acks"
             self._ack_deadline = time.monotonic() + self.start_timeout
+            self._try_begin()
         else:
+            self._begin()
+
+    def expect_readers(self, counts: dict) -> None:
+        """Before publishing a trial's first tick, also wait until the writer of each topic in
+        ``counts`` ({topic: lockstep readers}) has matched that many subscriptions: the streams
+        are volatile, so a reader the writer has not matched yet would miss the tick."""
+        known = {out.topic for out in self._all_outputs()}
+        self._readers = {t: int(n) for t, n in counts.items() if t in known and n > 0}
+
+    def _readers_matched(self) -> bool:
+        for out in self._all_outputs():
+            need = self._readers.get(out.topic)
+            if need and out.pub.get_subscription_count() < need:
+                return False
+        return True
+
+    def _try_begin(self) -> None:
+        if len(self._acks) >= self.expected_acks and self._readers_matched():
             self._begin()
 
     def trial_info(self) -> dict:
@@ -341,8 +370,8 @@ class KheperaSimNode(Node):
         if trial != self.trial:
             return  # stale ack of an earlier trial
         self._acks.add(node)
-        if self._state == "acks" and len(self._acks) >= self.expected_acks:
-            self._begin()
+        if self._state == "acks":
+            self._try_begin()
 
     # ------------------------------------------------------------ ticks
 
@@ -399,8 +428,8 @@ class KheperaSimNode(Node):
             self._publish_markers(stamp, static=world.trial_tick % (8 * self._markers_every) == 0)
         for hook in list(self.on_tick):
             hook(world)
-        self._pending = set(readings)
-        self._cmds = {}
+        self._pending = set(readings) - self.silent_robots
+        self._cmds = {name: (0.0, 0.0) for name in readings if name in self.silent_robots}
         self._tick_wall = time.monotonic()
         self._state = "wait_cmd"
         if local:
@@ -411,11 +440,12 @@ class KheperaSimNode(Node):
     def _publish_markers(self, stamp, static: bool = True, always: bool = False) -> None:
         # ~1 ms to build and write the full set: during a trial skipped while nobody
         # subscribes (at its start and end written anyway, for TRANSIENT_LOCAL late joiners).
-        if always or self._markers_pub.get_subscription_count() > 0:
+        pub = self._scenery_pub if static else self._markers_pub
+        if always or pub.get_subscription_count() > 0:
             if static and (self._scenery is None or self._scenery[0] != self.trial):
                 self._scenery = (self.trial, build_scenery(self.world, stamp))
-            self._markers_pub.publish(build_markers(self.world, stamp, static=static,
-                                                    scenery=self._scenery[1] if static else None))
+            pub.publish(build_markers(self.world, stamp, static=static,
+                                      scenery=self._scenery[1] if static else None))
 
     def _publish_energy(self, name, energy, alive, charging, stamp):
         out = self._outs[name]["energy"]
@@ -494,9 +524,13 @@ class KheperaSimNode(Node):
 
     def _on_watchdog(self):
         now = time.monotonic()
-        if self._state == "wait_cmd" and now - self._tick_wall > self.command_timeout:
+        if self._state == "wait_cmd" and not self._pending:
+            self._advance()                   # every robot's actuator is gone
+        elif self._state == "wait_cmd" and now - self._tick_wall > self.command_timeout:
             for name in sorted(self._pending):
                 self.timeouts += 1
+                self.degraded.append({"node": f"/{name}/cmd_vel", "tick": self.world.tick,
+                                      "reason": f"no command within command_timeout {self.command_timeout:g} s"})
                 self.get_logger().warning(
                     f"no cmd_vel from {name} for tick {self.world.tick} within {self.command_timeout:g} s: zero command",
                     throttle_duration_sec=self._throttle)
@@ -504,9 +538,14 @@ class KheperaSimNode(Node):
                 self._cmds[name] = (0.0, 0.0)
             self._pending = set()
             self._advance()
+        elif self._state == "acks" and len(self._acks) >= self.expected_acks and self._readers_matched():
+            self._begin()
         elif self._state == "acks" and now > self._ack_deadline:
             self.get_logger().warning(
                 f"trial {self.trial}: {len(self._acks)}/{self.expected_acks} acks after {self.start_timeout:g} s: starting")
+            self.degraded.append({"node": self.get_fully_qualified_name(), "tick": self.world.tick,
+                                  "reason": f"{len(self._acks)}/{self.expected_acks} acks (or readers unmatched) "
+                                            f"after start_timeout {self.start_timeout:g} s"})
             self._begin()
 
     # ------------------------------------------------------------ results
@@ -524,5 +563,5 @@ class KheperaSimNode(Node):
         """World.stats() plus trial number, hash and counters."""
         s = self.world.stats()
         s.update(trial=self.trial, trajectory_sha256=self.trajectory_sha256(), finished=self.finished,
-                 command_timeouts=self.timeouts, bad_commands=self.bad_commands)
+                 command_timeouts=self.timeouts, bad_commands=self.bad_commands, degraded=list(self.degraded))
         return s

@@ -208,7 +208,7 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
     from sensor_msgs.msg import Range
     from std_msgs.msg import String
     from . import codec
-    from .qos import LOCKSTEP_QOS
+    from .qos import LATCHED_QOS, LOCKSTEP_QOS
 
     class _Driver(Node):
         """Fake lockstep simulator for one robot (see LockstepDriver)."""
@@ -224,7 +224,7 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
             self.timing = [None, None]
             self.ir = [self.create_publisher(Range, f"/{robot}/" + IR_TOPIC.format(i=i), LOCKSTEP_QOS) for i in range(IR_COUNT)]
             self.clock = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
-            self.trial_pub = self.create_publisher(String, "/sim/trial", LOCKSTEP_QOS)
+            self.trial_pub = self.create_publisher(String, "/sim/trial", LATCHED_QOS)
             self.create_subscription(TwistStamped, f"/{robot}/cmd_vel", self._on_cmd, LOCKSTEP_QOS)
             self.create_subscription(String, f"/{robot}/drive_in_control", self._on_dic, LOCKSTEP_QOS)
             self.create_subscription(String, "/sim/trial_ack", self._on_ack, LOCKSTEP_QOS)
@@ -237,17 +237,21 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
             data = json.loads(msg.data)
             if data.get("trial") == trial:
                 self.acks.add(data["node"])
-            if self.tick is None and len(self.acks) >= expected_acks:
+            if self.tick is None and len(self.acks) >= expected_acks and self._matched():
                 self._publish(start_tick)
 
         def _on_timer(self):
-            if self.tick is None and len(self.acks) >= expected_acks:
+            if self.tick is None and len(self.acks) >= expected_acks and self._matched():
                 self._publish(start_tick)
             elif self.tick is not None and not self.done and time.monotonic() - self._sent_at > command_timeout:
                 self.timeouts += 1
                 self.get_logger().warning(f"no cmd_vel for tick {self.tick}; advancing")
                 self.commands.append((self.tick, 0.0, 0.0))
                 self._next()
+
+        def _matched(self):
+            # Volatile streams: the first tick waits until every sensor reader is matched.
+            return all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name) for pub in self.ir)
 
         def _publish(self, tick):
             if self.timing[0] is None:

@@ -21,8 +21,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--graph", required=True, help="JSON file from Graph.to_dict() (a list or one graph)")
     parser.add_argument("--only", default="", help="comma-separated robot/schema (or schema) names; default all")
-    parser.add_argument("--silent-timeout", type=float, default=1.0)
-    parser.add_argument("--percept-timeout", type=float, default=0.5)
+    parser.add_argument("--silent-timeout", type=float, default=30.0)
+    parser.add_argument("--percept-timeout", type=float, default=20.0)
     args = parser.parse_args(argv)
     with open(args.graph) as handle:
         data = json.load(handle)

@@ -182,7 +182,7 @@ class Host:
     """Hosts the schema nodes of ``graphs`` plus ``extra_nodes`` (factories ``f(context) -> Node``).
 
     ``executor``: a factory ``f(context=...)`` (default EventsExecutor). Timeouts go to
-    every SchemaNode. ``only`` (single mode): host just these "robot/schema" names.
+    every SchemaNode (a last resort that marks a trial degraded, see SchemaNode). ``only`` (single mode): host just these "robot/schema" names.
     ``local_bus`` (single mode): hand activation and suppression between the hosted
     schema nodes in-process (see node.LocalBus); the topics are still published whenever
     anyone else subscribes. ``local_inputs`` (single mode, with the local bus): an extra
@@ -192,7 +192,7 @@ class Host:
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
-                 context=None, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
+                 context=None, silent_timeout: float = 30.0, percept_timeout: float = 20.0,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
                  local_bus: bool = True, isolate: Iterable = (), local_inputs: bool = False):
         if mode not in MODES:

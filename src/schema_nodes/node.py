@@ -16,13 +16,22 @@ from typing import Optional
 
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from . import codec
-from .qos import LOCKSTEP_QOS
+from .qos import LATCHED_QOS, STREAM_QOS
 from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
-from .tick import Evaluate, Log, ProtocolSpec, Request, TickProtocol
+from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
+
+LOCKSTEP_QOS = STREAM_QOS       # every per-tick stream, published and subscribed
+
+# Latched: the schemas killed in the current trial, {"trial", "dead": [{"robot", "schema",
+# "tick"}]} (experiment_harness.faults); each node counts them as gone from that tick.
+DEAD_TOPIC = "/sim/dead"
+# A schema node's last-resort timeout changed a trial: {"trial", "node", "tick", "reason"}.
+DEGRADED_TOPIC = "/sim/degraded"
 
 
 def activation_topic(robot: str, schema: str) -> str:
@@ -234,6 +243,16 @@ class CountedPublisher:
         self.pub.handle.publish(msg)     # rclpy's wrapper only re-checks the type we made
 
 
+def _can_match(offered, requested) -> bool:
+    """Whether a writer with QoS ``offered`` can match a reader with ``requested`` (the two
+    policies our writers set; rclpy's qos_check_compatible also flags the graph's
+    "infinite" deadline against a writer's unset one)."""
+    if requested.reliability == ReliabilityPolicy.RELIABLE and offered.reliability == ReliabilityPolicy.BEST_EFFORT:
+        return False
+    return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                and offered.durability == DurabilityPolicy.VOLATILE)
+
+
 _new_tuple = tuple.__new__      # NamedTuple(...) without its Python-level __new__
 
 # Longest percept message around the percept itself: {"tick":..,"stamp":..,"sender":"",
@@ -250,13 +269,15 @@ def _frozen(answer: codec.Percept) -> codec.Percept:
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
-    ``silent_timeout``: wall seconds a source may stay silent on a tick others reported
-    before it counts as level 0; ``percept_timeout``: wall seconds a percept request may
-    take before it counts as "did not fire".
+    Sources are waited for until they report or are announced dead (DEAD_TOPIC). Last
+    resort for a live but stuck source: ``silent_timeout`` wall seconds a source may stay
+    silent on a tick others reported before it counts as level 0; ``percept_timeout``:
+    wall seconds a percept request may take before it counts as "did not fire". Either
+    reports the trial as degraded (DEGRADED_TOPIC).
     """
 
-    def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 1.0,
-                 percept_timeout: float = 0.5, enable_rosout: bool = False, local_percepts: bool = True,
+    def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 30.0,
+                 percept_timeout: float = 20.0, enable_rosout: bool = False, local_percepts: bool = True,
                  percept_topics: bool = True, local_bus: Optional[LocalBus] = None):
         super().__init__(name, namespace="/" + graph.robot, context=context,
                          start_parameter_services=False, enable_rosout=enable_rosout)
@@ -267,9 +288,12 @@ class SchemaNode(Node):
         self._log = codec.LogLimiter(self.get_logger())
         inputs = self.schema.input_topics() if self.kind == "sensor" else {}
         self._bus = local_bus
-        # On a local bus percepts are read in-process, so the percept-topic shortcut is moot.
-        self.spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs,
-                                            percept_topics=percept_topics and local_bus is None)
+        local = (lambda n: False) if local_bus is None else (lambda n: local_bus.local(self.robot, n))
+        # Providers on our bus are read in-process; the percept-topic shortcut is for the others
+        # (the provider counts exactly these readers before it acks a trial).
+        spec = ProtocolSpec.from_graph(graph, name, silent_timeout, percept_timeout, inputs=inputs,
+                                       percept_topics=percept_topics)
+        self.spec = spec._replace(topic_providers=tuple(p for p in spec.topic_providers if not local(p)))
         # In-process providers answer by a direct read of the same answer their service
         # would send (the protocol makes it timing-independent); others by ROS.
         self._local_percepts = local_percepts
@@ -304,7 +328,6 @@ class SchemaNode(Node):
                                for c in graph.sources(name)}
 
         # Inputs (sources on the same local bus deliver directly, not over DDS).
-        local = (lambda n: False) if local_bus is None else (lambda n: local_bus.local(self.robot, n))
         for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
             if local(src):
                 continue
@@ -327,10 +350,11 @@ class SchemaNode(Node):
 
         # Trial protocol.
         self._ack_pub = CountedPublisher(self, String, "/sim/trial_ack", LOCKSTEP_QOS)
-        self.create_subscription(String, "/sim/trial", self._on_trial, LOCKSTEP_QOS)
-        listeners = set(graph.receivers(name)) | {
-            a for a in graph.names("actuator") if name in ProtocolSpec.from_graph(graph, a).waits}
-        self._listeners = len([n for n in listeners if not local(n)])    # remote subscribers to expect
+        self.create_subscription(String, "/sim/trial", self._on_trial, LATCHED_QOS)
+        self.create_subscription(String, DEAD_TOPIC, self._on_dead, LATCHED_QOS)
+        self._degraded_pub = self.create_publisher(String, DEGRADED_TOPIC, LOCKSTEP_QOS)
+        self._readers = self._lockstep_readers(graph, name, local)
+        self._listeners = len(self._readers[self._act_pub])    # remote subscribers to expect
         # Whether a schema in another process waits for this drive's suppression reports:
         # then they are always written (as when the subscription count was asked each tick).
         self._supp_remote = self.kind == "drive" and any(
@@ -341,6 +365,18 @@ class SchemaNode(Node):
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
         self._timer = self.create_timer(period, self._on_timer)
+
+    def _lockstep_readers(self, graph, name: str, local) -> dict:
+        """{publisher: names of the remote nodes that need its messages}: a trial is acked
+        only once each writer has matched them (the streams are volatile: a reader the writer
+        has not matched yet would miss a message, and no history replays it)."""
+        specs = {n: ProtocolSpec.from_graph(graph, n) for n in graph.schemas if n != name and not local(n)}
+        node_name = f"/{self.robot}/{{}}".format
+        readers = {self._act_pub: {node_name(n) for n, sp in specs.items() if name in sp.sources or name in sp.waits},
+                   self._percept_pub: {node_name(n) for n, sp in specs.items() if name in sp.topic_providers}}
+        if self._supp_pub is not None:
+            readers[self._supp_pub] = {node_name(n) for n, sp in specs.items() if name in sp.suppressors}
+        return readers
 
     # ------------------------------------------------------------------ simulator inputs
     def input_topic_names(self) -> list:
@@ -467,6 +503,20 @@ class SchemaNode(Node):
         self._ack_pending = trial["trial"]
         self._try_ack()
 
+    def _on_dead(self, msg: String) -> None:
+        try:
+            dead = json.loads(msg.data)
+            entries = [(str(d["robot"]), str(d["schema"]), int(d["tick"])) for d in dead["dead"]]
+            trial = dead["trial"]
+        except (ValueError, KeyError, TypeError, OverflowError, RecursionError) as err:
+            self._log.warn("bad-dead", f"{self.schema.name}: ignoring malformed {DEAD_TOPIC}: {err!r}")
+            return
+        if trial != self._trial:
+            return                       # another trial's deaths (each trial starts healthy)
+        for robot, schema, tick in entries:
+            if robot == self.robot and schema != self.schema.name:
+                self._run(self.protocol.gone(schema, tick, time.monotonic()))
+
     def _refresh_counts(self) -> None:
         for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
             if pub is not None:
@@ -480,14 +530,29 @@ class SchemaNode(Node):
 
     # ------------------------------------------------------------------ trial ack
     def matched(self) -> bool:
-        """True once every subscription, percept client and publisher of this node is matched."""
+        """True once every subscription, percept client and publisher of this node is matched:
+        each writer has matched every remote node that needs it and every subscriber the
+        graph shows (an observer there at the start sees the whole trial); cmd_vel and the
+        acks at least one (the simulator)."""
         if any(sub.get_publisher_count() < 1 for sub in self._subs):
             return False
         if not all(client.service_is_ready() for client in self._percept_clients.values()):
             return False
-        if self._act_pub.refresh() < self._listeners:
+        for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
+            if pub is not None and not self._writer_matched(pub.pub, pub.topic, self._readers.get(pub, ())):
+                return False
+        outs = [(p, p.topic_name) for p in self._out_pubs.values()] + [(self._ack_pub.pub, self._ack_pub.topic)]
+        return all(self._writer_matched(p, topic, (), 1) for p, topic in outs)
+
+    def _writer_matched(self, pub, topic: str, needed, at_least: int = 0) -> bool:
+        """Whether ``pub`` has matched every QoS-compatible subscription the graph shows on
+        ``topic`` (at least ``at_least``), and those include one of each node in ``needed``."""
+        infos = [i for i in self.get_subscriptions_info_by_topic(topic) if _can_match(pub.qos_profile, i.qos_profile)]
+        if len(infos) < max(at_least, len(needed)):
             return False
-        return all(pub.get_subscription_count() >= 1 for pub in self._out_pubs.values())
+        if needed and not set(needed) <= {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}:
+            return False
+        return pub.get_subscription_count() >= len(infos)
 
     def _try_ack(self) -> None:
         if self.matched():
@@ -516,6 +581,10 @@ class SchemaNode(Node):
                 self._request(action)
             elif kind is Log:
                 self._log.warn(action.key, action.message)
+            elif kind is Degraded:
+                self._degraded_pub.publish(String(data=json.dumps(
+                    {"trial": self._trial, "node": f"/{self.robot}/{self.schema.name}", "tick": action.tick,
+                     "reason": action.reason})))
 
     def _request(self, action: Request) -> None:
         req = None

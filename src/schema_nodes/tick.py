@@ -3,9 +3,15 @@
 For every tick ``k`` a schema collects one report from each of its *sources*
 (activation levels), each *waited-for* schema (actuators wait for every sink of the
 graph), each *suppressor* (drives: the drives that can suppress it) and, for sensors,
-each simulator *input*. Once complete - or once a silent source timed out while others
-reported - it decides: below threshold or suppressed -> evaluate as "not firing";
-otherwise request the percepts it needs and evaluate once they answered or timed out.
+each simulator *input*. Once complete it decides: below threshold or suppressed ->
+evaluate as "not firing"; otherwise request the percepts it needs and evaluate once they
+answered.
+
+A source is waited for until it reports or is known to be gone (:meth:`TickProtocol.gone`:
+a killed node, announced with the tick it died at): wall time never decides a healthy
+run. ``silent_timeout`` / ``percept_timeout`` are a last resort for a source that is alive
+but stuck: it then counts as not firing and the tick is reported as degraded
+(:class:`Degraded`), so the run says it was changed.
 
 The machine never does I/O; it returns *actions* that the ROS wrapper (node.py) carries
 out, and it is fed the answers back. Ticks are evaluated strictly in order.
@@ -44,6 +50,13 @@ class Log(NamedTuple):
     message: str
 
 
+class Degraded(NamedTuple):
+    """A last-resort timeout settled ``tick`` without a live source's report: the trial is
+    degraded (the wrapper reports it, see docs/interfaces.md, "Degraded trials")."""
+    tick: int
+    reason: str
+
+
 class ProtocolSpec(NamedTuple):
     """Static description of one schema's role in the tick protocol."""
     name: str
@@ -54,12 +67,12 @@ class ProtocolSpec(NamedTuple):
     suppressors: tuple = ()                   # drives whose suppression report we wait for
     providers: Dict[str, str] = {}            # provider -> PRECEDING | MEMORY_*
     inputs: tuple = ()                        # sensor input keys
-    silent_timeout: float = 1.0
-    percept_timeout: float = 0.5
+    silent_timeout: float = 30.0              # last resort (wall s), see the module docstring
+    percept_timeout: float = 20.0
     topic_providers: tuple = ()               # direct sources read from their percept topic
 
     @classmethod
-    def from_graph(cls, graph, name: str, silent_timeout: float = 1.0, percept_timeout: float = 0.5,
+    def from_graph(cls, graph, name: str, silent_timeout: float = 30.0, percept_timeout: float = 20.0,
                    inputs: Iterable[str] = (), percept_topics: bool = True) -> "ProtocolSpec":
         """Derive the spec of schema ``name`` from a (validated) graph.
 
@@ -144,6 +157,7 @@ class TickProtocol:
         self._buffers: Dict[int, _TickBuffer] = {}
         self._silent: set = set()       # sources currently logged as silent (log once)
         self._mute: set = set()         # providers currently logged as not answering
+        self._gone: Dict[str, int] = {}  # schema -> first tick it cannot report (died before it)
         self._future = None             # latest refused far-future tick (to log)
 
     # ------------------------------------------------------------------ feeding
@@ -175,7 +189,7 @@ class TickProtocol:
         """True if ``buf`` still misses a report and no known-silent source could fill it:
         then a report to it cannot let any tick settle (the lower ones are waiting for
         their own reports or percepts), so _advance need not run."""
-        return not self._silent and self._short(buf)
+        return not self._silent and not self._gone and self._short(buf)
 
     def _short(self, buf: _TickBuffer) -> bool:
         """True if ``buf`` lacks a report (only known names are ever stored, so equal
@@ -279,6 +293,31 @@ class TickProtocol:
                                              f"expected {tick}; treating as not fired"))
         return None
 
+    # ------------------------------------------------------------------ gone sources
+    def gone(self, schema: str, tick: int, now: float) -> List:
+        """Schema ``schema`` died before tick ``tick`` (a kill announced with its tick): from
+        ``tick`` on it counts as not firing (level 0, not active, percept None) at once.
+        Deterministic: every report it made for earlier ticks was settled before it died."""
+        out: List = []
+        if schema in self._gone and self._gone[schema] <= tick:
+            return out
+        if not (schema in self._sources or schema in self._waits or schema in self._suppressors
+                or schema in self.spec.providers):
+            return out                   # not ours to wait for
+        self._gone[schema] = tick
+        for buf in self._buffers.values():
+            if buf.tick >= tick and buf.requesting and schema in buf.pending:
+                buf.pending.discard(schema)
+                buf.percepts[schema] = None
+        out.append(Log(("gone", schema), f"{self.spec.name}: {schema} is gone from tick {tick}; "
+                                          "counting it as not firing"))
+        return self._advance(now, out)
+
+    def _is_gone(self, name: str, tick: int) -> bool:
+        """Whether report ``name`` (a source, "suppression:<drive>" or a provider) cannot come."""
+        first = self._gone.get(name.split(":", 1)[-1] if name.startswith("suppression:") else name)
+        return first is not None and tick >= first
+
     # ------------------------------------------------------------------ timeouts
     def poll(self, now: float) -> List:
         """Apply timeouts (silent sources, unanswered percept requests); returns actions."""
@@ -299,6 +338,7 @@ class TickProtocol:
                     self._silent.add(name)
                     out.append(Log(("silent", name), f"{spec.name}: source {label} silent for tick {buf.tick} "
                                                       f"(>{spec.silent_timeout:g} s), treating as not firing"))
+                out.append(Degraded(buf.tick, f"{spec.name}: source {label} silent (>{spec.silent_timeout:g} s)"))
                 self._settle_silent(buf, name)
         if buf.requesting and now - buf.request_time >= spec.percept_timeout:
             for prov in sorted(buf.pending):
@@ -306,6 +346,8 @@ class TickProtocol:
                     self._mute.add(prov)
                     out.append(Log(("mute", prov), f"{spec.name}: percept service of {prov} did not answer "
                                                     f"within {spec.percept_timeout:g} s, treating as not fired"))
+                out.append(Degraded(buf.tick, f"{spec.name}: percept of {prov} unanswered "
+                                              f"(>{spec.percept_timeout:g} s)"))
                 buf.percepts[prov] = None
             buf.pending.clear()
         return self._advance(now, out)
@@ -315,10 +357,12 @@ class TickProtocol:
         return provider in self._mute
 
     def _fill_known_silent(self, buf: _TickBuffer) -> bool:
-        """Known-silent sources (timed out on an earlier tick, not heard since) count as level 0
-        at once instead of after another silent timeout; True if that completes the tick."""
+        """Gone sources, and known-silent ones (timed out on an earlier tick, not heard since),
+        count as level 0 at once instead of after another timeout; True if that completes
+        the tick. A known-silent source is a degraded tick again (the wrapper reports a
+        trial's first degraded tick; later ones are the same fault)."""
         missing = self._missing(buf)
-        if not missing or not missing <= self._silent:
+        if not missing or not all(n in self._silent or self._is_gone(n, buf.tick) for n in missing):
             return False
         for name in missing:
             self._settle_silent(buf, name)
@@ -359,7 +403,7 @@ class TickProtocol:
                 return out
             if not buf.requesting:
                 if self._short(buf):
-                    if not self._silent or not self._fill_known_silent(buf):
+                    if not (self._silent or self._gone) or not self._fill_known_silent(buf):
                         return out
                 levels = buf.levels
                 level = 0                 # summed in the sources' order, as sum() would
@@ -381,6 +425,8 @@ class TickProtocol:
                         # not fire, so their percept is None anyway (saves a round trip).
                         if mode == PRECEDING and prov in buf.levels and buf.levels[prov] == 0.0:
                             buf.percepts[prov] = None
+                        elif self._gone and self._is_gone(prov, buf.tick):
+                            buf.percepts[prov] = None        # dead: it cannot answer
                         elif prov in self._topic_providers:
                             if prov in buf.published:
                                 buf.percepts[prov] = self._read(prov, buf.tick, buf.published[prov], out)
