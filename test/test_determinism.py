@@ -1,0 +1,59 @@
+"""Determinism without wall clocks: the same seed gives the same trajectory in every hosting
+mode and at any speed, while two busy loops load both cores (a healthy run never lets a
+wall-clock timeout decide anything; a run that needed one says so: "degraded").
+
+The top foraging and the top conflict strategy run MAX_S simulated seconds at --rate max
+in single, per-layer and per-node hosting, and RATE1_S simulated seconds at --rate 1.0 in
+per-layer and per-node hosting against single hosting at --rate max over the same time.
+MAX_S is 20, not the issue's 60: the suite must stay within 10 minutes on 2 cores, and
+per-node hosting runs near real time with both cores busy.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.timeout(900)
+STRATEGIES = {"foraging": "approach_general_feeder_position", "conflict": "stylized_hierarchy_formation"}
+SEED = 4
+MAX_S = 20.0          # simulated seconds at --rate max (see the docstring)
+RATE1_S = 4.0         # at --rate 1.0 (real time: this costs RATE1_S wall seconds per run)
+
+
+@pytest.fixture(scope="module")
+def busy_cores():
+    """Two busy loops (one per core), stopped by their PIDs."""
+    loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    yield [p.pid for p in loops]
+    for proc in loops:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def run(tmp_path, tree, hosting, rate, duration):
+    out = tmp_path / f"{tree}-{hosting}-{rate}-{duration:g}.json"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bringup.py"), tree, "--strategy", STRATEGIES[tree],
+                           "--seed", str(SEED), "--hosting", hosting, "--rate", rate, "--duration", f"{duration:g}",
+                           "--quiet", "--summary", str(out)], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads(out.read_text())
+    assert summary["degraded"] is False, summary["degraded_by"]
+    assert summary["command_timeouts"] == 0
+    return summary
+
+
+@pytest.mark.parametrize("tree", sorted(STRATEGIES))
+def test_same_trajectory_in_every_hosting_mode_at_any_rate_under_load(tmp_path, busy_cores, tree):
+    at_max = {h: run(tmp_path, tree, h, "max", MAX_S) for h in ("single", "per-layer", "per-node")}
+    digests = {h: s["trajectory_sha256"] for h, s in at_max.items()}
+    assert len(set(digests.values())) == 1, digests
+    assert at_max["single"]["sim_time"] > 10.0           # the run did something (conflict may end early)
+    reference = run(tmp_path, tree, "single", "max", RATE1_S)["trajectory_sha256"]
+    for hosting in ("per-layer", "per-node"):
+        assert run(tmp_path, tree, hosting, "1.0", RATE1_S)["trajectory_sha256"] == reference, hosting
