@@ -32,7 +32,7 @@ from . import cdr
 from .config import load_config
 from .control import ControlGuard
 from .markers import build_markers, build_scenery
-from .qos import LOCKSTEP_QOS
+from .qos import CLOCK_QOS, LATCHED_QOS, STREAM_QOS
 from .world import World
 
 
@@ -60,9 +60,8 @@ class SensorOutput:
 
     The write is skipped only for a topic delivered in-process (attach_local_inputs) while
     no DDS subscriber is matched: its lockstep readers are in this process then. Any other
-    topic is always written, because a lockstep reader in another process may be matched
-    on its side (and ack) a moment before the writer sees it, and TRANSIENT_LOCAL history
-    delivers what was written in between.
+    topic is always written (cheap next to the readers' work); a trial's first tick waits
+    until the writer has matched its lockstep readers (KheperaSimNode.expect_readers).
     """
 
     __slots__ = ("topic", "msgtype", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
@@ -103,6 +102,7 @@ class KheperaSimNode(Node):
     duration (sim s per trial, 0 = unlimited), expected_acks, robots (count), world and
     robot_config (YAML paths, '' = config/). `robot_overrides` (nested dict) is merged
     over khepera.yaml, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict domain.
+    `expected_readers` ({topic: n}): see expect_readers.
     Raises config.ConfigError for bad config files.
 
     Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
@@ -117,6 +117,7 @@ class KheperaSimNode(Node):
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
                  end_when_dead=(), node_name: str = "khepera_sim", run_token=None, teleop: bool = False,
+                 expected_readers=None,
                  **node_kwargs):
         # Simulated time like every node of a run (its own /clock), unless the caller says otherwise.
         node_kwargs.setdefault("parameter_overrides", [Parameter("use_sim_time", Parameter.Type.BOOL, True)])
@@ -158,6 +159,11 @@ class KheperaSimNode(Node):
         self._pending = set()
         self._cmds = {}
         self._acks = set()
+        self._readers = {}         # topic -> lockstep readers to match before a trial starts
+        # Robots whose actuator is known to be gone (a killed node, announced by the fault
+        # injector): their command is zero at once, not after command_timeout.
+        self.silent_robots = set()
+        self.degraded = []         # last-resort timeouts of the current trial (stats()["degraded"])
         self._reported = set()     # robots with a bad_command event this trial
         self._tick_wall = 0.0
         self._ack_deadline = 0.0
@@ -169,6 +175,7 @@ class KheperaSimNode(Node):
         self.taps = []
         self._scenery = None       # (trial, its scenery markers), made once per trial
         self._build_ros_interfaces()
+        self.expect_readers(expected_readers or {})
         # Wall-clock timers (use_sim_time is on): the watchdog must fire while /clock stands still.
         steady = WallClock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog, clock=steady)
@@ -180,7 +187,7 @@ class KheperaSimNode(Node):
     # ------------------------------------------------------------ ROS plumbing
 
     def _build_ros_interfaces(self):
-        q = LOCKSTEP_QOS
+        q = STREAM_QOS
         ir = self.world.ir
         self._outs = {}
         self._msgs = {}
@@ -240,9 +247,12 @@ class KheperaSimNode(Node):
             self.create_subscription(TwistStamped, f"/{n}/cmd_vel", lambda msg, n=n: self._on_cmd(n, msg), q)
             self.create_subscription(Twist, f"/{n}/cmd_vel_teleop",
                                      lambda msg, n=n: self.guard.on_teleop(n, msg, self.world.tick), q)
-        self._clock_out = SensorOutput(self, Clock, "/clock", q, cdr.pack_clock)
+        self._clock_out = SensorOutput(self, Clock, "/clock", CLOCK_QOS, cdr.pack_clock)
         self._events_pub = self.create_publisher(String, "/sim/events", q)
-        self._trial_pub = self.create_publisher(String, "/sim/trial", q)
+        self._trial_pub = self.create_publisher(String, "/sim/trial", LATCHED_QOS)
+        # Two writers on /sim/markers: the full scenery latched (a late RViz gets it), the
+        # feeder and robots in between as a stream.
+        self._scenery_pub = self.create_publisher(MarkerArray, "/sim/markers", LATCHED_QOS)
         self._markers_pub = self.create_publisher(MarkerArray, "/sim/markers", q)
         self.create_subscription(String, "/sim/trial_ack", self._on_ack, q)
         # Our own trials come back here too; anybody else's are counted and logged.
@@ -298,6 +308,7 @@ class KheperaSimNode(Node):
     def _start_trial(self):
         self.finished = False
         self._reported = set()
+        self.degraded = []
         self.guard.new_trial()
         info = self.trial_info()
         if self.guard.token is not None:
@@ -305,10 +316,29 @@ class KheperaSimNode(Node):
         self._trial_pub.publish(String(data=json.dumps(info)))
         self._publish_markers(self._stamp(), always=True)
         self._acks = set()
-        if self.expected_acks > 0:
+        if self.expected_acks > 0 or self._readers:
             self._state = "acks"
             self._ack_deadline = time.monotonic() + self.start_timeout
+            self._try_begin()
         else:
+            self._begin()
+
+    def expect_readers(self, counts: dict) -> None:
+        """Before publishing a trial's first tick, also wait until the writer of each topic in
+        ``counts`` ({topic: lockstep readers}) has matched that many subscriptions: the streams
+        are volatile, so a reader the writer has not matched yet would miss the tick."""
+        known = {out.topic for out in self._all_outputs()}
+        self._readers = {t: int(n) for t, n in counts.items() if t in known and n > 0}
+
+    def _readers_matched(self) -> bool:
+        for out in self._all_outputs():
+            need = self._readers.get(out.topic)
+            if need and out.pub.get_subscription_count() < need:
+                return False
+        return True
+
+    def _try_begin(self) -> None:
+        if len(self._acks) >= self.expected_acks and self._readers_matched():
             self._begin()
 
     def trial_info(self) -> dict:
@@ -373,8 +403,8 @@ class KheperaSimNode(Node):
         if trial != self.trial:
             return  # stale ack of an earlier trial
         self._acks.add(node)
-        if self._state == "acks" and len(self._acks) >= self.expected_acks:
-            self._begin()
+        if self._state == "acks":
+            self._try_begin()
 
     def _on_trial_seen(self, msg: String):
         if self.guard.token is None:
@@ -440,8 +470,8 @@ class KheperaSimNode(Node):
             self._publish_markers(stamp, static=world.trial_tick % (8 * self._markers_every) == 0)
         for hook in list(self.on_tick):
             hook(world)
-        self._pending = set(readings)
-        self._cmds = {}
+        self._pending = set(readings) - self.silent_robots
+        self._cmds = {name: (0.0, 0.0) for name in readings if name in self.silent_robots}
         self._tick_wall = time.monotonic()
         self._state = "wait_cmd"
         if local:
@@ -452,11 +482,12 @@ class KheperaSimNode(Node):
     def _publish_markers(self, stamp, static: bool = True, always: bool = False) -> None:
         # ~1 ms to build and write the full set: during a trial skipped while nobody
         # subscribes (at its start and end written anyway, for TRANSIENT_LOCAL late joiners).
-        if always or self._markers_pub.get_subscription_count() > 0:
+        pub = self._scenery_pub if static else self._markers_pub
+        if always or pub.get_subscription_count() > 0:
             if static and (self._scenery is None or self._scenery[0] != self.trial):
                 self._scenery = (self.trial, build_scenery(self.world, stamp))
-            self._markers_pub.publish(build_markers(self.world, stamp, static=static,
-                                                    scenery=self._scenery[1] if static else None))
+            pub.publish(build_markers(self.world, stamp, static=static,
+                                      scenery=self._scenery[1] if static else None))
 
     def _publish_energy(self, name, energy, alive, charging, stamp):
         out = self._outs[name]["energy"]
@@ -537,9 +568,13 @@ class KheperaSimNode(Node):
 
     def _on_watchdog(self):
         now = time.monotonic()
-        if self._state == "wait_cmd" and now - self._tick_wall > self.command_timeout:
+        if self._state == "wait_cmd" and not self._pending:
+            self._advance()                   # every robot's actuator is gone
+        elif self._state == "wait_cmd" and now - self._tick_wall > self.command_timeout:
             for name in sorted(self._pending):
                 self.timeouts += 1
+                self.degraded.append({"node": f"/{name}/cmd_vel", "tick": self.world.tick,
+                                      "reason": f"no command within command_timeout {self.command_timeout:g} s"})
                 self.get_logger().warning(
                     f"no cmd_vel from {name} for tick {self.world.tick} within {self.command_timeout:g} s: zero command",
                     throttle_duration_sec=self._throttle)
@@ -547,9 +582,14 @@ class KheperaSimNode(Node):
                 self._cmds[name] = (0.0, 0.0)
             self._pending = set()
             self._advance()
+        elif self._state == "acks" and len(self._acks) >= self.expected_acks and self._readers_matched():
+            self._begin()
         elif self._state == "acks" and now > self._ack_deadline:
             self.get_logger().warning(
                 f"trial {self.trial}: {len(self._acks)}/{self.expected_acks} acks after {self.start_timeout:g} s: starting")
+            self.degraded.append({"node": self.get_fully_qualified_name(), "tick": self.world.tick,
+                                  "reason": f"{len(self._acks)}/{self.expected_acks} acks (or readers unmatched) "
+                                            f"after start_timeout {self.start_timeout:g} s"})
             self._begin()
 
     # ------------------------------------------------------------ results
@@ -568,5 +608,6 @@ class KheperaSimNode(Node):
         s = self.world.stats()
         s.update(trial=self.trial, trajectory_sha256=self.trajectory_sha256(), finished=self.finished,
                  command_timeouts=self.timeouts, bad_commands=self.bad_commands,
-                 interference=self.guard.summary(), disturbed=self.guard.disturbed())
+                 interference=self.guard.summary(), disturbed=self.guard.disturbed(),
+                 degraded=list(self.degraded))
         return s

@@ -222,6 +222,10 @@ def print_summary(summary: dict) -> None:
               + "; ".join(part for part in (f"refused {refused}" if refused else "",
                                             f"teleop drove {teleop}" if teleop else "") if part))
     print(f"  trajectory sha256 {summary['trajectory_sha256']}")
+    if summary.get("degraded"):
+        first = summary["degraded_by"][0]
+        print(f"  DEGRADED: a last-resort timeout changed this run ({len(summary['degraded_by'])}x; first: "
+              f"{first['node']} at tick {first['tick']}: {first['reason']})")
 
 
 if __name__ == "__main__":
