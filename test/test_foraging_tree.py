@@ -242,7 +242,8 @@ def test_general_approach_detours_straight_on_after_an_obstacle():
 
 def test_exploration_resumes_the_square_from_any_corner_it_reaches():
     cfg = runconfig.load("foraging")
-    params = {**cfg["params"]["structured_exploration"], "world": cfg["world"]}
+    params = {**cfg["params"]["structured_exploration"],
+              **foraging.TREE.derive_params(cfg)["structured_exploration"], "world": cfg["world"]}
     params = {k: v for k, v in params.items() if k in foraging.ExplorationMemory.defaults}
     memory = foraging.ExplorationMemory("exploration_memory", params=params)
     # Last corner reached: north_east, so the target is south_east; a higher layer took the

@@ -28,6 +28,95 @@ from .shared import (
 )
 from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 
+# --------------------------------------------------------------------------- the world as known
+# The landmark map and the arena's size are fair knowledge (the world file); the feeder's
+# position is not: the robot learns it by feeding. The geometry is read through these two
+# functions only, so that the world format may grow without touching the strategies.
+
+
+def landmark_point(world, name) -> tuple[float, float]:
+    """The reference point of landmark `name` (x, y): where the robot is "at" it (its corner)."""
+    for landmark in world["landmarks"]:
+        if landmark["name"] == name:
+            return tuple(float(v) for v in landmark["corner"])
+    raise KeyError(f"unknown landmark {name!r}")
+
+
+def arena_extent(world) -> tuple[float, float, float, float]:
+    """The arena as (centre x, centre y, width, height) [m]: a square centred at the origin."""
+    side = float(world["arena"]["size"])
+    return 0.0, 0.0, side, side
+
+
+def boundary_sequence(world) -> list[str]:
+    """The landmarks clockwise around the arena centre (a right turn at each): the paper's
+    pre-defined sequence along the boundary (Figure V), starting clockwise from due west
+    (the start is arbitrary: the sequence is a cycle)."""
+    cx, cy, _, _ = arena_extent(world)
+
+    def angle(name):
+        x, y = landmark_point(world, name)
+        return math.atan2(y - cy, x - cx)
+
+    return sorted((l["name"] for l in world["landmarks"]), key=angle, reverse=True)
+
+
+# Rules of the derived parameters (docs/parameters.md gives each its reason).
+# The exploration's corners count as reached this fraction of the arena's shorter side away.
+REACH_FRACTION = 0.25
+# The low-energy sense fires with this many times the energy of a round trip across the
+# arena's diagonal left: paths are no straight lines (turns to find landmarks, obstacles).
+RETURN_MARGIN = 2.0
+# A feeder narrower than this many camera pixels is not trusted: its two edge pixels are
+# mixed with the background, and fewer than two pure pixels cannot tell full from empty.
+FEEDER_MIN_PIXELS = 4.0
+
+
+def derive_params(cfg: dict) -> dict:
+    """Strategy parameters from the world file's landmark map and arena size and from the
+    robot (config/khepera.yaml: speed, camera, body, energy model; the speeds and turn rates
+    of foraging.yaml in cfg["params"]). Derived parameters are not knobs: a parameter file
+    that sets one is refused (experiment_harness.runconfig), and they override the file."""
+    world, robot = cfg["world"], cfg["robot"]
+    given = cfg.get("params") or {}
+
+    def param(section, key, default):
+        return (given.get(section) or {}).get(key, default)
+
+    _, _, width, height = arena_extent(world)
+    speed = param("structured_exploration", "speed", StructuredExplorationDrive.defaults["speed"])
+    reach = REACH_FRACTION * min(width, height)
+    return {
+        "structured_exploration": {
+            "sequence": boundary_sequence(world),
+            "reach_distance": reach,
+            "follow_avoidance": follow_avoidance(robot, speed, param("approach_object", "max_turn", 2.5)),
+        },
+        "low_energy": {"threshold": low_energy_threshold(robot, width, height, speed)},
+        "approach_full_feeders": {"max_distance": feeder_range(world, robot["camera"])},
+        "approach_visible_feeder_position": {"landmark_radius": reach},
+    }
+
+
+def low_energy_threshold(robot, width, height, speed) -> float:
+    """Energy for RETURN_MARGIN round trips across the arena's diagonal at `speed`, at most
+    the energy after a feeding (then the sense fires at once: no time to explore on)."""
+    per_second = robot["energy"]["decay_per_tick"] / robot["tick_period"]
+    round_trip = 2.0 * math.hypot(width, height) / speed
+    return min(float(robot["energy"]["max"]), RETURN_MARGIN * round_trip * per_second)
+
+
+def follow_avoidance(robot, speed, max_turn) -> float:
+    """[s] A full search turn at `max_turn` plus the time to move one body diameter clear."""
+    return 2.0 * math.pi / max_turn + robot["body"]["diameter"] / speed
+
+
+def feeder_range(world, camera) -> float:
+    """[m] The distance at which the feeder spans FEEDER_MIN_PIXELS camera pixels."""
+    pixel = math.radians(camera["fov_deg"]) / camera["pixels"]
+    return float(world["feeder"]["radius"]) / math.sin(0.5 * FEEDER_MIN_PIXELS * pixel)
+
+
 # --------------------------------------------------------------------------- drives
 # Drives are listed from the highest priority down; each inhibits every drive below it
 # that can reach the wheels (the paper's black dot: "inhibition of all underlying drives").
@@ -74,7 +163,8 @@ class ApproachVisibleFeederPositionDrive(Drive):
     headings give no fix), a position near a landmark is in view where that landmark is.
     """
 
-    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": 0.35,
+    # landmark_radius: derived from the arena (derive_params).
+    defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None,
                 "camera": None, "world": None}
 
     def evaluate(self, ctx):
@@ -99,8 +189,8 @@ class ApproachVisibleFeederPositionDrive(Drive):
 
 
 def landmark_near(world, point, radius):
-    """The landmark whose corner lies within `radius` of the point (the nearest), or None."""
-    dist, name = min((math.hypot(l["corner"][0] - point["x"], l["corner"][1] - point["y"]), l["name"])
+    """The landmark whose reference point lies within `radius` of the point (the nearest), or None."""
+    dist, name = min((math.dist(landmark_point(world, l["name"]), (point["x"], point["y"])), l["name"])
                      for l in world["landmarks"])
     return name if dist < radius else None
 
@@ -149,7 +239,7 @@ def exploration_target(sequence, reached, landmarks):
 def corner_reached(name, position, world, params) -> bool:
     """Whether the robot is at the corner of landmark `name`."""
     if position.get("pose"):
-        corner = next(l["corner"] for l in world["landmarks"] if l["name"] == name)
+        corner = landmark_point(world, name)
         pose = position["pose"]
         if math.hypot(corner[0] - pose["x"], corner[1] - pose["y"]) < params["reach_distance"]:
             return True
@@ -161,7 +251,8 @@ class ExplorationMemory(Memory):
     """Remembers the last corner of the exploration sequence the robot reached (any corner
     of the sequence, so that the square resumes from where a detour ended)."""
 
-    defaults = {"sequence": [], "reach_distance": 0.38, "reach_width": 1.2, "world": None}
+    # sequence, reach_distance: derived from the landmark map and the arena (derive_params).
+    defaults = {"sequence": [], "reach_distance": None, "reach_width": 1.2, "world": None}
 
     def evaluate(self, ctx, state):
         position = ctx.percept("position_sense")
@@ -186,7 +277,8 @@ class StructuredExplorationDrive(Drive):
     control back to the avoidance, and the two alternate on the spot.
     """
 
-    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2, "follow_avoidance": 3.0}
+    # sequence, follow_avoidance: derived (derive_params).
+    defaults = {"sequence": [], "speed": 0.12, "search_bearing": -1.2, "follow_avoidance": None}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
@@ -332,6 +424,7 @@ TREE = StrategyTree(
     ),
     schemas=SCHEMAS,
     params_file="foraging.yaml",
+    derived_params=derive_params,
     paper={
         "random_wandering": (1.5, 0.95),
         "structured_exploration": (2.7, 0.5),

@@ -1,12 +1,18 @@
 # Parameters of the foraging and mapping tree (paper section 5, Figure IV).
 # Speeds in m/s, angles in radians, distances in metres, energy in the simulator's units
-# (1.0 at the start of a trial, 2.0 after feeding).
+# (1.0 at the start of a trial, 2.0 after feeding). Robot: config/khepera.yaml.
+#
+# No value here encodes a world's layout. Parameters that depend on the arena are derived
+# from the world file the run is given (its landmark map and arena size; never the
+# feeder's position) and from the robot file, by paper_trees.foraging.derive_params; they
+# are listed as comments below. A value written here wins over the derived one.
+# docs/parameters.md gives every parameter, its meaning and where its value comes from.
 
 move:
-  speed: 0.12                 # forward speed of the move competence
+  speed: 0.12                 # forward speed: 60% of the wheels' max_speed (0.2), leaves room to steer
 
 avoid_obstacles:
-  near: 0.03                  # an IR range below this is an obstacle
+  near: 0.03                  # an IR range below this is an obstacle (IR max_range 0.05)
   turn_rate: 2.5              # turn-away angular speed
   # The two outermost sensors (+-85 deg) look sideways: a wall alongside is no obstacle
   # unless it is closer than this.
@@ -14,7 +20,8 @@ avoid_obstacles:
 
 approach_full_feeders:
   speed: 0.12
-  max_distance: 1.0           # ignore a feeder estimated farther than this
+  # derived: max_distance - ignore a feeder estimated farther than where it spans 4 camera
+  #   pixels (feeder radius, camera fov_deg / pixels): 0.86 m with the Khepera camera
 
 touch_full_feeders:
   distance: 0.12              # a full feeder estimated closer than this is touched
@@ -34,33 +41,29 @@ turn_toward:                  # the shared turn-toward-location competence
   give_way: 4.0               # [s] after an obstacle, the general approach detours straight on
 
 structured_exploration:
-  # The pre-defined landmark sequence: a square along the arena boundary, clockwise,
-  # i.e. a right turn at every corner (paper Figure V, dashed arrow).
-  sequence: [north_west, north_east, south_east, south_west]
+  # derived: sequence - the pre-defined landmark sequence along the arena boundary: the
+  #   world's landmarks clockwise by angle around the arena centre, i.e. a right turn at
+  #   every landmark (paper Figure V, dashed arrow). A list of landmark names here replaces it.
+  # derived: reach_distance - a landmark counts as reached when the robot's fix is this
+  #   close to its reference point: a quarter of the arena's shorter side (0.375 in 1.5 m)
+  # derived: follow_avoidance - [s] after an obstacle, search turning the way the
+  #   avoidance turned: a full turn at approach_object.max_turn plus the time to move one
+  #   body diameter at `speed` (2.97 s). Right after a feeding the avoidance often turns the
+  #   robot away from the feeder, and a search turning back alternated with it on the spot.
   speed: 0.12
-  reach_distance: 0.38        # a corner counts as reached when the robot is this close
   reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
-  search_bearing: -1.2        # target not visible: turn right, as at a corner
-  # [s] after an obstacle, search turning the way the avoidance turned (a full turn takes
-  # 2.5 s at max_turn): right after a feeding the avoidance often turns the robot left,
-  # away from the feeder, and a right-turning search took it back, the two alternating
-  # for 10-20 s beside the feeder (trace: seed 10 of the visible-position approach).
-  follow_avoidance: 3.0
+  search_bearing: -1.2        # target not visible: turn right, as at a corner (clockwise sequence)
 
-low_energy:
-  # Fires below this energy: 10 s after a feeding (2.0 - 10 s x 0.025/s), so that a robot
-  # turning back at once (~1.2 m at 0.12 m/s from where it then is) arrives as the feeder
-  # refills (refill_time 20 s, world.yaml). With 1.65 (14 s) it arrived 7-10 s after the
-  # refill, no sooner than the visible approach's shortcut (AVFP 3.75, AGFP 3.80 per 120 s,
-  # seeds 0-19); 1.70 gives AGFP 4.85, 1.75 4.80 (AVFP 3.75 with all three).
-  threshold: 1.75
+# derived: low_energy.threshold - fires below the energy of two round trips across the
+#   arena's diagonal at structured_exploration.speed, from the robot's energy model
+#   (decay_per_tick / tick_period), at most energy.max: 1.77 in the 1.5 m arena.
+#   The feeder's refill time is a world property the strategy does not read.
 
 approach_visible_feeder_position:
   speed: 0.12
   visible_margin: 0.0         # the remembered position must lie this far inside the field of view
   arrived: 0.15               # closer than this to the position counts as seeing it
-  # Without a position fix, a remembered position within this of a landmark's corner is in
-  # view where that landmark is (the feeder is 0.24 m from the north-west corner). Only ~60%
-  # of poses give a fix, and with the fix alone the drive lost control every few ticks on
-  # the way back, the exploration steering the robot to the next corner in between.
-  landmark_radius: 0.35
+  # derived: landmark_radius - without a position fix, a remembered position within this of
+  #   a landmark's reference point is in view where that landmark is: the exploration's
+  #   reach_distance (the same "at a landmark"). Only ~60% of poses give a fix, and with the
+  #   fix alone the drive lost control every few ticks on the way back.
