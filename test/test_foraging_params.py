@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from experiment_harness import runconfig
+from schema_nodes.schema import thaw
 from paper_trees import foraging
 
 import variant_worlds
@@ -99,14 +100,19 @@ def test_feeder_range_and_follow_avoidance_come_from_the_robot():
 @pytest.mark.parametrize("section,key,value", [("low_energy", "threshold", 1.6),
                                                ("structured_exploration", "reach_distance", 0.5),
                                                ("structured_exploration", "sequence", ["north_west"])])
-def test_a_parameter_file_cannot_set_a_derived_parameter(tmp_path, section, key, value):
+def test_a_parameter_file_overrides_a_derived_parameter(tmp_path, section, key, value):
     with open(TREE.params_file) as handle:
         params = yaml.safe_load(handle)
     params.setdefault(section, {})[key] = value
     path = tmp_path / "foraging.yaml"
     path.write_text(yaml.safe_dump(params))
-    with pytest.raises(runconfig.ConfigError, match=rf"foraging.yaml: {section}.{key}: unknown field"):
-        runconfig.load("foraging", params_file=str(path))
+    cfg = runconfig.load("foraging", params_file=str(path))
+    assert value != TREE.derive_params(cfg)[section][key]
+    (graph,) = TREE.build_graphs("approach_general_feeder_position", cfg)
+    in_section = {n for n, spec in TREE.all_schemas().items() if spec.params == section}
+    in_section |= {layer.drive for layer in TREE.all_layers().values() if layer.params == section}
+    users = [graph.schemas[n] for n in in_section if n in graph.schemas and key in type(graph.schemas[n]).defaults]
+    assert users and all(thaw(u.params[key]) == value for u in users)
 
 
 def test_the_composed_schemas_get_the_derived_values():

@@ -96,7 +96,7 @@ def test_bag_contents_rosbags_and_mcap(context, tmp_path):
 
     bag = tmp_path / "bag"
     info = run_info(seed=11, tree="foraging", strategy="structured_exploration",
-                    hosting="one_process", config_files=[ROOT / "config" / "world.yaml"])
+                    hosting="one_process", config_files=[ROOT / "src" / "khepera_sim" / "defaults" / "world.yaml"])
     expected, _, _, topics = _run(context, bag, ticks=50, feed=[15], info=info)
     topics = dict(topics, **{f"/{ROBOTS[0]}/cmd_vel": "geometry_msgs/msg/TwistStamped",
                              "/run/config": "std_msgs/msg/String"})
@@ -114,7 +114,7 @@ def test_bag_contents_rosbags_and_mcap(context, tmp_path):
         "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8"
     stored = json.loads(meta["custom_data"]["run_config"])
     assert stored["seed"] == 11 and stored["strategy"] == "structured_exploration"
-    assert "feeder:" in stored["config_files"][str(ROOT / "config" / "world.yaml")]
+    assert "feeder:" in stored["config_files"][str(ROOT / "src" / "khepera_sim" / "defaults" / "world.yaml")]
     assert meta["custom_data"]["seed"] == "11"
 
     # rosbags AnyReader: types, contents, log time = sim time of the tick

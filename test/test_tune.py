@@ -1,5 +1,5 @@
 """tune.py: a layer's parameters searched for viability against its predecessor - clear
-refusals of bad input, and end to end with tiny trials: the report files, config/ left
+refusals of bad input, and end to end with tiny trials: the report files, the parameter file left
 alone, and a rerun that resumes the study instead of starting again."""
 import json
 import os
@@ -57,7 +57,8 @@ def test_the_first_strategy_has_no_predecessor_to_tune_against(tmp_path):
 @pytest.mark.timeout(1800)  # two searches and their held-back evaluations on a busy 2-core machine
 def test_tune_reports_and_resumes(tmp_path):
     out = tmp_path / "tune"
-    config = (runconfig.CONFIG_DIR + "/foraging.yaml")
+    from strategy_trees.registry import load_tree
+    config = load_tree("foraging").params_file
     before = open(config).read()
     common = ["--strategy", STRATEGY, "--params", "low_energy.threshold=1.5:1.9,move.speed=0.08:0.14",
               "--trials", "2", "--holdout", "1", "--duration", "8", "--seed", "4", "--out", str(out)]
@@ -77,7 +78,7 @@ def test_tune_reports_and_resumes(tmp_path):
         "approach_visible_feeder_position"
     assert report["held_back_seeds"] == [6]                         # after the search seeds 4, 5
     assert set(report["held_back"]) == {"approach_visible_feeder_position (predecessor)",
-                                        f"{STRATEGY} (config/foraging.yaml)", f"{STRATEGY} (tuned)"}
+                                        f"{STRATEGY} (foraging.yaml)", f"{STRATEGY} (tuned)"}
     assert all(list(v) == ["default"] and len(v["default"]) == 1 for v in report["held_back"].values())
     import optuna
     study = optuna.load_study(study_name=f"foraging-{STRATEGY}", storage=f"sqlite:///{out / 'study.db'}")
@@ -90,9 +91,9 @@ def test_tune_reports_and_resumes(tmp_path):
     assert best == {"low_energy": {"threshold": report["best"]["params"]["low_energy.threshold"]},
                     "move": {"speed": report["best"]["params"]["move.speed"]}}
     text = (out / "report.md").read_text()
-    assert "Held-back seeds 6..6" in text and "config/foraging.yaml is unchanged" in text
+    assert "Held-back seeds 6..6" in text and "foraging.yaml is unchanged" in text
     assert (out / "search.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert open(config).read() == before                          # tuned values never written into config/
+    assert open(config).read() == before                          # tuned values never written into the parameter file
 
     other = _tune(*[a if a != "2" else "3" for a in common], "--budget", "2", timeout=120)   # --trials 3
     assert other.returncode == 2 and "other settings (trials)" in other.stderr

@@ -17,7 +17,7 @@ import yaml
 
 from paper_trees import vision
 
-WORLD_PATH = Path(__file__).resolve().parents[1] / "config" / "world.yaml"
+WORLD_PATH = Path(__file__).resolve().parents[1] / "src" / "khepera_sim" / "defaults" / "world.yaml"
 CAMERA = {"pixels": 60, "fov_deg": 90.0, "noise_sd": 3.0}
 
 

@@ -16,7 +16,7 @@ import sys
 import yaml
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT = os.path.join(HERE, "..", "config", "world.yaml")
+DEFAULT = os.path.join(HERE, "..", "src", "khepera_sim", "defaults", "world.yaml")
 
 
 def default_world() -> dict:

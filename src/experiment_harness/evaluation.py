@@ -50,7 +50,7 @@ def worker(argv=None) -> int:
                         help="a strategy and its own comma-separated seeds (repeatable)")
     parser.add_argument("--duration", type=float, required=True)
     parser.add_argument("--world")
-    parser.add_argument("--params", help="the tree's parameter file replacing config/<tree>.yaml (tune.py)")
+    parser.add_argument("--params", help="the tree's parameter file replacing the tree's parameter file (tune.py)")
     parser.add_argument("--hosting", default="single")
     parser.add_argument("--fault", action="append", default=[], help="fault spec (experiment_harness.faults)")
     args = parser.parse_args(argv)
@@ -213,7 +213,7 @@ class Evaluation:
         self.resumed = 0  # trials taken over from an earlier run's trials.jsonl
         self.procs: list[subprocess.Popen] = []
         self.backend = backend  # None: worker processes here; else where they run (backends.RayBackend)
-        self.params_file = params_file  # None: config/<tree>.yaml
+        self.params_file = params_file  # None: the tree's parameter file
         self.log = TrialLog(out)
 
     def planned(self) -> dict[str, list[int]]:

@@ -1,4 +1,4 @@
-"""Experiment settings (config/experiments.yaml): trials and trial length per tree."""
+"""Experiment settings (experiment_harness/experiments.yaml): trials and trial length per tree."""
 from __future__ import annotations
 
 import math

@@ -56,7 +56,8 @@ def _sections_of(tree, derived: dict) -> dict[str, set[str]]:
             allowed.setdefault(section, set()).update(getattr(cls, "defaults", {}))
     # These are given to the schemas by the composition (from the world and robot files).
     injected = {"world", "camera"}
-    return {section: keys - injected - set(derived.get(section, {})) for section, keys in allowed.items()}
+    # Derived parameters (StrategyTree.derived_params) may be given too: a file's value wins.
+    return {section: keys - injected for section, keys in allowed.items()}
 
 
 def check_tree_params(path: str, data, tree, world: dict, derived: dict) -> dict:

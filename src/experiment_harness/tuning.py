@@ -1,13 +1,13 @@
 """Automated development of a layer: search a strategy's parameters for viability.
 
-A candidate is a copy of the tree's parameter file (config/<tree>.yaml) with the searched
+A candidate is a copy of the tree's parameter file (the tree's parameter file) with the searched
 values set. Its score is the mean difference, over the search seeds of every world,
 between the strategy's metric with the candidate and its predecessor's with the
 parameter file as it is (the predecessor is evaluated once and kept in the study). The
 search is an Optuna study in `<out>/study.db` (sqlite): rerunning the same command
 resumes it up to the budget. The report evaluates the best candidate, the strategy as
 configured and the predecessor on held-back seeds the search never used. Nothing is
-written into config/: the tuned values go to `<out>/best.yaml`.
+written into the tree's parameter file: the tuned values go to `<out>/best.yaml`.
 """
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ import yaml
 from . import runconfig
 from .evaluation import Evaluation, metric_of
 from strategy_trees import viability
-from strategy_trees.registry import tree_module
+from strategy_trees.composition import effective_params
+from strategy_trees.registry import load_tree
 
 
 class TuneError(ValueError):
@@ -80,7 +81,7 @@ def candidate_params(base: dict, values: dict[str, float]) -> dict:
     params = json.loads(json.dumps(base))
     for name, value in values.items():
         section, key = name.split(".", 1)
-        params[section][key] = float(value)
+        params.setdefault(section, {})[key] = float(value)  # a derived parameter: set in the file
     return params
 
 
@@ -97,11 +98,13 @@ class Search:
         self.tree, self.strategy, self.ranges, self.budget = tree, strategy, ranges, budget
         self.worlds, self.trials, self.holdout, self.duration = worlds, trials, holdout, duration
         self.seed, self.jobs, self.out, self.backend, self.log = seed, jobs, out, backend, log
-        module_tree = tree_module(tree).TREE
+        module_tree = load_tree(tree)
         self.predecessor = module_tree.predecessor(strategy)
         if self.predecessor is None:
             raise TuneError(f"{strategy} is the tree's first strategy: it has no predecessor to be viable against")
-        self.base = runconfig.load(tree)["params"]
+        cfg = runconfig.load(tree)
+        self.base = cfg["params"]  # the parameter files' values; candidates add the searched ones
+        self.configured = effective_params(load_tree(tree), cfg)  # what the schemas get (derived too)
         os.makedirs(out, exist_ok=True)
         self.study = self._open_study()
 
@@ -213,7 +216,7 @@ class Search:
         tuned = self._values([self.strategy], held_seed, self.holdout, candidate_params(self.base, best.params),
                              "heldback-tuned")[self.strategy]
         rows = [(f"{self.predecessor} (predecessor)", configured[self.predecessor]),
-                (f"{self.strategy} (config/{self.tree}.yaml)", configured[self.strategy]),
+                (f"{self.strategy} ({self.params_name()})", configured[self.strategy]),
                 (f"{self.strategy} (tuned)", tuned)]
         doc = {"settings": self.settings(), "budget": self.budget, "completed": len(self.completed()),
                "best": {"trial": best.number, "params": best.params, "score": best.value,
@@ -222,7 +225,7 @@ class Search:
                "held_back": {label: values for label, values in rows}}
         with open(os.path.join(self.out, "best.yaml"), "w") as handle:
             handle.write(f"# tune.py: best of {len(self.completed())} candidates (trial {best.number}); "
-                         f"not applied to config/{self.tree}.yaml\n")
+                         f"not applied to {self.params_name()}\n")
             yaml.safe_dump(best_sections(best.params), handle, sort_keys=False)
         with open(os.path.join(self.out, "report.json"), "w") as handle:
             json.dump(doc, handle, indent=2)
@@ -231,15 +234,20 @@ class Search:
         search_figure(self.study, os.path.join(self.out, "search.png"), self.tree, self.strategy)
         return doc
 
+    def params_name(self) -> str:
+        """The file name of the tree's parameter file (never written by tuning)."""
+        path = load_tree(self.tree).params_file
+        return os.path.basename(path) if path else "the tree's parameters"
+
     def markdown(self, doc: dict, rows) -> str:
         best = doc["best"]
-        unit = tree_module(self.tree).TREE.unit_for(self.duration)
+        unit = load_tree(self.tree).unit_for(self.duration)
         lines = [f"# Tuning {self.strategy} against {self.predecessor}", "",
                  f"{doc['completed']} candidate(s), each {self.trials} trials x {self.duration:g} s in "
                  f"{len(self.worlds)} world(s), seeds {self.seed}..{self.seed + self.trials - 1}; "
                  f"score: mean difference to the predecessor ({unit}).", "",
                  f"Best (trial {best['trial']}, score {best['score']:+.3f}):", ""]
-        lines += [f"- `{name}`: {value:.6g} (config: {self.base[name.split('.')[0]][name.split('.')[1]]})"
+        lines += [f"- `{name}`: {value:.6g} (configured: {self.configured[name.split('.')[0]][name.split('.')[1]]:.6g})"
                   for name, value in sorted(best["params"].items())]
         lines += ["", f"Held-back seeds {doc['held_back_seeds'][0]}..{doc['held_back_seeds'][-1]} "
                   "(not used by the search):", "",
@@ -251,7 +259,7 @@ class Search:
             cells = [_mean_std(values[w]) for w in self.settings()["worlds"]] + [_mean_std(pooled)]
             vs = "" if values is rows[0][1] else _welch(pooled, old)
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {vs} |")
-        lines += ["", f"The tuned values are in best.yaml; config/{self.tree}.yaml is unchanged.", ""]
+        lines += ["", f"The tuned values are in best.yaml; {self.params_name()} is unchanged.", ""]
         return "\n".join(lines)
 
 

@@ -17,8 +17,8 @@ def _parse(argv):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", default="1.0", help="multiple of real time, or 'max' (default 1.0)")
     parser.add_argument("--duration", type=float, default=0.0, help="simulated seconds (default 0 = until Ctrl-C)")
-    parser.add_argument("--world", default="", help="world YAML (default config/world.yaml)")
-    parser.add_argument("--robot-config", default="", help="robot YAML (default config/khepera.yaml)")
+    parser.add_argument("--world", default="", help="world YAML (default khepera_sim/defaults/world.yaml)")
+    parser.add_argument("--robot-config", default="", help="robot YAML (default khepera_sim/defaults/khepera.yaml)")
     parser.add_argument("--robots", type=int, choices=(1, 2), default=1)
     return parser.parse_args(argv)
 

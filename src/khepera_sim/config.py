@@ -1,11 +1,11 @@
-"""Load and validate the simulator's YAML files (config/world.yaml, config/khepera.yaml).
+"""Load and validate the simulator's YAML files (khepera_sim/defaults/world.yaml, khepera_sim/defaults/khepera.yaml).
 
 World geometry is checked too (arena.py): everything inside the arena, nothing overlapping,
 landmarks on the walls, every start a seed can draw in free space.
 
 Validation is declarative: a spec is a dict of field -> validator (nested dicts for
 sub-mappings, `ListOf` for lists). Every mistake raises `ConfigError` naming the file and the
-dotted field path, e.g. "config/world.yaml: feeder.radius: must be > 0, got -0.1", so the
+dotted field path, e.g. "khepera_sim/defaults/world.yaml: feeder.radius: must be > 0, got -0.1", so the
 CLI can print one line instead of a traceback.
 """
 from __future__ import annotations
@@ -353,7 +353,7 @@ def _check_robot(cfg):
 # ---------------------------------------------------------------- loading
 
 def _display(path: Path) -> str:
-    # Relative to the working directory when possible: "config/world.yaml" reads best.
+    # Relative to the working directory when possible: "khepera_sim/defaults/world.yaml" reads best.
     try:
         rel = os.path.relpath(path)
     except ValueError:
@@ -411,7 +411,7 @@ class SimConfig:
 
 
 def load_config(world_path=None, robot_path=None, robot_overrides=None, world_overrides=None) -> SimConfig:
-    """Load config/world.yaml and config/khepera.yaml (or the given files) into a SimConfig.
+    """Load khepera_sim/defaults/world.yaml and khepera_sim/defaults/khepera.yaml (or the given files) into a SimConfig.
 
     `robot_overrides` / `world_overrides` are nested dicts merged over the file before
     validation, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict experiment.

@@ -1,6 +1,6 @@
 """IR proximity sensors: geometry of the six front sensors and the response curve.
 
-Curve and its source are in config/khepera.yaml (`ir`): value(d) = A exp(-(d - d0)/s),
+Curve and its source are in khepera_sim/defaults/khepera.yaml (`ir`): value(d) = A exp(-(d - d0)/s),
 clipped to [0, max_value], proportional Gaussian noise; nothing within max_range reads 0.
 The range published on ROS is the distance recovered by inverting the curve on the NOISY
 value, so controllers see sensor noise in metres.

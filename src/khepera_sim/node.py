@@ -100,7 +100,7 @@ class KheperaSimNode(Node):
 
     Options (also ROS parameters of the same name): seed, rate ('max' or float),
     duration (sim s per trial, 0 = unlimited), expected_acks, robots (count), world and
-    robot_config (YAML paths, '' = config/). `robot_overrides` (nested dict) is merged
+    robot_config (YAML paths, '' = the packaged defaults). `robot_overrides` (nested dict) is merged
     over khepera.yaml, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict domain.
     `expected_readers` ({topic: n}): see expect_readers.
     Raises config.ConfigError for bad config files.

@@ -24,9 +24,9 @@ from .arena import (WALL_NAMES, box_corners, half_extents, landmark_panels, poin
 from .config import DEFAULT_ROBOT, DEFAULT_WORLD, ConfigError, load_config, validate_world
 
 FAMILY_HELP = """\
-The family (paper sections 5.1 and 6.1; everything not listed is config/world.yaml's):
+The family (paper sections 5.1 and 6.1; everything not listed is khepera_sim/defaults/world.yaml's):
   arena       a rectangle, each side 1.0-2.5 m; the four walls' shading factors are
-              config/world.yaml's, assigned to the walls in a random order
+              khepera_sim/defaults/world.yaml's, assigned to the walls in a random order
   landmarks   4-7 coloured panels 0.2-0.4 m long: corner panels (any of the four corners)
               and panels along any wall, >= 0.12 m of bare wall between neighbours; every
               colour saturated and >= 18 degrees (rgb direction) from every other colour
@@ -55,7 +55,7 @@ OBSTACLE_GAP = 0.12
 JITTER_XY = 0.1
 START_FEEDER_GAP = 0.25
 GRID = 0.01               # [m] cell of the reachability grid
-CORNERS = ((1, 1), (1, -1), (-1, -1), (-1, 1))   # NE, SE, SW, NW (config/world.yaml's order)
+CORNERS = ((1, 1), (1, -1), (-1, -1), (-1, 1))   # NE, SE, SW, NW (khepera_sim/defaults/world.yaml's order)
 CORNER_NAMES = {(1, 1): "north_east", (1, -1): "south_east", (-1, -1): "south_west", (-1, 1): "north_west"}
 
 
@@ -201,7 +201,7 @@ def _robots(rng, hx, hy, template, world, radius):
 
 
 def draw_world(rng, template: dict, radius: float) -> dict:
-    """One candidate world (not yet validated) from `rng`; `template`: config/world.yaml's dict."""
+    """One candidate world (not yet validated) from `rng`; `template`: khepera_sim/defaults/world.yaml's dict."""
     hx, hy = (_r(rng.uniform(*SIDE)) / 2 for _ in range(2))
     arena = dict(template["arena"])
     arena["size"] = [_r(2 * hx), _r(2 * hy)]
@@ -278,7 +278,7 @@ def _flow(value) -> str:
 
 
 def world_text(world: dict, seed: int, index: int) -> str:
-    """The world as YAML in config/world.yaml's layout, with a header naming its origin."""
+    """The world as YAML in khepera_sim/defaults/world.yaml's layout, with a header naming its origin."""
     w, h = world["arena"]["size"]
     lines = [f"# World {index} of the family of seed {seed} (python scripts/worlds.py --seed {seed}; "
              "docs/worlds.md).",
@@ -341,7 +341,7 @@ def main(argv=None) -> int:
     parser.add_argument("--count", type=int, default=10, help="number of worlds (default 10)")
     parser.add_argument("--out", required=True, help="directory to write world_s<seed>_<i>.yaml into")
     parser.add_argument("--robot-config", default="", help="robot YAML whose body size the checks use "
-                                                           "(default config/khepera.yaml)")
+                                                           "(default khepera_sim/defaults/khepera.yaml)")
     args = parser.parse_args(argv)
     try:
         if args.seed < 0:

@@ -1,5 +1,5 @@
 # Parameters of the conflict resolution tree (paper section 6, Figure VII). The layers
-# below these are the foraging controller's, with the parameters of config/foraging.yaml.
+# below these are the foraging controller's, with the parameters of paper_trees/foraging.yaml.
 # Times in seconds, speeds in m/s, angles in radians, distances in metres.
 
 uncritical_fighting:

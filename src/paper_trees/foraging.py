@@ -76,7 +76,7 @@ FEEDER_MIN_PIXELS = 4.0
 
 def derive_params(cfg: dict) -> dict:
     """Strategy parameters from the world file's landmark map and arena size and from the
-    robot (config/khepera.yaml: speed, camera, body, energy model; the speeds and turn rates
+    robot (khepera_sim/defaults/khepera.yaml: speed, camera, body, energy model; the speeds and turn rates
     of foraging.yaml in cfg["params"]). Derived parameters are not knobs: a parameter file
     that sets one is refused (experiment_harness.runconfig), and they override the file."""
     world, robot = cfg["world"], cfg["robot"]

@@ -1,6 +1,6 @@
 # Parameters of the foraging and mapping tree (paper section 5, Figure IV).
 # Speeds in m/s, angles in radians, distances in metres, energy in the simulator's units
-# (1.0 at the start of a trial, 2.0 after feeding). Robot: config/khepera.yaml.
+# (1.0 at the start of a trial, 2.0 after feeding). Robot: khepera_sim/defaults/khepera.yaml.
 #
 # No value here encodes a world's layout. Parameters that depend on the arena are derived
 # from the world file the run is given (its landmark map and arena size; never the

@@ -7,7 +7,7 @@ obstacle face) and adds Gaussian pixel noise, so a colour is recognised by its *
 in rgb space (chromaticity) plus a plausible brightness range, never by exact values.
 
 Everything the classifier knows comes from the world description (the parsed
-config/world.yaml dict): landmark colours, feeder full/empty, robots, wall and obstacles.
+khepera_sim/defaults/world.yaml dict): landmark colours, feeder full/empty, robots, wall and obstacles.
 Nothing assumes the default world.
 
 Continuous column coordinate: u in [0, W), pixel i covers [i, i+1), its centre u = i + 0.5.
@@ -20,7 +20,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-# Khepera I body radius (config/khepera.yaml body.diameter = 0.055): the default size of
+# Khepera I body radius (khepera_sim/defaults/khepera.yaml body.diameter = 0.055): the default size of
 # another robot when its distance is estimated from its angular width.
 DEFAULT_ROBOT_RADIUS = 0.0275
 DEFAULT_NOISE_SD = 3.0
@@ -49,7 +49,7 @@ def robot_label(name: str) -> str:
 def camera_params(camera, image=None):
     """(width, fov [rad], noise_sd) from a camera description.
 
-    Accepts the `camera` section of config/khepera.yaml ({"pixels", "fov_deg", "noise_sd"}),
+    Accepts the `camera` section of khepera_sim/defaults/khepera.yaml ({"pixels", "fov_deg", "noise_sd"}),
     the whole khepera.yaml dict, a dict with "width"/"fov" (radians), a (width, fov) tuple,
     or an object with such attributes (e.g. khepera_sim.camera.CameraModel). If `image` is
     given its width wins (the image is what was actually seen).

@@ -139,11 +139,18 @@ def located(tree: StrategyTree, strategy: str, err: GraphError) -> str:
     return "\n".join(lines)
 
 
+def effective_params(tree: StrategyTree, cfg: dict) -> dict:
+    """The parameters the schemas get: the derived ones (StrategyTree.derived_params), with
+    every value given in a parameter file overriding the derived one."""
+    params = dict(cfg["params"])
+    for section, values in tree.derive_params(cfg).items():
+        params[section] = {**values, **(params.get(section) or {})}
+    return params
+
+
 def build_graphs(tree: StrategyTree, strategy: str, cfg: dict) -> list:
     """One graph per robot of the world (the first `tree.robots`), all running `strategy`."""
     tree.strategy(strategy)  # refuses unknown names with the list of valid ones
     world, camera = cfg["world"], cfg["robot"]["camera"]
-    params = dict(cfg["params"])
-    for section, values in tree.derive_params(cfg).items():
-        params[section] = {**(params.get(section) or {}), **values}
+    params = effective_params(tree, cfg)
     return [compose(tree, strategy, r["name"], params, world, camera) for r in world["robots"][:tree.robots]]

@@ -74,7 +74,7 @@ class StrategyTree:
     robot_overrides: changes to the robot file for this tree's experiments.
     trials, duration: the viability experiment's default size (experiments.yaml may override).
     derived_params: cfg -> {section: {key: value}}, parameters computed from the loaded
-        world and robot files, merged over the parameter files.
+        world and robot files; a value given in a parameter file overrides the derived one.
     paper: strategy -> (mean, std) the paper reports, shown beside measured figures.
     """
 

@@ -47,10 +47,10 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--rate", type=parse_rate, default=1.0,
                         help="1.0 = real time (default), 2.0 = twice as fast, 'max' = as fast as possible")
     parser.add_argument("--duration", type=positive,
-                        help="simulated seconds (default: the tree's trial length, see config/experiments.yaml)")
+                        help="simulated seconds (default: the tree's trial length, see experiment_harness/experiments.yaml)")
     parser.add_argument("--hosting", choices=HOSTING, default="single",
                         help="all schema nodes in this process (default), one process per layer, or per node")
-    parser.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
+    parser.add_argument("--world", metavar="FILE", help="world file replacing khepera_sim/defaults/world.yaml")
     parser.add_argument("--summary", metavar="FILE", help="write the run's summary JSON here at exit")
     parser.add_argument("--record", metavar="DIR",
                         help="record the run as a rosbag2 directory (MCAP): simulator topics, /clock, every "

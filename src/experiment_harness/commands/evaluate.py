@@ -52,12 +52,12 @@ from strategy_trees.registry import BUILTIN  # noqa: E402
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("tree", help=f"a strategy tree: {', '.join(BUILTIN)}, an installed one, or a .py file")
-    parser.add_argument("--trials", type=positive_int, help="trials per strategy (default: config/experiments.yaml, 20)")
-    parser.add_argument("--duration", type=positive, help="simulated seconds per trial (default: config/experiments.yaml)")
+    parser.add_argument("--trials", type=positive_int, help="trials per strategy (default: experiment_harness/experiments.yaml, 20)")
+    parser.add_argument("--duration", type=positive, help="simulated seconds per trial (default: experiment_harness/experiments.yaml)")
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of the first trial, 0 .. 2^63-1 (default 0)")
     parser.add_argument("--jobs", type=positive_int, default=2, help="parallel worker processes (default 2)")
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--world", metavar="FILE", help="world file replacing config/world.yaml")
+    where.add_argument("--world", metavar="FILE", help="world file replacing khepera_sim/defaults/world.yaml")
     where.add_argument("--worlds", metavar="DIR",
                        help="evaluate in every world file of DIR (*.yaml, sorted); writes worlds.json/.md/.png")
     parser.add_argument("--out", metavar="DIR", help="output directory (default runs/<tree>-<timestamp>)")

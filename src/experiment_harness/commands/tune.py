@@ -6,11 +6,11 @@ against its predecessor (Optuna), resumably, and report on seeds the search did 
     python scripts/tune.py foraging --strategy structured_exploration \\
         --params structured_exploration.reach_distance=0.25:0.5 --budget 20 --worlds worlds/ --backend ray
 
-Parameters are section.key of config/<tree>.yaml, each with a range low:high. A
+Parameters are section.key of the tree's parameter file, each with a range low:high. A
 candidate's score is its strategy's mean metric minus the predecessor's (as configured)
 over --trials seeded trials (seeds --seed...) in every world of --worlds (default: the
 default world). The study lives in --out/study.db: the same command again resumes it up
-to --budget candidates. Writes to --out: best.yaml (the tuned values; config/ is never
+to --budget candidates. Writes to --out: best.yaml (the tuned values; the parameter file is never
 changed), report.md and report.json (the best candidate, the strategy as configured and
 the predecessor on --holdout held-back seeds after the search seeds), search.png.
 """
@@ -24,7 +24,7 @@ import time
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from experiment_harness.cli import positive_int, seconds  # noqa: E402
-from strategy_trees.registry import TREES, tree_module  # noqa: E402
+from strategy_trees.registry import BUILTIN  # noqa: E402
 
 
 def budget(text: str) -> int:
@@ -39,16 +39,16 @@ def budget(text: str) -> int:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("tree", choices=list(TREES))
+    parser.add_argument("tree", help=f"a strategy tree: {', '.join(BUILTIN)}, an installed one, or a .py file")
     parser.add_argument("--strategy", required=True, help="the strategy whose parameters are searched")
     parser.add_argument("--params", required=True, metavar="NAME=LOW:HIGH,...",
-                        help="parameters (section.key of config/<tree>.yaml) and their ranges")
+                        help="parameters (section.key of the tree's parameter file) and their ranges")
     parser.add_argument("--budget", type=budget, required=True, help="candidates in the study (a rerun resumes)")
     parser.add_argument("--worlds", metavar="DIR", help="world files (*.yaml) to score in (default: the default world)")
     parser.add_argument("--trials", type=positive_int, default=10, help="search trials per world and candidate (10)")
     parser.add_argument("--holdout", type=positive_int, help="held-back trials per world for the report "
                                                               "(default: --trials)")
-    parser.add_argument("--duration", type=seconds, help="simulated seconds per trial (default: config/experiments.yaml)")
+    parser.add_argument("--duration", type=seconds, help="simulated seconds per trial (default: experiment_harness/experiments.yaml)")
     parser.add_argument("--seed", type=int, default=0, help="first search seed (held-back seeds follow the search's)")
     parser.add_argument("--jobs", type=positive_int, default=2, help="parallel jobs per evaluation (default 2)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local", help="where the jobs run")
@@ -59,14 +59,16 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     from experiment_harness import backends, experiments, runconfig, tuning
+    from strategy_trees.composition import effective_params
+    from strategy_trees.registry import UnknownTree, load_tree
     from strategy_trees.tree import TreeError
 
-    tree = tree_module(args.tree).TREE
-    out = args.out or os.path.join("runs", f"tune-{args.tree}-{args.strategy}")
     try:
+        tree = load_tree(args.tree)
+        out = args.out or os.path.join("runs", f"tune-{tree.name}-{args.strategy}")
         strategy = tree.strategy(args.strategy).name
-        duration = args.duration or experiments.load()[args.tree]["duration"]
-        base = runconfig.load(args.tree)["params"]
+        duration = args.duration or experiments.settings(tree.name, tree)["duration"]
+        base = effective_params(tree, runconfig.load(args.tree))
         ranges = tuning.parse_params(args.params, base)
         worlds = tuning.world_files(args.worlds)
         for world in worlds:
@@ -75,7 +77,7 @@ def main(argv=None) -> int:
         search = tuning.Search(args.tree, strategy, ranges, args.budget, worlds, args.trials,
                                args.holdout or args.trials, duration, args.seed, args.jobs, out, backend=backend,
                                log=lambda text: tqdm.write(text, file=sys.stderr))
-    except (TreeError, runconfig.ConfigError, tuning.TuneError, backends.BackendError) as err:
+    except (UnknownTree, TreeError, runconfig.ConfigError, tuning.TuneError, backends.BackendError) as err:
         print(f"tune: {err}", file=sys.stderr)
         return 2
 
