@@ -73,10 +73,10 @@ class _Composer:
         for name in [s for s, _ in layer.sources] + list(layer.competences):
             self.need(name, where)
 
-    def add_drive(self, layer: Layer, present_drives: set) -> None:
+    def add_drive(self, layer: Layer, layers) -> None:
         drive = layer.drive_class(layer.drive, threshold=layer.threshold,
                                   params=_params_for(layer.drive_class, layer.params, self.params, self.common))
-        self.graph.layer(layer.name, drive=drive, suppresses=[d for d in layer.inhibits if d in present_drives])
+        self.graph.layer(layer.name, drive=drive, suppresses=suppressed_by(layer, layers))
         for source, weight in layer.sources:
             self.graph.connect(source, layer.drive, weight=weight)
             self.graph.request(layer.drive, source)
@@ -103,6 +103,15 @@ class _Composer:
                     self.graph.request(name, source)
 
 
+def suppressed_by(layer: Layer, layers) -> list[str]:
+    """The drives of this controller that `layer`'s drive suppresses: those it inhibits, and
+    those of layers that name it in their `inhibited_by`."""
+    present = {other.drive for other in layers}
+    named = [d for d in layer.inhibits if d in present]
+    return named + [other.drive for other in layers
+                    if layer.drive in other.inhibited_by and other.drive not in named]
+
+
 def compose(tree: StrategyTree, strategy: str, robot: str, params: dict, world: dict, camera: dict) -> Graph:
     """The validated graph of `strategy`'s controller on `robot`: drives, schemas, sensors, wheels."""
     layers = tree.controller_layers(strategy)
@@ -113,9 +122,8 @@ def compose(tree: StrategyTree, strategy: str, robot: str, params: dict, world: 
         for competence in layer.competences:
             users.setdefault(competence, []).append(layer.drive)
     composer.graph.add(WheelActuator(ACTUATOR))
-    present = {layer.drive for layer in layers}
     for layer in layers:
-        composer.add_drive(layer, present)
+        composer.add_drive(layer, layers)
     composer.assign_owners(layers)
     composer.add_conditional_edges()
     for competence in users:

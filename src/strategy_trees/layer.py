@@ -93,6 +93,9 @@ class Layer:
     competences: the competences the drive activates (they read its percept, the command).
     inhibits: drives this layer suppresses while its drive fires (drives of layers that are
         not part of a controller are ignored there: a lower strategy runs without them).
+    inhibited_by: drives of other layers that suppress this one while they fire: a new
+        layer that ranks below some existing layers (a reflex such as touching a full
+        feeder) says so here, without editing those layers' declarations.
     threshold: the drive's activation threshold.
     owns: the schemas this layer brings into the tree (drawn and hosted with it); later
         layers may use them too.
@@ -106,6 +109,7 @@ class Layer:
     sources: tuple = ()
     competences: tuple = ()
     inhibits: tuple = ()
+    inhibited_by: tuple = ()
     threshold: float = 1.0
     owns: tuple = ()
     memories: tuple = ()
@@ -116,7 +120,7 @@ class Layer:
         object.__setattr__(self, "origin", origin)
         what = f"layer {self.name}"
         object.__setattr__(self, "sources", _edges(self.sources, f"{what}: sources", origin))
-        for attr in ("competences", "inhibits", "owns", "memories"):
+        for attr in ("competences", "inhibits", "inhibited_by", "owns", "memories"):
             object.__setattr__(self, attr, _names(getattr(self, attr), f"{what}: {attr}", origin))
 
     def uses(self) -> list[str]:

@@ -240,9 +240,10 @@ class StrategyTree:
                 raise TreeError(f"{where}: drive {layer.drive} belongs to two layers "
                                 f"({owners[layer.drive].name} and {layer.name}); a drive cannot be shared")
             owners[layer.drive] = layer
-            for target in layer.inhibits:
+            for target in layer.inhibits + layer.inhibited_by:
                 if target not in drives:
-                    raise TreeError(f"{where}: inhibits unknown drive {target!r}; "
+                    verb = "inhibits" if target in layer.inhibits else "inhibited_by names"
+                    raise TreeError(f"{where}: {verb} unknown drive {target!r}; "
                                     f"drives: {', '.join(sorted(drives))}")
             for name in layer.uses():
                 if name not in known:
@@ -271,6 +272,7 @@ class StrategyTree:
             lines.append(f"{pad}    skills: {', '.join(s.skills)}")
             for layer in s.layers:
                 inh = f"; inhibits {', '.join(layer.inhibits)}" if layer.inhibits else ""
+                inh += f"; inhibited by {', '.join(layer.inhibited_by)}" if layer.inhibited_by else ""
                 own = f"; own schemas {', '.join(layer.owns)}" if layer.owns else ""
                 lines.append(f"{pad}    layer {layer.name}: drive {layer.drive}{own}{inh}")
             if s.shared_schemas:
