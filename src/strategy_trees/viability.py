@@ -79,9 +79,10 @@ def table_markdown(summary: dict) -> str:
         p = "" if not vs or vs["p_one_sided"] is None else f"{vs['p_one_sided']:.4f}"
         c = "" if not vs else percent_down(vs["confidence"])
         extra = f" ({e['censored']} censored)" if e.get("censored") else ""
+        reported = f"{paper['mean']} +/- {paper['std']}" if paper else ""  # a tree of one's own: none
         lines.append(
             f"| {e['name']} | {e['n']} | {e['mean']:.2f} +/- {e['std']:.2f}{extra} | "
-            f"{paper['mean']} +/- {paper['std']} | {t} | {p} | {c} |"
+            f"{reported} | {t} | {p} | {c} |"
         )
     return "\n".join(lines) + "\n"
 
