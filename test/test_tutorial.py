@@ -73,6 +73,9 @@ def test_a_misspelt_schema_name_is_reported_at_its_file_and_line(tmp_path):
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (f"error: {broken}:{line}: feeder_keeping tree: layer keep_near_feeder: "
                                   "unknown schema 'feeder_sens' (declare it in the tree's schemas)")
+    # The tutorial quotes this message, line number included.
+    tutorial = open(os.path.join(REPO, "docs", "tutorial.md")).read()
+    assert f"my_tree.py:{line}: feeder_keeping tree: layer keep_near_feeder: unknown schema 'feeder_sens'" in tutorial
     out = script("bringup.py", str(broken), "--rate", "max", "--duration", "5")
     assert out.returncode == 2 and f"{broken}:{line}: " in out.stderr and "Traceback" not in out.stderr
 
