@@ -130,3 +130,23 @@ def test_evaluate_the_new_strategy_against_its_predecessor(tmp_path):
     assert len((out / "trials.jsonl").read_text().splitlines()) == 4
     for png in ("feeding_rates.png", "paths.png"):
         assert (out / png).read_bytes()[:8] == PNG
+
+
+def test_inhibited_by_names_are_checked_at_their_declaration():
+    """Layer.inhibited_by (used by the example's layers) refuses a drive no layer has."""
+    from paper_trees import foraging
+    from strategy_trees import Layer, Strategy, StrategyTree, TreeError
+    from strategy_trees.registry import load_tree
+
+    example = load_tree(EXAMPLE)
+    keep = example.strategy("keep_near_feeder").layers[0]
+    bad = Layer("keep", drive="keep_drive", drive_class=keep.drive_class, sources=keep.sources,
+                competences=keep.competences, inhibited_by=("touch_full_feeder_drive",))  # misspelt
+    line = bad.origin.rsplit(":", 1)[1]
+    tree = StrategyTree(name="t", problem="p", metric="feeding_rate", unit="u", built_on=foraging.TREE,
+                        base_strategy="approach_general_feeder_position", schemas=example.schemas,
+                        strategies=(Strategy(name="keep", description="d", layers=(bad,)),))
+    with pytest.raises(TreeError) as err:
+        tree.check()
+    assert str(err.value).startswith(f"{__file__}:{line}: t tree: layer keep: inhibited_by names unknown "
+                                     "drive 'touch_full_feeder_drive'")
