@@ -40,6 +40,8 @@ def world_variants(directory):
     corner["feeder"]["position"] = [half - inset, -(half - inset)]
     corner["obstacles"][0]["centre"] = [-0.3, 0.3]
     corner["obstacles"][1]["yaw"] = -0.4
+    for world in (moved, corner):  # the second robot's default start box would touch obstacle 0
+        world["robots"][1]["pose"] = [0.45, -0.1, world["robots"][1]["pose"][2]]
     os.makedirs(directory, exist_ok=True)
     for name, world in (("b_feeder_south_east", corner), ("a_obstacles_moved", moved)):
         with open(os.path.join(directory, f"{name}.yaml"), "w") as handle:

@@ -95,7 +95,32 @@ def variants() -> dict[str, dict]:
     out["arena_1.2"] = small
     large = _scaled(_feeder_at(w, -1, -1), 2.0)
     out["arena_2.0"] = large
-    return out
+    return {name: free_second_start(world) for name, world in out.items()}
+
+
+def free_second_start(world: dict) -> dict:
+    """The world with the second robot (unused by foraging, validated all the same) moved to
+    the first start on a grid that the world loader accepts, if its own is not."""
+    from khepera_sim.config import ConfigError, DEFAULT_ROBOT, validate_world
+    radius = yaml.safe_load(open(DEFAULT_ROBOT))["body"]["diameter"] / 2.0
+    try:
+        validate_world(world, "variant", radius)
+        return world
+    except ConfigError:
+        pass
+    size = world["arena"]["size"]
+    half = (size[0] if isinstance(size, list) else size) / 2.0 - 0.2
+    steps = [-half + i * (2 * half) / 8 for i in range(9)]
+    for x in steps:
+        for y in steps:
+            candidate = copy.deepcopy(world)
+            candidate["robots"][1]["pose"] = [round(x, 3), round(y, 3), candidate["robots"][1]["pose"][2]]
+            try:
+                validate_world(candidate, "variant", radius)
+                return candidate
+            except ConfigError:
+                continue
+    raise ValueError("no free start for the second robot")
 
 
 def write(directory: str) -> list[str]:

@@ -152,12 +152,17 @@ def point_polygon_distance(p, poly) -> float:
 
 
 def polygon_distance(p, q) -> float:
-    """Distance between two convex polygons (0 if they overlap)."""
-    if any(inside_polygon(v, q) for v in p) or any(inside_polygon(v, p) for v in q):
+    """Distance between two convex polygons (0 if they overlap); a polygon of no area (a
+    start box of jitter 0 is a point) contains nothing."""
+    if any(inside_polygon(v, q) for v in p if _area(q) > 0) or any(inside_polygon(v, p) for v in q if _area(p) > 0):
         return 0.0
     if _edges_cross(p, q):
         return 0.0
     return min(min(point_polygon_distance(v, q) for v in p), min(point_polygon_distance(v, p) for v in q))
+
+
+def _area(poly) -> float:
+    return abs(sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(poly, poly[1:] + poly[:1]))) / 2.0
 
 
 def _edges_cross(p, q) -> bool:

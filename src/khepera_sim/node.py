@@ -21,7 +21,6 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock as WallClock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Image, Range
 from std_msgs.msg import String
@@ -119,8 +118,8 @@ class KheperaSimNode(Node):
                  end_when_dead=(), node_name: str = "khepera_sim", run_token=None, teleop: bool = False,
                  expected_readers=None,
                  **node_kwargs):
-        # Simulated time like every node of a run (its own /clock), unless the caller says otherwise.
-        node_kwargs.setdefault("parameter_overrides", [Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        # The simulator is the source of /clock, so its own clock is not driven by it
+        # (use_sim_time stays false here; every other node of a run has it true).
         super().__init__(node_name, **node_kwargs)
         p = self.declare_parameter
         self._seed_param = p("seed", int(seed), ParameterDescriptor(description="seed of the next reset"))
@@ -176,7 +175,7 @@ class KheperaSimNode(Node):
         self._scenery = None       # (trial, its scenery markers), made once per trial
         self._build_ros_interfaces()
         self.expect_readers(expected_readers or {})
-        # Wall-clock timers (use_sim_time is on): the watchdog must fire while /clock stands still.
+        # Wall-clock timers: the watchdog must fire while /clock stands still.
         steady = WallClock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(rc["watchdog_period"], self._on_watchdog, clock=steady)
         self._pacer = None
