@@ -21,7 +21,9 @@ def test_record_real_simulator_and_analyze(tmp_path):
     ex = EventsExecutor(context=ctx)
     nodes = []
     try:
-        sim = node_mod.KheperaSimNode(seed=4, rate="max", duration=8.0, robots=2, context=ctx)
+        # The streams are volatile: tick 0 waits until a reader (the responder) has matched /clock.
+        sim = node_mod.KheperaSimNode(seed=4, rate="max", duration=8.0, robots=2, context=ctx,
+                                      expected_readers={"/clock": 1})
         nodes.append(sim)
         robots = list(sim.world.names)
         resp = Responder(robots=robots, name="e2e_responder", context=ctx)

@@ -22,7 +22,10 @@ def _tune(*args, timeout=900):
 
 
 def test_parameter_ranges_are_parsed_and_checked():
-    params = runconfig.load("foraging")["params"]
+    # What the schemas get: the file's values and the derived ones (low_energy.threshold).
+    from strategy_trees.composition import effective_params
+    from strategy_trees.registry import load_tree
+    params = effective_params(load_tree("foraging"), runconfig.load("foraging"))
     assert tuning.parse_params("move.speed=0.08:0.16, low_energy.threshold=1.5:1.9", params) == {
         "move.speed": (0.08, 0.16), "low_energy.threshold": (1.5, 1.9)}
     for text, message in [("moove.speed=0:1", "unknown parameter"), ("move.speed=0.2:0.1", "finite low < high"),

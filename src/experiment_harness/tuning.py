@@ -281,8 +281,9 @@ def _mean_std(values) -> str:
 
 def _welch(new, old) -> str:
     test = viability.welch_one_sided(new, old)
-    t = "t undefined" if test["t"] is None else f"t = {test['t']:.2f}"
-    return f"{t}, {viability.percent_down(test['confidence'])}"
+    if test["t"] is None or test.get("confidence") is None:  # e.g. two constant samples
+        return "n/a" + (f": {test['reason']}" if test.get("reason") else "")
+    return f"t = {test['t']:.2f}, {viability.percent_down(test['confidence'])}"
 
 
 def search_figure(study, path: str, tree: str, strategy: str) -> None:

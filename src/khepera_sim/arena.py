@@ -145,8 +145,8 @@ def inside_polygon(p, poly) -> bool:
 
 
 def point_polygon_distance(p, poly) -> float:
-    """Distance from `p` to the convex polygon (0 inside)."""
-    if inside_polygon(p, poly):
+    """Distance from `p` to the convex polygon (0 inside; a polygon of no area is its outline)."""
+    if _area(poly) > 0 and inside_polygon(p, poly):
         return 0.0
     return min(_point_segment(p, poly[i], poly[(i + 1) % len(poly)]) for i in range(len(poly)))
 

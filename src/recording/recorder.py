@@ -263,6 +263,10 @@ class Connection(NamedTuple):
 PROJECT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST, depth=100)
+STREAM_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_LAST, depth=100)
+# The project's latched topics (docs/interfaces.md, "QoS"): state a late reader still needs.
+LATCHED_TOPICS = frozenset({"/sim/trial", "/sim/dead"})
 
 _OPEN = weakref.WeakSet()
 
@@ -639,8 +643,11 @@ class Recorder(Node):
                     self._warn_once(name + "#hash", f"{name}: publisher type hash {graph_hash}"
                                     f" differs from Jazzy's {rihs01}")
         else:
-            reliable = latched = True
-            offered = PROJECT_QOS
+            # No publisher known yet: reliable + volatile matches any reliable writer, volatile
+            # or transient-local (ROS convention); only the latched state topics are taken
+            # transient-local, so a recorder started late still gets the current trial.
+            reliable, latched = True, name in LATCHED_TOPICS
+            offered = PROJECT_QOS if latched else STREAM_QOS
         qos = QoSProfile(
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
