@@ -1,6 +1,7 @@
 """Recording from the in-process schema bus (Recorder local_taps) gives the bag recording
 over DDS gives; the storage writers (mcap library, sqlite3) write bags rosbags reads back,
 and a flushed MCAP file is readable without its summary."""
+import re
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,19 @@ def _messages(bag):
     return out
 
 
+_AUTH = re.compile(rb'"auth": "[0-9a-f]+"')
+
+
+def _unsigned(cdr: bytes):
+    """A TwistStamped's content without the run token's signature."""
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.serialization import deserialize_message
+    msg = deserialize_message(cdr, TwistStamped)
+    t, a = msg.twist.linear, msg.twist.angular
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id.split("#")[0],
+            t.x, t.y, t.z, a.x, a.y, a.z)
+
+
 @pytest.mark.timeout(240)
 def test_tapped_bag_has_the_counts_and_bytes_of_the_dds_bag(tmp_path):
     bag_tap, rec_tap, sent_tap, sha_tap = _record(tmp_path, "tap", True, None)
@@ -143,8 +157,21 @@ def test_tapped_bag_has_the_counts_and_bytes_of_the_dds_bag(tmp_path):
     a.pop("/run/config"), b.pop("/run/config")   # the run information names the recorder
     assert set(a) == set(b)
     for topic in a:
-        # same messages, same CDR bytes, same order
-        assert [m for _, m in a[topic]] == [m for _, m in b[topic]], topic
+        if topic == "/sim/markers":
+            # Two writers (the latched scenery, the per-tick updates): what a recorder gets
+            # of the latched one depends on when it subscribed. The updates must agree.
+            updates = [lambda bag: [m for _, m in bag[topic] if b"arena" not in m[:64]]]
+            assert updates[0](a) == updates[0](b)
+            continue
+        if topic.endswith("/cmd_vel"):
+            # The actuator signs each command with the run's fresh token (frame_id
+            # "<frame>#<auth>", docs/interfaces.md "Run token"): two runs differ there only.
+            assert [_unsigned(m) for _, m in a[topic]] == [_unsigned(m) for _, m in b[topic]], topic
+            assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]], topic
+            continue
+        # same messages, same CDR bytes, same order (the run token's signatures aside: each
+        # run makes its own, docs/interfaces.md "Run token")
+        assert [_AUTH.sub(b"", m) for _, m in a[topic]] == [_AUTH.sub(b"", m) for _, m in b[topic]], topic
         # and the same log times (the sim time of the message's tick) - except for what the
         # simulator publishes before the trial begins (/sim/trial, the first markers): each
         # recorder gets that as TRANSIENT_LOCAL history whenever it subscribed
