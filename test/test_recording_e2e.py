@@ -33,6 +33,11 @@ def test_record_real_simulator_and_analyze(tmp_path):
                        run_info=run_info(seed=4, tree=None, strategy="responder",
                                          hosting="one_process"))
         nodes.append(rec)
+        # Volatile streams: the responder's commands are heard once the simulator's cmd_vel
+        # readers have matched its writers (discovery runs without spinning).
+        wait = time.monotonic() + 20
+        while min(p.get_subscription_count() for p in resp._pubs.values()) < 1 and time.monotonic() < wait:
+            time.sleep(0.05)
         for n in nodes:
             ex.add_node(n)
         deadline = time.monotonic() + 60

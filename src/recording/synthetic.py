@@ -28,6 +28,8 @@ from sensor_msgs.msg import BatteryState, Image, Range
 from std_msgs.msg import String
 
 TICK_NS = 64_000_000
+READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_LAST, depth=100)
 LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL,
                           history=HistoryPolicy.KEEP_LAST, depth=100)
@@ -229,7 +231,8 @@ class Responder(Node):
                       for r in robots}
         for r in robots:
             self.published[f"/{r}/cmd_vel"] = 0
-        self.create_subscription(Clock, prefix + "/clock", self._on_clock, LOCKSTEP_QOS)
+        # A volatile reader matches the simulator's volatile /clock and a transient-local one alike.
+        self.create_subscription(Clock, prefix + "/clock", self._on_clock, READER_QOS)
 
     def _on_clock(self, clock):
         for r, pub in self._pubs.items():
