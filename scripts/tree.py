@@ -1,9 +1,5 @@
 #!/usr/bin/env python3
-"""Print a strategy tree (skills, supporting strategies, layers, inhibitions, shared schemas,
-evaluation metric and the paper's figures) and optionally draw it.
-
-    python scripts/tree.py foraging [--draw tree.png] [--graph STRATEGY [--graph-png FILE]]
-"""
+"""`python scripts/tree.py --help`: the program is experiment_harness.commands.tree (installed: khepera-tree)."""
 import sys
 from pathlib import Path
 
