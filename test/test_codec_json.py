@@ -34,14 +34,14 @@ _plain = st.recursive(_leaf, lambda c: st.lists(c, max_size=4) | st.dictionaries
 @given(_plain)
 def test_plain_data_encodes_as_json_dumps(value):
     expected = json.dumps(value, **_REF)
-    assert codec._dumps(value) == expected
-    assert codec._dumps(freeze(value)) == expected
-    assert codec._dumps(value, plain=False) == expected
+    assert codec.dumps(value) == expected
+    assert codec.dumps(freeze(value)) == expected
+    assert codec.dumps(value, plain=False) == expected
 
 
 def test_deep_nesting_and_exotic_types_fall_back_to_the_reference():
     deep = json.loads("[" * 300 + "]" * 300)       # deeper than orjson's limit of 254
-    assert codec._dumps(deep) == json.dumps(deep, **_REF)
+    assert codec.dumps(deep) == json.dumps(deep, **_REF)
 
     class Level(float):
         pass
@@ -49,10 +49,10 @@ def test_deep_nesting_and_exotic_types_fall_back_to_the_reference():
     class Name(str):
         pass
     value = {"x": Level(0.5), Name("n"): Name("v")}
-    assert codec._dumps(value) == json.dumps(value, **_REF)
+    assert codec.dumps(value) == json.dumps(value, **_REF)
     for bad in ({"x": math.nan}, [math.inf], {1, 2}, {(1, 2): 3}):
         with pytest.raises((TypeError, ValueError)):
-            codec._dumps(bad, plain=False)
+            codec.dumps(bad, plain=False)
     with pytest.raises(codec.CodecError, match="not JSON-able"):
         codec.encode_percept(1, "s", True, {"x": math.nan})
 

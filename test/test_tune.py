@@ -40,7 +40,7 @@ def test_parameter_ranges_are_parsed_and_checked():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--params", "move.speed=0.1:0.2", "--budget", "0"], "at least 1 candidate"),
+    (["--params", "move.speed=0.1:0.2", "--budget", "0"], "expected at least 1, got 0"),
     (["--params", "moove.speed=0.1:0.2", "--budget", "1"], "unknown parameter"),
     (["--params", "move.speed=0.3:0.2", "--budget", "1"], "finite low < high"),
     (["--params", "move.speed=0.1:0.2", "--budget", "1", "--worlds", "/nonexistent"], "not a directory"),

@@ -10,7 +10,7 @@ Formats (docs/interfaces.md, "Schemas"):
 
 Text: every message is ``json.dumps(message, separators=(",", ":"), allow_nan=False)``
 of its dict, as it always was (bags and ``ros2 topic echo`` show it); orjson makes that
-text where it certainly is the same (see ``_dumps``), json makes the rest.
+text where it certainly is the same (see ``dumps``), json makes the rest.
 
 Every ``decode_*`` raises :class:`CodecError` with a readable reason; callers in ROS
 callbacks catch it and log through a :class:`LogLimiter`, so malformed input never
@@ -191,7 +191,7 @@ _ORJSON_OPTIONS = (orjson.OPT_NON_STR_KEYS | orjson.OPT_PASSTHROUGH_SUBCLASS
 # encoded by the reference encoder.
 
 
-def _dumps(data, plain: bool = True) -> str:
+def dumps(data, plain: bool = True) -> str:
     """Compact JSON of ``data`` (plain or frozen), the same text as json.dumps of the thawed
     data with allow_nan=False. ``plain``: the caller knows ``data`` holds only JSON types
     with finite floats (orjson writes NaN as null instead of refusing it), and frozen
@@ -221,7 +221,7 @@ def encode_activation(tick: int, sender: str, level: float) -> str:
     if level.__class__ is not float or not _isfinite(level):   # (~40 calls a tick)
         level = check_level(level)
     tick = int(tick)
-    return _dumps({"tick": tick, "stamp": tick * TICK_NS / 1e9, "sender": sender, "level": level})
+    return dumps({"tick": tick, "stamp": tick * TICK_NS / 1e9, "sender": sender, "level": level})
 
 
 def decode_activation(text: str) -> Activation:
@@ -235,7 +235,7 @@ def decode_activation(text: str) -> Activation:
 def encode_suppression(tick: int, sender: str, active: bool, suppresses) -> str:
     """Suppression JSON of one drive for one tick (the suppressed drives sorted)."""
     tick = int(tick)
-    return _dumps({"tick": tick, "stamp": stamp_s(tick), "sender": sender, "active": bool(active),
+    return dumps({"tick": tick, "stamp": stamp_s(tick), "sender": sender, "active": bool(active),
                    "suppresses": sorted(suppresses)})
 
 
@@ -263,7 +263,7 @@ def encode_percept(tick: int, sender: str, fired: bool, percept, previous: Optio
     if previous is not None:
         data["previous"] = {"tick": int(previous[0]), "percept": previous[1]}
     try:
-        text = _dumps(data, plain)
+        text = dumps(data, plain)
     except (TypeError, ValueError, RecursionError) as err:   # RecursionError: a cyclic value
         raise CodecError(f"percept of {sender}: not JSON-able ({err})") from None
     if len(text) > MAX_PERCEPT_CHARS:
@@ -290,7 +290,7 @@ def decode_percept(text: str) -> Percept:
 def encode_drive_in_control(tick: int, drive: Optional[str], competence: Optional[str]) -> str:
     """Drive-in-control JSON published by the actuator every tick."""
     tick = int(tick)
-    return _dumps({"tick": tick, "stamp": stamp_s(tick), "drive": drive, "competence": competence})
+    return dumps({"tick": tick, "stamp": stamp_s(tick), "drive": drive, "competence": competence})
 
 
 def decode_drive_in_control(text: str) -> DriveInControl:
@@ -316,7 +316,7 @@ def decode_trial(text: str) -> dict:
 
 def encode_trial_ack(trial, node: str) -> str:
     """``/sim/trial_ack`` JSON."""
-    return _dumps({"trial": trial, "node": node})
+    return dumps({"trial": trial, "node": node})
 
 
 # ---------------------------------------------------------------------------- logging

@@ -7,9 +7,6 @@ value), each encoded by
 - ``codec``: this codec (orjson where its text is json.dumps', json elsewhere);
 - ``stdlib``: ``json.dumps(message, separators=(",", ":"), allow_nan=False)``, the text
   every message must keep;
-- ``old``: the encoder this codec replaced (commit cbfb19b: hand-formatted activations
-  and suppressions, percepts through CPython's private ``json.encoder.c_make_encoder``),
-  reproduced here only to measure against;
 - ``orjson_raw`` and ``msgspec``: the two candidate libraries' bare encoders (no checks),
   msgspec if installed.
 
@@ -69,50 +66,6 @@ def _codec_call(kind, m):
     return lambda: codec.encode_percept(m["tick"], m["sender"], True, m["percept"], previous, plain=True)
 
 
-class _Old:
-    """The replaced encoder (cbfb19b), reduced to what this corpus needs."""
-
-    def __init__(self):
-        make = getattr(json.encoder, "c_make_encoder", None)   # CPython private: why it was replaced
-        self.c = None if make is None else make(None, codec._frozen_mapping, json.encoder.encode_basestring_ascii,
-                                                None, ":", ",", False, False, False)
-        self.head = (None, "")
-        self.names = {}
-
-    def dumps(self, data):
-        return codec._STDLIB.encode(data) if self.c is None else "".join(self.c(data, 0))
-
-    def _head(self, tick):
-        if self.head[0] != tick:
-            self.head = (tick, f'{{"tick":{tick},"stamp":{float.__repr__(codec.stamp_s(tick))},"sender":')
-        return self.head[1]
-
-    def _name(self, name):
-        text = self.names.get(name)
-        if text is None:
-            text = self.names[name] = json.encoder.encode_basestring_ascii(name)
-        return text
-
-    def call(self, kind, m):
-        tick, head, name = m["tick"], self._head, self._name
-        if kind == "activation":
-            return lambda: f'{head(tick)}{name(m["sender"])},"level":{float.__repr__(m["level"])}}}'
-        if kind == "suppression":
-            targets = ",".join(name(t) for t in m["suppresses"])
-            act = "true" if m["active"] else "false"
-            return lambda: f'{head(tick)}{name(m["sender"])},"active":{act},"suppresses":[{targets}]}}'
-        if kind == "drive_in_control":
-            return lambda: self.dumps(m)
-        prev = m.get("previous")
-
-        def percept():
-            body = self.dumps(m["percept"])
-            if prev is not None:
-                body += f',"previous":{{"tick":{int(prev["tick"])},"percept":{self.dumps(prev["percept"])}}}'
-            return f'{head(tick)}{name(m["sender"])},"fired":true,"percept":{body}}}'
-        return percept
-
-
 def _same(dumps, value) -> bool:
     try:
         return dumps(value) == json.dumps(value, **_REF)
@@ -135,15 +88,13 @@ def _per_tick_us(calls, repeats: int, rounds: int = 5) -> float:
 def run(repeats: int = 2000) -> dict:
     messages = corpus()
     expected = [json.dumps(m, **_REF) for _, m in messages]
-    old = _Old()
     encoders = {
         "codec": [_codec_call(k, m) for k, m in messages],
         "stdlib": [lambda m=m: json.dumps(m, **_REF) for _, m in messages],
-        "old": [old.call(k, m) for k, m in messages],
     }
     import orjson
     encoders["orjson_raw"] = [lambda m=m: orjson.dumps(m).decode() for _, m in messages]
-    hard = {"codec": codec._dumps, "stdlib": lambda v: json.dumps(v, **_REF),
+    hard = {"codec": codec.dumps, "stdlib": lambda v: json.dumps(v, **_REF),
             "orjson_raw": lambda v: orjson.dumps(v, option=orjson.OPT_NON_STR_KEYS).decode()}
     try:
         import msgspec

@@ -6,8 +6,8 @@
                                                   (what --record costs a run: issue 6's measure)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
-    python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, the encoder it
-                                                  replaced and msgspec (same messages, same run)
+    python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, bare orjson
+                                                  and msgspec (same messages, same run)
     python scripts/bench.py ray   [--json FILE]   the same trials on a local Ray cluster, one worker vs two
                                                   (speedup: wall time ratio; needs the ray extra)
     python scripts/bench.py all   [--json FILE]

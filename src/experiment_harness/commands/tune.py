@@ -27,23 +27,13 @@ from experiment_harness.cli import positive_int, seconds  # noqa: E402
 from strategy_trees.registry import BUILTIN  # noqa: E402
 
 
-def budget(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number of candidates, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"the budget must be at least 1 candidate, got {value}")
-    return value
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("tree", help=f"a strategy tree: {', '.join(BUILTIN)}, an installed one, or a .py file")
     parser.add_argument("--strategy", required=True, help="the strategy whose parameters are searched")
     parser.add_argument("--params", required=True, metavar="NAME=LOW:HIGH,...",
                         help="parameters (section.key of the tree's parameter file) and their ranges")
-    parser.add_argument("--budget", type=budget, required=True, help="candidates in the study (a rerun resumes)")
+    parser.add_argument("--budget", type=positive_int, required=True, help="candidates in the study, at least 1 (a rerun resumes)")
     parser.add_argument("--worlds", metavar="DIR", help="world files (*.yaml) to score in (default: the default world)")
     parser.add_argument("--trials", type=positive_int, default=10, help="search trials per world and candidate (10)")
     parser.add_argument("--holdout", type=positive_int, help="held-back trials per world for the report "
