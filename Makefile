@@ -24,7 +24,8 @@ run: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
 
 test: $(STAMP)
-	$(ROS_ENV) $(PY) -m pytest $(ARGS)
+	# Two workers (pytest-xdist): most tests wait on other processes and on discovery.
+	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup $(ARGS)
 
 bench: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bench.py all

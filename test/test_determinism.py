@@ -2,12 +2,13 @@
 mode and at any speed, while two busy loops load both cores (a healthy run never lets a
 wall-clock timeout decide anything; a run that needed one says so: "degraded").
 
-The top foraging strategy runs MAX_S simulated seconds at --rate max in single, per-layer
-and per-node hosting, and RATE1_S simulated seconds at --rate 1.0 in per-layer and
-per-node hosting against single hosting at --rate max over the same time; the top
-conflict strategy the same in single and per-layer hosting. Shorter than the issue's 60 s,
-and without per-node conflict (two robots: some 50 processes): the suite must stay within
-10 minutes on 2 cores, and per-node hosting runs near real time with both cores busy.
+The top foraging strategy runs SIM_S simulated seconds at --rate max in single, per-layer
+and per-node hosting, and at --rate 1.0 in the most distributed mode (per-node), all
+against single hosting at --rate max; the top conflict strategy the same in single and
+per-layer hosting. Shorter than the issue's 60 s, without per-node conflict (two robots:
+some 50 processes) and without the rate-1.0 run of per-layer foraging (per-node has every
+edge that per-layer has across processes): the suite must stay within 10 minutes on 2
+cores, and per-node hosting runs near real time with both cores busy.
 """
 import json
 import os
@@ -19,12 +20,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.timeout(900)
+# One worker of `make test`'s two runs these (their busy loops load the other one's tests too).
+pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group("busy_cores")]
 STRATEGIES = {"foraging": "approach_general_feeder_position", "conflict": "stylized_hierarchy_formation"}
 HOSTING = {"foraging": ("single", "per-layer", "per-node"), "conflict": ("single", "per-layer")}
 SEED = 4
-MAX_S = 8.0           # simulated seconds at --rate max (see the docstring)
-RATE1_S = 3.0         # at --rate 1.0 (real time: this costs RATE1_S wall seconds per run)
+SIM_S = 6.0           # simulated seconds per run (at --rate 1.0 as many wall seconds)
 
 
 @pytest.fixture(scope="module")
@@ -52,10 +53,10 @@ def run(tmp_path, tree, hosting, rate, duration):
 
 @pytest.mark.parametrize("tree", sorted(STRATEGIES))
 def test_same_trajectory_in_every_hosting_mode_at_any_rate_under_load(tmp_path, busy_cores, tree):
-    at_max = {h: run(tmp_path, tree, h, "max", MAX_S) for h in HOSTING[tree]}
+    at_max = {h: run(tmp_path, tree, h, "max", SIM_S) for h in HOSTING[tree]}
     digests = {h: s["trajectory_sha256"] for h, s in at_max.items()}
     assert len(set(digests.values())) == 1, digests
-    assert at_max["single"]["sim_time"] > MAX_S - 1.0     # the run did what it was asked
-    reference = run(tmp_path, tree, "single", "max", RATE1_S)["trajectory_sha256"]
-    for hosting in HOSTING[tree][1:]:
-        assert run(tmp_path, tree, hosting, "1.0", RATE1_S)["trajectory_sha256"] == reference, hosting
+    assert at_max["single"]["sim_time"] > SIM_S - 1.0     # the run did what it was asked
+    distributed = HOSTING[tree][-1]
+    at_rate1 = run(tmp_path, tree, distributed, "1.0", SIM_S)
+    assert at_rate1["trajectory_sha256"] == digests["single"], distributed
