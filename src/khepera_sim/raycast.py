@@ -102,17 +102,15 @@ def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
                 best_j[k] = m + c if ok else best_j[k]
 
 
-_PIXELS_SIG = ("void(int64[:, ::1], float64[:, ::1], int64, float64[:, :, ::1], float64[:, ::1], float64[:, ::1],"
-               " float64[:, :, :], float64, uint8[:, :, :, ::1])")
-
-
-@njit(_PIXELS_SIG, **_JIT)
-def pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images):
+@njit("void(int64[:, ::1], float64[:, ::1], int64, float64[:, :, ::1], float64[:, ::1], float64[:, ::1],"
+      " float64[:, :], int64, float64, uint8[:, :, :, ::1])", **_JIT)
+def pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, first, noise_sd, images):
     """Noisy rgb8 images (n, 1, n_px, 3) from the first n_px rays' hits (see `cast`).
 
     seg_colours (M, 3, 3): per segment its plain colour, the colour for s < lo and the
     colour for s > hi, with seg_bounds (M, 2) = (lo, hi); circle_colours (C, 3); a miss is
-    black. Pixel = clip(rint(colour + noise_sd * noise), 0, 255), noise (n, n_px, 3) N(0,1).
+    black. Pixel = clip(rint(colour + noise_sd * N), 0, 255), N = noise[o, first + 3 k + ch]
+    (N(0,1) draws: per robot row, the pixels' r, g, b from column `first` on).
     """
     m = seg_colours.shape[0]
     for o in range(hit.shape[0]):
@@ -131,7 +129,7 @@ def pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_s
                         col = seg_colours[j, 0, ch]
                 else:
                     col = circle_colours[j - m, ch]
-                px = np.rint(col + noise_sd * noise[o, k, ch])
+                px = np.rint(col + noise_sd * noise[o, first + 3 * k + ch])
                 images[o, 0, k, ch] = min(max(px, 0.0), 255.0)
 
 
@@ -153,7 +151,8 @@ def ir_exponent(t, first, radius, k_value, scale, distance, exponent):
       " float64[:, ::1], float64[:, ::1])", **_JIT)
 def ir_noisy(distance, expd, noise, max_range, max_value, noise_sd, value, log_arg):
     """value = clip(min(expd, max_value) * [distance <= max_range] * (1 + noise_sd noise), 0,
-    max_value); log_arg = max(value, 1e-300) (the argument of the range's log)."""
+    max_value); log_arg = max(value, 1e-300) (the argument of the range's log). `noise` may
+    have more columns than `value` (the pixel draws after the IR ones)."""
     for o in range(value.shape[0]):
         for j in range(value.shape[1]):
             v = min(expd[o, j], max_value)
@@ -176,22 +175,40 @@ def ir_range(value, log_v, k_range, scale, min_range, max_range, out):
                 out[o, j] = min(max(k_range - scale * log_v[o, j], min_range), max_range)
 
 
-# One tick of sensing in three compiled calls (each call costs a few microseconds of
-# dispatch, which is what matters at this size): rays and the IR exponent, numpy's exp,
-# noisy pixels and IR values, numpy's log, IR ranges (`world.World.sense`).
+# One tick of sensing in three compiled calls (each call costs a microsecond of dispatch
+# plus a fraction per argument, which is what matters at this size): rays, IR exponent and
+# noisy pixels; numpy's exp; noisy IR values; numpy's log; IR ranges (`world.World.sense`).
+# The IR constants travel in one array, IR_CONSTANTS its layout; the IR arrays of a tick in
+# one (3, n, S) array `ir` (true distance, noisy value, range) and one scratch `work`.
+# `noise` (n, S + 3 * n_px): per robot its S IR draws, then its pixel draws (r, g, b per pixel).
 
-@njit(_CAST_SIG[:-1] + ", int64, float64, float64, float64[:, ::1], float64[:, ::1])", **_JIT)
-def cast_ir(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out, first, k_value, scale,
-            distance, exponent):
-    """`cast`, then `ir_exponent` of the IR rays t_out[:, first:]."""
-    cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out)
-    ir_exponent(t_out, first, radius, k_value, scale, distance, exponent)
+IR_CONSTANTS = ("k_value", "scale", "max_range", "max_value", "noise_sd", "k_range", "min_range")
+_K_VALUE, _SCALE, _MAX_RANGE, _MAX_VALUE, _NOISE_SD, _K_RANGE, _MIN_RANGE = range(len(IR_CONSTANTS))
 
 
-@njit(_PIXELS_SIG[:-1] + ", float64[:, ::1], float64[:, ::1], float64[:, :], float64, float64, float64,"
-      " float64[:, ::1], float64[:, ::1])", **_JIT)
-def pixels_ir_noisy(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images,
-                    distance, expd, ir_noise, max_range, max_value, ir_noise_sd, value, log_arg):
-    """`pixels`, then `ir_noisy`."""
-    pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, noise_sd, images)
-    ir_noisy(distance, expd, ir_noise, max_range, max_value, ir_noise_sd, value, log_arg)
+@njit("void(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64, float64[:, :, ::1],"
+      " float64[:, ::1], float64[:, ::1], float64[:, :], float64, float64[::1], float64[:, ::1],"
+      " int64[:, ::1], float64[:, ::1], uint8[:, :, :, ::1], float64[:, :, ::1], float64[:, ::1])", **_JIT)
+def sense_rays(poses, bearings, segments, feeder, radius, seg_colours, seg_bounds, circle_colours, noise,
+               cam_noise_sd, ir_constants, t, hit, s, images, ir, work):
+    """`cast` of every ray, the noisy pixels of the first n_px (`pixels`) and the IR exponent
+    of the rest (`ir_exponent`, distance into ir[0], exponent into work)."""
+    cast(poses, bearings, segments, feeder, radius, t, hit, s)
+    n_ir = ir.shape[2]
+    n_px = bearings.shape[0] - n_ir
+    ir_exponent(t, n_px, radius, ir_constants[_K_VALUE], ir_constants[_SCALE], ir[0], work)
+    pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, n_ir, cam_noise_sd, images)
+
+
+@njit("void(float64[:, :, ::1], float64[:, ::1], float64[:, :], float64[::1])", **_JIT)
+def sense_ir_values(ir, work, noise, ir_constants):
+    """`ir_noisy` on work = exp(exponent): noisy values into ir[1], the log's argument into work."""
+    ir_noisy(ir[0], work, noise, ir_constants[_MAX_RANGE], ir_constants[_MAX_VALUE], ir_constants[_NOISE_SD],
+             ir[1], work)
+
+
+@njit("void(float64[:, :, ::1], float64[:, ::1], float64[::1])", **_JIT)
+def sense_ir_ranges(ir, log_v, ir_constants):
+    """`ir_range` on log_v = log(value): ranges into ir[2]."""
+    ir_range(ir[1], log_v, ir_constants[_K_RANGE], ir_constants[_SCALE], ir_constants[_MIN_RANGE],
+             ir_constants[_MAX_RANGE], ir[2])

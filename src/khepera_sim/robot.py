@@ -8,6 +8,14 @@ import pymunk
 
 from .noise import NoiseStream
 
+# The public properties' own accessors, called directly: `body.velocity = v` first runs
+# pymunk's typing mixin __setattr__, a Python frame that only forwards to the property
+# (half the cost of a set). These run once or twice per robot and tick.
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
+_GET_POSITION = pymunk.Body.position.fget
+_GET_ANGLE = pymunk.Body.angle.fget
+
 
 class Robot:
     """One Khepera: body, wheel model and the per-robot state the simulator tracks.
@@ -45,7 +53,8 @@ class Robot:
         self.death_tick = None
         self.death_cause = None
         self.in_feeder_contact = False
-        # self.pose: (x, y, yaw), yaw wrapped to [-pi, pi); set by sync().
+        # self.pose: (x, y, yaw), yaw wrapped to [-pi, pi); self.angle: the body's angle
+        # (not wrapped); both set by sync().
 
     @property
     def feedings(self) -> int:
@@ -56,9 +65,9 @@ class Robot:
         """Cache the pose from the physics body (after each step / teleport): pymunk
         property access is slow and the pose is read several times per tick."""
         body = self.body
-        x, y = body.position
-        yaw = (body.angle + math.pi) % (2.0 * math.pi) - math.pi
-        self.pose = (x, y, yaw)
+        x, y = _GET_POSITION(body)
+        angle = self.angle = _GET_ANGLE(body)
+        self.pose = (x, y, (angle + math.pi) % (2.0 * math.pi) - math.pi)
 
     def drive(self, linear: float, angular: float, period: float):
         """Set this tick's wheel speeds from a (validated, finite) velocity command and the
@@ -82,6 +91,6 @@ class Robot:
         half = 0.5 * w * period
         speed = v * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
         body = self.body
-        a = body.angle + half
-        body.velocity = (speed * math.cos(a), speed * math.sin(a))
-        body.angular_velocity = w
+        a = self.angle + half               # the body's angle, as of the last sync()
+        _SET_VELOCITY(body, (speed * math.cos(a), speed * math.sin(a)))
+        _SET_ANGULAR_VELOCITY(body, w)

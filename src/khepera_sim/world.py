@@ -5,7 +5,7 @@ the current tick) and `step(commands)` (advance to the next tick). The ROS node 
 dispatches between this class and topics.
 
 Sensing runs in compiled kernels (`raycast`, numba), three calls per tick for all live
-robots: the camera and IR rays with the IR exponent, the noisy pixels with the noisy IR
+robots: the camera and IR rays with the noisy pixels and the IR exponent, the noisy IR
 values, the IR ranges; numpy's exp and log run between them. Physics is pymunk, through its public API.
 """
 from __future__ import annotations
@@ -98,6 +98,7 @@ class World:
         # numba costs ~0.5 s, which processes that only read the config should not pay.
         from . import raycast
         self._kernels = raycast
+        self._ir_constants = np.array([getattr(self.ir, name) for name in raycast.IR_CONSTANTS])
         self.tick = start_tick - 1
         self.seed = None
         self.faults = None  # khepera_sim.faults.SensorFaults, if any are injected
@@ -188,6 +189,13 @@ class World:
             colours = np.array([fcol] + [r.colour for r in live], dtype=float)
             self._circle_colour_cache[key] = colours
         return colours
+
+    def _faulty_noise(self, noise):
+        """The tick's noise rows with the active noise faults applied (faults.scale_noise)."""
+        n_ir = len(self.ir.angles)
+        ir_noise, cam_noise = self.faults.scale_noise(self, noise[:, :n_ir],
+                                                      noise[:, n_ir:].reshape(len(noise), self.camera.pixels, 3))
+        return np.concatenate((ir_noise, cam_noise.reshape(len(noise), -1)), axis=1)
 
     def _ray_buffers(self, n):
         """Reused (t, hit, s, IR work) arrays for n robots (nothing of them leaves sense())."""
@@ -334,30 +342,26 @@ class World:
         out = {}
         if live:
             k, ir, cam = self._kernels, self.ir, self.camera
-            n_px, n_ir = cam.pixels, len(ir.angles)
             n = len(live)
-            radius = live[0].radius
             poses = [r.pose for r in live]
-            # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
             t, hit, s_hit, work = self._ray_buffers(n)
             # Fresh per tick: readings may be kept by their users.
-            ir_dist, ir_value, ir_range = np.empty((3, n, n_ir))
-            images = np.empty((n, 1, n_px, 3), dtype=np.uint8)
-            # IR rays start at the centre; the sensors sit on the rim.
-            k.cast_ir(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, radius,
-                      t, hit, s_hit, n_px, ir.k_value, ir.scale, ir_dist, work)
-            np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
+            ir_out = np.empty((3, n, len(ir.angles)))   # true distance, noisy value, range
+            images = np.empty((n, 1, cam.pixels, 3), dtype=np.uint8)
             # One stream per robot: its IR draws, then its pixel draws.
             noise = self._noise.next(self._live_slots)
-            ir_noise = noise[:, :n_ir]
-            cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
             if self.faults is not None:  # injected sensor faults (khepera_sim.faults)
-                ir_noise, cam_noise = self.faults.scale_noise(self, ir_noise, cam_noise)
-            k.pixels_ir_noisy(hit, s_hit, n_px, self._seg_colours, self._seg_bounds, self._circle_colours(live),
-                              cam_noise, cam.noise_sd, images,
-                              ir_dist, work, ir_noise, ir.max_range, ir.max_value, ir.noise_sd, ir_value, work)
+                noise = self._faulty_noise(noise)
+            # One batch: per robot, the camera rays then the IR rays, all from its centre
+            # (the IR sensors sit on the rim).
+            k.sense_rays(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, live[0].radius,
+                         self._seg_colours, self._seg_bounds, self._circle_colours(live), noise, cam.noise_sd,
+                         self._ir_constants, t, hit, s_hit, images, ir_out, work)
+            np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
+            k.sense_ir_values(ir_out, work, noise, self._ir_constants)
             np.log(work, out=work)
-            k.ir_range(ir_value, work, ir.k_range, ir.scale, ir.min_range, ir.max_range, ir_range)
+            k.sense_ir_ranges(ir_out, work, self._ir_constants)
+            ir_dist, ir_value, ir_range = ir_out
             for r, value, rng, dist, image, pose in zip(live, ir_value, ir_range, ir_dist, images, poses):
                 out[r.name] = Reading(value, rng, dist, image, pose, r.energy, r.injury, r.injury_received,
                                       r.strength, r.in_feeder_contact)
