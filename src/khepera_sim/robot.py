@@ -80,8 +80,14 @@ class Robot:
         pymunk's inner loop and the contact solver in charge after a collision.
         """
         half = angular * self.base / 2.0
-        left = min(max(linear - half, -self.max_speed), self.max_speed)
-        right = min(max(linear + half, -self.max_speed), self.max_speed)
+        top = self.max_speed
+        # min(max(x, -top), top), spelled out (cheaper than the two builtins, the same floats).
+        left = linear - half
+        left = -top if -top > left else left
+        left = top if top < left else left
+        right = linear + half
+        right = -top if -top > right else right
+        right = top if top < right else right
         n_left, n_right = self._wheel_noise.next()
         left *= 1.0 + self.wheel_noise_sd * n_left
         right *= 1.0 + self.wheel_noise_sd * n_right

@@ -148,9 +148,7 @@ class World:
         self._seg_colours = np.ascontiguousarray(np.stack((mid, lo_c, hi_c), axis=1), dtype=float)
         self._seg_bounds = np.ascontiguousarray(np.stack((lo, hi), axis=1), dtype=float)
         self._feeder_geometry = None  # (x, y, r) of the feeder, set by reset()
-        self._circle_colour_cache = {}
         self._ray_bearings = np.ascontiguousarray(np.concatenate((self.camera.bearings, self.ir.angles)))
-        self._scratch = {}
 
     def _wall_pieces(self, a, b, panels, wall_colour, shade):
         """Segments (start, end, plain, lo colour, hi colour, lo, hi) of one wall face a -> b.
@@ -181,14 +179,11 @@ class World:
         return pieces
 
     def _circle_colours(self, live):
-        """Colours of the circles raycast.cast tests: the feeder (full or empty), then the live robots."""
-        key = (self.feeder.full, tuple(r.name for r in live))
-        colours = self._circle_colour_cache.get(key)
-        if colours is None:
-            fcol = self.wcfg["feeder"]["colour_full" if self.feeder.full else "colour_empty"]
-            colours = np.array([fcol] + [r.colour for r in live], dtype=float)
-            self._circle_colour_cache[key] = colours
-        return colours
+        """Colours of the circles raycast.cast tests, by feeder state (full: True/False): the
+        feeder, then the live robots."""
+        fcfg = self.wcfg["feeder"]
+        return {full: np.array([fcfg["colour_full" if full else "colour_empty"]] + [r.colour for r in live], dtype=float)
+                for full in (True, False)}
 
     def _faulty_noise(self, noise):
         """The tick's noise rows with the active noise faults applied (faults.scale_noise)."""
@@ -198,13 +193,9 @@ class World:
         return np.concatenate((ir_noise, cam_noise.reshape(len(noise), -1)), axis=1)
 
     def _ray_buffers(self, n):
-        """Reused (t, hit, s, IR work) arrays for n robots (nothing of them leaves sense())."""
-        bufs = self._scratch.get(n)
-        if bufs is None:
-            k = len(self._ray_bearings)
-            bufs = self._scratch[n] = (np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)),
-                                       np.empty((n, len(self.ir.angles))))
-        return bufs
+        """(t, hit, s, IR work) arrays for n robots, reused every tick (nothing of them leaves sense())."""
+        k = len(self._ray_bearings)
+        return np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)), np.empty((n, len(self.ir.angles)))
 
     @staticmethod
     def _box_corners(centre, size, yaw):
@@ -328,6 +319,8 @@ class World:
     def _set_live(self):
         # Kept, not recomputed per call: sense() and step() run at >= 1000 ticks/s.
         self._live = [r for r in self.robots if r.alive]
+        self._live_circle_colours = self._circle_colours(self._live)
+        self._live_buffers = self._ray_buffers(len(self._live))
         self._live_slots = [self._slot[r.name] for r in self._live]
 
     def sense(self) -> dict:
@@ -344,7 +337,7 @@ class World:
             k, ir, cam = self._kernels, self.ir, self.camera
             n = len(live)
             poses = [r.pose for r in live]
-            t, hit, s_hit, work = self._ray_buffers(n)
+            t, hit, s_hit, work = self._live_buffers
             # Fresh per tick: readings may be kept by their users.
             ir_out = np.empty((3, n, len(ir.angles)))   # true distance, noisy value, range
             images = np.empty((n, 1, cam.pixels, 3), dtype=np.uint8)
@@ -355,8 +348,8 @@ class World:
             # One batch: per robot, the camera rays then the IR rays, all from its centre
             # (the IR sensors sit on the rim).
             k.sense_rays(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, live[0].radius,
-                         self._seg_colours, self._seg_bounds, self._circle_colours(live), noise, cam.noise_sd,
-                         self._ir_constants, t, hit, s_hit, images, ir_out, work)
+                         self._seg_colours, self._seg_bounds, self._live_circle_colours[self.feeder.full], noise,
+                         cam.noise_sd, self._ir_constants, t, hit, s_hit, images, ir_out, work)
             np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
             k.sense_ir_values(ir_out, work, noise, self._ir_constants)
             np.log(work, out=work)
