@@ -9,7 +9,8 @@ process); (3) ``plain``: the same World with its sensing done the plain way, one
 segment query per ray on the physics space and the pixel colours and IR curve in Python
 and numpy (:class:`PlainWorld`), in rounds alternating with (1) so both see the same
 load: ``rtf_runs`` and ``plain_rtf_runs`` are the rounds' figures, ``rtf_median`` the
-median of the World's, ``over_plain`` the median of the rounds' ratios.
+median of the World's, ``over_plain`` the median of the rounds' ratios (``cpu_``: the same
+against CPU time; ``targets``: issue 16's two, on the wall-time figures).
 Real-time factor = simulated seconds / wall seconds of one run.
 """
 from __future__ import annotations
@@ -164,16 +165,31 @@ def bench_node(ticks: int = 600) -> dict:
 
 
 def bench_plain(rounds: int = 5, ticks: int = 3000, plain_ticks: int = 250) -> dict:
-    """``rounds`` rounds of the World then the PlainWorld, one after the other."""
+    """``rounds`` rounds of the World then the PlainWorld, one after the other.
+
+    ``*_cpu_*``: the same runs against the process's CPU time (both threads), which other
+    load on the machine changes less than the wall time; ``load_avg_1min``: at the first and
+    the last round; ``targets``: issue 16's (median >= 1000x real time, >= 10x the plain loop).
+    """
     fast, plain = [], []
     bench_world(ticks=200)                     # warm-up: compiled kernels loaded
     for _ in range(rounds):
-        fast.append(bench_world(ticks=ticks)["rtf"])
-        plain.append(bench_world(ticks=plain_ticks, plain=True)["rtf"])
-    ratios = sorted(f / p for f, p in zip(fast, plain))
-    return {"rtf_median": round(statistics.median(fast), 1), "rtf_runs": [round(f, 1) for f in fast],
-            "plain_rtf_median": round(statistics.median(plain), 1), "plain_rtf_runs": [round(p, 1) for p in plain],
-            "over_plain": round(ratios[len(ratios) // 2], 2), "over_plain_runs": [round(r, 2) for r in ratios]}
+        fast.append(bench_world(ticks=ticks))
+        plain.append(bench_world(ticks=plain_ticks, plain=True))
+    rtf, plain_rtf = [f["rtf"] for f in fast], [p["rtf"] for p in plain]
+    cpu, plain_cpu = [f["cpu_rtf"] for f in fast], [p["cpu_rtf"] for p in plain]
+    ratios = sorted(f / p for f, p in zip(rtf, plain_rtf))
+    cpu_ratios = sorted(f / p for f, p in zip(cpu, plain_cpu))
+    result = {"rtf_median": round(statistics.median(rtf), 1), "rtf_runs": [round(f, 1) for f in rtf],
+              "plain_rtf_median": round(statistics.median(plain_rtf), 1),
+              "plain_rtf_runs": [round(p, 1) for p in plain_rtf],
+              "over_plain": round(ratios[len(ratios) // 2], 2), "over_plain_runs": [round(r, 2) for r in ratios],
+              "cpu_rtf_median": round(statistics.median(cpu), 1),
+              "plain_cpu_rtf_median": round(statistics.median(plain_cpu), 1),
+              "over_plain_cpu": round(cpu_ratios[len(cpu_ratios) // 2], 2),
+              "load_avg_1min_rounds": [round(fast[0]["load_avg_1min"], 1), round(plain[-1]["load_avg_1min"], 1)]}
+    result["targets"] = {"rtf_median>=1000": result["rtf_median"] >= 1000, "over_plain>=10": result["over_plain"] >= 10}
+    return result
 
 
 def run() -> dict:
