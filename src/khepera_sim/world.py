@@ -182,7 +182,8 @@ class World:
         """Colours of the circles raycast.cast tests, by feeder state (full: True/False): the
         feeder, then the live robots."""
         fcfg = self.wcfg["feeder"]
-        return {full: np.array([fcfg["colour_full" if full else "colour_empty"]] + [r.colour for r in live], dtype=float)
+        robots = [r.colour for r in live]
+        return {full: np.array([fcfg["colour_full" if full else "colour_empty"]] + robots, dtype=float)
                 for full in (True, False)}
 
     def _faulty_noise(self, noise):
