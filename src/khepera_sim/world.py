@@ -5,7 +5,7 @@ the current tick) and `step(commands)` (advance to the next tick). The ROS node 
 dispatches between this class and topics.
 
 Sensing runs in compiled kernels (`raycast`, numba), three calls per tick for all live
-robots: the camera and IR rays with the IR exponent, the noisy pixels with the noisy IR
+robots: the camera and IR rays with the noisy pixels and the IR exponent, the noisy IR
 values, the IR ranges; numpy's exp and log run between them. Physics is pymunk, through its public API.
 """
 from __future__ import annotations
@@ -98,6 +98,7 @@ class World:
         # numba costs ~0.5 s, which processes that only read the config should not pay.
         from . import raycast
         self._kernels = raycast
+        self._ir_constants = np.array([getattr(self.ir, name) for name in raycast.IR_CONSTANTS])
         self.tick = start_tick - 1
         self.seed = None
         self.faults = None  # khepera_sim.faults.SensorFaults, if any are injected
@@ -147,9 +148,7 @@ class World:
         self._seg_colours = np.ascontiguousarray(np.stack((mid, lo_c, hi_c), axis=1), dtype=float)
         self._seg_bounds = np.ascontiguousarray(np.stack((lo, hi), axis=1), dtype=float)
         self._feeder_geometry = None  # (x, y, r) of the feeder, set by reset()
-        self._circle_colour_cache = {}
         self._ray_bearings = np.ascontiguousarray(np.concatenate((self.camera.bearings, self.ir.angles)))
-        self._scratch = {}
 
     def _wall_pieces(self, a, b, panels, wall_colour, shade):
         """Segments (start, end, plain, lo colour, hi colour, lo, hi) of one wall face a -> b.
@@ -180,23 +179,24 @@ class World:
         return pieces
 
     def _circle_colours(self, live):
-        """Colours of the circles raycast.cast tests: the feeder (full or empty), then the live robots."""
-        key = (self.feeder.full, tuple(r.name for r in live))
-        colours = self._circle_colour_cache.get(key)
-        if colours is None:
-            fcol = self.wcfg["feeder"]["colour_full" if self.feeder.full else "colour_empty"]
-            colours = np.array([fcol] + [r.colour for r in live], dtype=float)
-            self._circle_colour_cache[key] = colours
-        return colours
+        """Colours of the circles raycast.cast tests, by feeder state (full: True/False): the
+        feeder, then the live robots."""
+        fcfg = self.wcfg["feeder"]
+        robots = [r.colour for r in live]
+        return {full: np.array([fcfg["colour_full" if full else "colour_empty"]] + robots, dtype=float)
+                for full in (True, False)}
+
+    def _faulty_noise(self, noise):
+        """The tick's noise rows with the active noise faults applied (faults.scale_noise)."""
+        n_ir = len(self.ir.angles)
+        ir_noise, cam_noise = self.faults.scale_noise(self, noise[:, :n_ir],
+                                                      noise[:, n_ir:].reshape(len(noise), self.camera.pixels, 3))
+        return np.concatenate((ir_noise, cam_noise.reshape(len(noise), -1)), axis=1)
 
     def _ray_buffers(self, n):
-        """Reused (t, hit, s, IR work) arrays for n robots (nothing of them leaves sense())."""
-        bufs = self._scratch.get(n)
-        if bufs is None:
-            k = len(self._ray_bearings)
-            bufs = self._scratch[n] = (np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)),
-                                       np.empty((n, len(self.ir.angles))))
-        return bufs
+        """(t, hit, s, IR work) arrays for n robots, reused every tick (nothing of them leaves sense())."""
+        k = len(self._ray_bearings)
+        return np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k)), np.empty((n, len(self.ir.angles)))
 
     @staticmethod
     def _box_corners(centre, size, yaw):
@@ -320,6 +320,8 @@ class World:
     def _set_live(self):
         # Kept, not recomputed per call: sense() and step() run at >= 1000 ticks/s.
         self._live = [r for r in self.robots if r.alive]
+        self._live_circle_colours = self._circle_colours(self._live)
+        self._live_buffers = self._ray_buffers(len(self._live))
         self._live_slots = [self._slot[r.name] for r in self._live]
 
     def sense(self) -> dict:
@@ -334,30 +336,26 @@ class World:
         out = {}
         if live:
             k, ir, cam = self._kernels, self.ir, self.camera
-            n_px, n_ir = cam.pixels, len(ir.angles)
             n = len(live)
-            radius = live[0].radius
             poses = [r.pose for r in live]
-            # One batch: per robot, n_px camera rays then the IR rays, all from its centre.
-            t, hit, s_hit, work = self._ray_buffers(n)
+            t, hit, s_hit, work = self._live_buffers
             # Fresh per tick: readings may be kept by their users.
-            ir_dist, ir_value, ir_range = np.empty((3, n, n_ir))
-            images = np.empty((n, 1, n_px, 3), dtype=np.uint8)
-            # IR rays start at the centre; the sensors sit on the rim.
-            k.cast_ir(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, radius,
-                      t, hit, s_hit, n_px, ir.k_value, ir.scale, ir_dist, work)
-            np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
+            ir_out = np.empty((3, n, len(ir.angles)))   # true distance, noisy value, range
+            images = np.empty((n, 1, cam.pixels, 3), dtype=np.uint8)
             # One stream per robot: its IR draws, then its pixel draws.
             noise = self._noise.next(self._live_slots)
-            ir_noise = noise[:, :n_ir]
-            cam_noise = noise[:, n_ir:].reshape(n, n_px, 3)
             if self.faults is not None:  # injected sensor faults (khepera_sim.faults)
-                ir_noise, cam_noise = self.faults.scale_noise(self, ir_noise, cam_noise)
-            k.pixels_ir_noisy(hit, s_hit, n_px, self._seg_colours, self._seg_bounds, self._circle_colours(live),
-                              cam_noise, cam.noise_sd, images,
-                              ir_dist, work, ir_noise, ir.max_range, ir.max_value, ir.noise_sd, ir_value, work)
+                noise = self._faulty_noise(noise)
+            # One batch: per robot, the camera rays then the IR rays, all from its centre
+            # (the IR sensors sit on the rim).
+            k.sense_rays(np.array(poses), self._ray_bearings, self.segments, self._feeder_geometry, live[0].radius,
+                         self._seg_colours, self._seg_bounds, self._live_circle_colours[self.feeder.full], noise,
+                         cam.noise_sd, self._ir_constants, t, hit, s_hit, images, ir_out, work)
+            np.exp(work, out=work)  # numpy's exp and log, not the compiled ones (see raycast)
+            k.sense_ir_values(ir_out, work, noise, self._ir_constants)
             np.log(work, out=work)
-            k.ir_range(ir_value, work, ir.k_range, ir.scale, ir.min_range, ir.max_range, ir_range)
+            k.sense_ir_ranges(ir_out, work, self._ir_constants)
+            ir_dist, ir_value, ir_range = ir_out
             for r, value, rng, dist, image, pose in zip(live, ir_value, ir_range, ir_dist, images, poses):
                 out[r.name] = Reading(value, rng, dist, image, pose, r.energy, r.injury, r.injury_received,
                                       r.strength, r.in_feeder_contact)
