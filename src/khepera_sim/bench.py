@@ -136,9 +136,14 @@ def bench_node(ticks: int = 600) -> dict:
     rclpy.init(context=context)
     try:
         duration = ticks * load_config().robot["tick_period"]
-        sim = KheperaSimNode(rate="max", duration=duration, robots=2, robot_overrides=_OVERRIDES, context=context)
+        # The streams are volatile: tick 0 waits until the responder's /clock reader has matched.
+        sim = KheperaSimNode(rate="max", duration=duration, robots=2, robot_overrides=_OVERRIDES, context=context,
+                             expected_readers={"/clock": 1})
         responder = rclpy.create_node("bench_responder", context=context)
         pubs = [responder.create_publisher(TwistStamped, f"/{n}/cmd_vel", LOCKSTEP_QOS) for n in sim.world.names]
+        matched = time.monotonic() + 30        # and its commands are heard once their readers matched
+        while min(p.get_subscription_count() for p in pubs) < 1 and time.monotonic() < matched:
+            time.sleep(0.05)
 
         def answer(msg):
             cmd = TwistStamped()
