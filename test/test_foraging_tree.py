@@ -293,3 +293,54 @@ def test_obstacle_memory_records_the_avoidance_turn():
     turn_away = TurnAway("turn_away", params={"turn_rate": 2.5})
     assert turn_away.evaluate(ctx_for(turn_away, {"obstacle_sense": left}))["angular"] == -2.5
     assert memory.evaluate(ctx_for(memory, {}), state) == state  # kept once the obstacle is gone
+
+
+def test_a_feeding_without_a_fix_imprints_where_the_approach_saw_the_feeder():
+    from schema_nodes.codec import TICK_S
+    from paper_trees.shared import FeederPositionMemory, FeederSightingMemory
+    sighting = FeederSightingMemory("feeder_sighting_memory", params={"contact_offset": 0.06})
+    memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0})
+    fix = {"pose": {"x": 0.2, "y": 0.1, "yaw": math.pi / 2}, "landmarks": {}}
+    feeder_ahead = {"bearing": 0.0, "distance": 0.5}
+    seen = sighting.evaluate(ctx_for(sighting, {"position_sense": fix, "full_feeder_sense": feeder_ahead},
+                                     tick=100), None)
+    # The robot's centre at contact: 0.5 m ahead minus the contact offset, due north.
+    assert (seen["x"], seen["y"]) == (pytest.approx(0.2), pytest.approx(0.1 + 0.44))
+    # Without a fix (facing the wall) the sighting is kept, not replaced.
+    unfixed = {"pose": None, "landmarks": {}}
+    assert sighting.evaluate(ctx_for(sighting, {"position_sense": unfixed, "full_feeder_sense": feeder_ahead},
+                                     tick=110), seen) == seen
+    feeding = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": unfixed,
+               "feeder_sighting_memory": seen}
+    imprinted = memory.evaluate(ctx_for(memory, feeding, tick=100 + int(3.0 / TICK_S)), None)
+    assert imprinted == {"x": pytest.approx(0.2), "y": pytest.approx(0.54)}
+    # A sighting older than `recall` is another approach: nothing is imprinted.
+    assert memory.evaluate(ctx_for(memory, feeding, tick=100 + int(6.0 / TICK_S)), None) is None
+    # A fix at the feeding itself wins over the sighting.
+    fixed_feeding = {**feeding, "position_sense": {"pose": {"x": 0.21, "y": 0.5, "yaw": 1.5}, "landmarks": {}}}
+    assert memory.evaluate(ctx_for(memory, fixed_feeding, tick=120), None) == {"x": 0.21, "y": 0.5}
+    # No feeding: the remembered position stays.
+    idle = {**feeding, "energy_sensor": {"energy": 1.5, "charging": False}}
+    assert memory.evaluate(ctx_for(memory, idle, tick=130), imprinted) == imprinted
+
+
+def test_at_the_feeding_place_the_robot_waits_there_without_a_fix(cfg):
+    from schema_nodes import Memory
+    graph = foraging.TREE.build_graphs("approach_visible_feeder_position", cfg)[0]
+    memory, drive = graph.schemas["feeding_place_memory"], graph.schemas["approach_visible_feeder_position_drive"]
+    place = {"x": -0.58, "y": 0.58}
+    hungry = {"low_energy_sense": {"energy": 1.2}, "feeder_position_memory": place}
+    there = {"pose": {"x": -0.5, "y": 0.55, "yaw": 0.0}, "landmarks": {}}
+    far = {"pose": {"x": 0.3, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {**hungry, "position_sense": far}), None) is None
+    at = memory.evaluate(ctx_for(memory, {**hungry, "position_sense": there}), None)
+    assert at == place
+    # Facing the bare wall (no fix, no landmark in view): still there, and the drive turns on the spot.
+    assert memory.evaluate(ctx_for(memory, {**hungry, "position_sense": None}), at) == at
+    levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "feeding_place_memory": 1.0}
+    order = drive.evaluate(ctx_for(drive, {**hungry, "feeding_place_memory": at}, levels))
+    assert order["speed"] == 0.0 and order["bearing"] != 0.0
+    # Fed (energy no longer low): forgotten, and the drive leaves control to the exploration.
+    assert memory.evaluate(ctx_for(memory, {"feeder_position_memory": place, "position_sense": there}), at) \
+        == Memory.FORGET
+    assert drive.evaluate(ctx_for(drive, {"feeder_position_memory": place, "feeding_place_memory": None})) is None
