@@ -56,8 +56,8 @@ def test_low_energy_threshold_follows_energy_model_arena_and_speed():
             cfg["params"] = {"structured_exploration": {"speed": speed}}
         return TREE.derive_params(cfg)["low_energy"]["threshold"]
 
-    def round_trips(side, rate=0.025, speed=0.12):   # one round trip across the diagonal
-        return (2.0 * math.sqrt(2.0) * side / speed) * rate
+    def round_trips(side, rate=0.025, speed=0.12):   # two round trips across the diagonal
+        return 2.0 * (2.0 * math.sqrt(2.0) * side / speed) * rate
 
     def after_quarter_lap(side, rate=0.025, speed=0.12):   # full minus a quarter of the boundary lap
         return 2.0 - 0.25 * (4.0 * side / speed) * rate
@@ -66,16 +66,19 @@ def test_low_energy_threshold_follows_energy_model_arena_and_speed():
     # so the robot turns back while a return still beats the lap (not after it).
     assert threshold(1.0) == pytest.approx(after_quarter_lap(1.0))
     assert threshold(1.0) > round_trips(1.0)
-    # A much faster decay: the energy to get back from anywhere decides (a higher threshold).
-    assert threshold(1.0, decay=0.004608) == pytest.approx(round_trips(1.0, rate=0.072))
-    assert threshold(1.0, decay=0.004608) > after_quarter_lap(1.0, rate=0.072)
+    # A faster decay: the energy to get back from anywhere decides (a higher threshold).
+    assert threshold(1.0, decay=0.0024) == pytest.approx(round_trips(1.0, rate=0.0375))
+    assert threshold(1.0, decay=0.0024) > after_quarter_lap(1.0, rate=0.0375)
+    # So does a larger arena (the default world's 1.5 m).
+    assert threshold(1.5) == pytest.approx(round_trips(1.5))
+    assert round_trips(1.5) > after_quarter_lap(1.5)
     # A smaller arena: the quarter lap is shorter, the robot turns back sooner after feeding.
     assert threshold(0.5) == pytest.approx(after_quarter_lap(0.5)) and threshold(0.5) > threshold(1.0)
     # A slower robot takes longer for the same lap.
     assert threshold(0.5, speed=0.06) == pytest.approx(after_quarter_lap(0.5, speed=0.06))
     assert threshold(0.5, speed=0.06) < threshold(0.5)
     # Never above the energy after a feeding.
-    assert threshold(1.0, decay=0.0064) == 2.0
+    assert threshold(2.0) == 2.0
 
 
 def test_nothing_derived_reads_the_feeder_position_or_refill_time():

@@ -68,8 +68,9 @@ def boundary_sequence(world) -> list[str]:
 # The exploration's corners count as reached this fraction of the arena's shorter side away.
 REACH_FRACTION = 0.25
 # The low-energy sense fires with at least this many times the energy of a round trip
-# across the arena's diagonal left: back from the arena's farthest point.
-RETURN_MARGIN = 1.0
+# across the arena's diagonal left: paths are no straight lines (turns to find
+# landmarks, obstacles).
+RETURN_MARGIN = 2.0
 # ... or once this fraction of an exploration lap (the boundary at the exploration's speed)
 # has been spent since a feeding: back by half a lap at the latest (low_energy_threshold).
 RETURN_AFTER = 0.25
@@ -110,7 +111,8 @@ def low_energy_threshold(robot, width, height, speed) -> float:
     at once: no time to explore on):
 
     - RETURN_MARGIN round trips across the arena's diagonal at `speed` (enough left to get
-      back from anywhere; with the family's energy model it never decides);
+      back from anywhere; it decides in the arenas of 1.45 m side and more, and caps
+      at the energy after a feeding in those with a diagonal over 2.4 m);
     - the energy after RETURN_AFTER of an exploration lap along the boundary since a
       feeding: the way back is at most about as long as the way out, so the robot is
       back at the feeder by half a lap, sooner than the lap would bring it there. In

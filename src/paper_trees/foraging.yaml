@@ -54,11 +54,11 @@ structured_exploration:
   reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
   search_bearing: -1.2        # target not visible: turn right, as at a corner (clockwise sequence)
 
-# derived: low_energy.threshold - fires once a quarter of an exploration lap (the arena's
-#   boundary at structured_exploration.speed) has been spent since a feeding, or below
-#   the energy of one round trip across the arena's diagonal if that is higher, from the
-#   robot's energy model (decay_per_tick / tick_period), at most energy.max: 1.69 in the
-#   1.5 m arena. The feeder's refill time is a world property the strategy does not read.
+# derived: low_energy.threshold - fires below the energy of two round trips across the
+#   arena's diagonal at structured_exploration.speed, or once a quarter of an exploration
+#   lap (the arena's boundary at that speed) has been spent since a feeding if that comes
+#   sooner, from the robot's energy model (decay_per_tick / tick_period), at most
+#   energy.max: 1.77 in the 1.5 m arena. The feeder's refill time is a world property the strategy does not read.
 
 feeder_position_memory:        # and feeder_sighting_memory
   recall: 5.0                 # [s] feeding without a fix: imprint the feeder sighting of at most this long before
