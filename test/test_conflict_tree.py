@@ -6,7 +6,7 @@ from schema_nodes.schema import Context, thaw
 from paper_trees import conflict
 from experiment_harness import runconfig
 from paper_trees.conflict import (
-    AvoidOpponentDrive,
+    AdherenceDrive,
     DisplayDrive,
     FightDrive,
     KheperaSense,
@@ -135,23 +135,87 @@ def injury(received, strength, total=0.1):
     return {"injury_sensor": {"injury": total, "received": received, "strength": strength}}
 
 
-def test_weak_sense_fires_only_when_the_opponent_hurts_more_than_an_equal_would():
-    rate = 0.0032
-    sense = WeakSense("weak_sense", params={"margin": 0.05, "injury_rate": rate})
-    # The weak robot (0.6) fighting the strong one (1.0) feels rate * 1.0 per tick.
-    fired = sense.evaluate(ctx_for(sense, injury(rate * 1.0, 0.6)))
-    assert fired["opponent_strength"] == pytest.approx(1.0) and fired["own_strength"] == 0.6
-    # The strong robot feels rate * 0.6: not weaker. No contact: nothing to sense.
-    assert sense.evaluate(ctx_for(sense, injury(rate * 0.6, 1.0))) is None
-    assert sense.evaluate(ctx_for(sense, injury(0.0, 0.6))) is None
-    # Equal strength: within the margin, no yielding.
-    assert sense.evaluate(ctx_for(sense, injury(rate * 0.6, 0.6))) is None
+def fight(strengths, rate, sense, life=1.0, ticks=100000):
+    """Two robots in contact from no injury, tick by tick as the simulator's injury rule
+    (each gets rate x the other's strength). Returns, per robot, the first tick its weak
+    sense fired (None: never) and the tick the first one died."""
+    injured = [0.0, 0.0]
+    fired = [None, None]
+    for tick in range(ticks):
+        received = [rate * strengths[1], rate * strengths[0]]
+        injured = [i + r for i, r in zip(injured, received)]
+        if max(injured) > life:
+            return fired, tick
+        for k in (0, 1):
+            percept = {"injury_sensor": {"injury": injured[k], "received": received[k], "strength": strengths[k]}}
+            if fired[k] is None and sense.evaluate(ctx_for(sense, percept)):
+                fired[k] = tick
+    raise AssertionError("nobody died")
+
+
+@pytest.mark.parametrize("rate", [0.0004, 0.0016, 0.01])
+@pytest.mark.parametrize("strengths", [(0.6, 1.0), (0.4, 1.0), (1.2, 2.0), (0.3, 0.8)])
+def test_weak_sense_fires_for_the_weaker_robot_first_whatever_the_injury_rate(rate, strengths):
+    # The sense is given no rate: the same sense serves every rate.
+    sense = WeakSense("weak_sense", params={"tolerance": 0.65, "life": 1.0})
+    assert not any("rate" in key for key in sense.params)
+    fired, died = fight(strengths, rate, sense)
+    weak_fired, strong_fired = fired
+    # The weaker yields before it dies, after it has taken tolerance x its strength ...
+    assert weak_fired is not None and weak_fired < died
+    felt = rate * strengths[1]
+    assert abs(felt * (weak_fired + 1) - 0.65 * strengths[0]) <= felt + 1e-9
+    # ... and the stronger never yields: when the weaker dies it has taken weak / strong
+    # strength x life, less than its own limit, tolerance x its strength x life.
+    assert strengths[0] / strengths[1] < 0.65 * strengths[1]
+    assert strong_fired is None
+
+
+@pytest.mark.parametrize("strengths", [(0.8, 1.0), (0.3, 0.5)])
+def test_weak_sense_fires_for_both_robots_when_the_stronger_cannot_bear_the_fight(strengths):
+    # Its documented limit: weak / strong strength >= tolerance x strong strength, so the
+    # stronger robot also reaches its limit before the weaker dies (the weaker still first).
+    sense = WeakSense("weak_sense", params={"tolerance": 0.65, "life": 1.0})
+    (weak_fired, strong_fired), died = fight(strengths, 0.0016, sense)
+    assert weak_fired < strong_fired < died
+
+
+def test_weak_sense_fires_only_while_hurt_and_past_its_own_strength_limit():
+    sense = WeakSense("weak_sense", params={"tolerance": 0.5, "life": 2.0})
+    # Limit: 0.5 x strength 0.6 x life 2.0 = 0.6.
+    assert sense.evaluate(ctx_for(sense, injury(0.002, 0.6, total=0.59))) is None
+    fired = sense.evaluate(ctx_for(sense, injury(0.002, 0.6, total=0.61)))
+    assert fired["limit"] == pytest.approx(0.6) and fired["own_strength"] == 0.6
+    # Past the limit but not hurt now (the fight is over): nothing to sense ...
+    assert sense.evaluate(ctx_for(sense, injury(0.0, 0.6, total=0.9))) is None
+    # ... and the next contact is felt as weakness from its first tick.
+    assert sense.evaluate(ctx_for(sense, injury(1e-6, 0.6, total=0.9))) is not None
+    # A stronger body bears more.
+    assert sense.evaluate(ctx_for(sense, injury(0.002, 1.0, total=0.9))) is None
+    assert sense.evaluate(ctx_for(sense, {"injury_sensor": None})) is None
+
+
+def test_weak_sense_knows_the_robots_own_death_threshold_never_the_injury_rate(cfg):
+    import copy
+
+    def weak_params(config):
+        graph = runconfig.build_graphs("conflict", "reactive_yielding", config)[1]
+        return dict(graph.schemas["weak_sense"].params)
+
+    params = weak_params(cfg)
+    assert params["life"] == cfg["robot"]["injury"]["threshold"]
+    assert not any("rate" in key for key in params)
+    other = copy.deepcopy(cfg)
+    other["robot"]["injury"]["rate"] *= 7.0
+    assert weak_params(other) == params
+    other["robot"]["injury"]["threshold"] = 3.0
+    assert weak_params(other)["life"] == 3.0
 
 
 def test_reactive_yielding_stops_a_fight_when_the_weak_sense_fires(cfg):
     (graph, _) = runconfig.build_graphs("conflict", "reactive_yielding", cfg)
     drive = YieldDrive("yield_drive")
-    weak = {"opponent_strength": 1.0, "own_strength": 0.6}
+    weak = {"injury": 0.4, "limit": 0.39, "own_strength": 0.6}
     assert drive.evaluate(ctx_for(drive, {"weak_sense": weak})) == weak
     assert drive.evaluate(ctx_for(drive, {"weak_sense": None})) is None
     # Fighting (the opponent in view) and the weak sense at once: the fight drive is
@@ -167,35 +231,30 @@ def test_reactive_yielding_stops_a_fight_when_the_weak_sense_fires(cfg):
 
 def test_weak_memory_is_imprinted_by_the_weak_sense_and_persists():
     memory = WeakMemory("weak_memory")
-    weak = {"opponent_strength": 1.0, "own_strength": 0.6}
+    weak = {"injury": 0.4, "limit": 0.39, "own_strength": 0.6}
     states = run_memory(memory, [{"weak_sense": None}, {"weak_sense": weak}] + [{"weak_sense": None}] * 50)
     assert states[0] is None
     assert states[1]["weaker"] and states[1]["learnt_by"] == "fight"
     assert all(s == states[1] for s in states[1:])  # one-shot: never forgotten
 
 
-def test_a_robot_that_remembers_being_weaker_avoids_the_opponent(cfg):
-    drive = AvoidOpponentDrive("avoid_opponent_drive", params={"speed": 0.16})
+def test_pecking_order_adherence_only_inhibits_fighting_while_remembering_weakness(cfg):
+    drive = AdherenceDrive("adherence_drive")
     memory = {"weaker": True, "learnt_by": "fight", "time": 3.0}
-    # Long after the fight, the opponent comes into view again (left, bearing 0.2):
-    # flee - head for the opposite bearing (to the right).
-    order = drive.evaluate(ctx_for(drive, {"weak_memory": memory, "khepera_sense": SEEN}))
-    assert order["bearing"] == pytest.approx(0.2 - 3.141592653589793)
-    assert drive.evaluate(ctx_for(drive, {"weak_memory": None, "khepera_sense": SEEN})) is None
-    assert drive.evaluate(ctx_for(drive, {"weak_memory": memory, "khepera_sense": None})) is None
-    # Attacked by an opponent out of view (the weak sense fires): run straight on, faster
-    # than an attack; with an obstacle on the left, turn right instead.
-    weak = {"opponent_strength": 1.0, "own_strength": 0.6}
-    order = drive.evaluate(ctx_for(drive, {"weak_memory": memory, "khepera_sense": None, "weak_sense": weak}))
-    assert order["bearing"] == 0.0 and order["speed"] > conflict.FightDrive.defaults["speed"] - 0.01
-    blocked = {"left": 0.8, "right": 0.1, "min_range": 0.01}
-    order = drive.evaluate(ctx_for(drive, {"weak_memory": memory, "weak_sense": weak, "obstacle_sense": blocked}))
-    assert order["bearing"] < 0
-    # ... and while it avoids, it does not fight.
+    assert drive.evaluate(ctx_for(drive, {"weak_memory": memory})) == {"weaker": True, "learnt_by": "fight"}
+    assert drive.evaluate(ctx_for(drive, {"weak_memory": None})) is None
+    layer = conflict.LAYERS["pecking_order_adherence"]
+    # No competence of its own: the foraging layers below avoid the opponent by default.
+    assert layer.competences == () and layer.inhibits == ("fight_drive",)
     (graph, _) = runconfig.build_graphs("conflict", "pecking_order_adherence", cfg)
-    assert "fight_drive" in suppressed(graph, {"avoid_opponent_drive", "fight_drive", "move_drive"})
-    # The drive needs both the memory and the sense (threshold 2).
-    assert conflict.LAYERS["pecking_order_adherence"].threshold == 2.0
+    # The opponent in view (the fight drive wants to attack) while remembering weakness:
+    # no attack, and obstacle avoidance and foraging run as without an opponent.
+    off = suppressed(graph, {"adherence_drive", "fight_drive", "avoid_obstacles_drive",
+                             "structured_exploration_drive", "move_drive"})
+    assert "fight_drive" in off and "avoid_obstacles_drive" not in off
+    assert off == suppressed(graph, {"avoid_obstacles_drive", "structured_exploration_drive", "move_drive"}) | {"fight_drive"}
+    # The memory is all the layer needs: it holds between fights, with nobody in view.
+    assert graph.sources("adherence_drive") == {"weak_memory": 1.0}
 
 
 # ------------------------------------------------------------------- stylized hierarchy formation

@@ -7,8 +7,6 @@ the foraging tree, whose layers (and shared schemas) are reused as they are.
 """
 from __future__ import annotations
 
-import math
-
 from schema_nodes import Competence, Drive, Memory, Sense
 from schema_nodes.schema import thaw
 
@@ -42,24 +40,36 @@ class KheperaSense(Sense):
 
 
 class WeakSense(Sense):
-    """Senses directly, during a fight, that the opponent is stronger.
+    """Senses, while being hurt in a fight, that the opponent is the stronger (paper 6.2).
 
-    Injury received in one tick is proportional to the opponent's strength (paper 6.1);
-    comparing it with what an opponent of one's own strength would inflict tells who is
-    stronger without any memory.
+    What the robot feels of a fight is its injury sensor: injury so far, injury received
+    in the last tick and its own strength. Injury per tick is the simulator's rate x the
+    opponent's strength, and the rate is no knowledge of the robot: one tick's injury
+    compared with one's own strength would need it (an opponent twice as strong under half
+    the rate feels the same), and dividing by it would give the opponent's exact strength.
+
+    The scale the robot does know is its own body: the injury at which it dies (`life`, as
+    the foraging layers know the energy model). The sense fires while the robot is hurt
+    and its injury exceeds `tolerance` x own strength x life: a robot fights on until it
+    has taken what its strength can bear (the cumulative assessment of animal contests).
+    In a fight from no injury the weaker robot reaches its limit first, after
+    (own / opponent strength)^2 of the stronger one's time, whatever the rate. The
+    stronger has taken weak / strong strength x life when the weaker dies, so it never
+    yields while that stays below tolerance x its strength (default strengths 0.6 and
+    1.0: 0.6 < 0.65); closer strengths make both yield. Once past the limit, every later
+    contact is felt as weakness from its first tick: the sense reads the current percept.
     """
 
-    defaults = {"margin": 0.05, "injury_rate": 0.0}
+    defaults = {"tolerance": 0.65, "life": 1.0}
 
     def evaluate(self, ctx):
         injury = ctx.percept("injury_sensor")
-        rate = ctx.params["injury_rate"]
-        if not injury or rate <= 0 or injury["received"] <= 0:
+        if not injury or injury["received"] <= 0:
             return None
-        opponent = injury["received"] / rate
-        if opponent <= injury["strength"] * (1.0 + ctx.params["margin"]):
+        limit = ctx.params["tolerance"] * injury["strength"] * ctx.params["life"]
+        if injury["injury"] <= limit:
             return None
-        return {"opponent_strength": opponent, "own_strength": injury["strength"]}
+        return {"injury": injury["injury"], "limit": limit, "own_strength": injury["strength"]}
 
 
 def display_duration(strength: float, params) -> float:
@@ -172,29 +182,18 @@ class YieldDrive(Drive):
         return None if weak is None else thaw(weak)
 
 
-class AvoidOpponentDrive(Drive):
-    """Pecking order adherence: a robot that remembers being weaker avoids the opponent.
+class AdherenceDrive(Drive):
+    """Pecking order adherence: a robot that remembers being weaker does not fight.
 
-    Opponent in view: turn away from it and run. Attacked by an opponent out of view (the
-    weak sense fires: it is behind or beside us): run straight on, or, with an obstacle
-    ahead, turn away from the obstacle. The flight is faster than an attack.
+    An inhibition of fighting only (paper 6.2): while the weak memory holds, the fight
+    drive is suppressed, whether the opponent is in view or not, and the foraging layers
+    below carry on and avoid the opponent as an obstacle by default. Unlike reactive
+    yielding, the weak robot no longer approaches the strong one on sight.
     """
 
-    defaults = {"speed": 0.14}
-
     def evaluate(self, ctx):
-        if not ctx.percept("weak_memory"):
-            return None
-        seen = ctx.percept("khepera_sense")
-        if seen:
-            return {"bearing": wrap(seen["bearing"] + math.pi), "speed": ctx.params["speed"], "flee": "seen"}
-        if not ctx.percept("weak_sense"):
-            return None
-        obstacle = ctx.percept("obstacle_sense")
-        bearing = 0.0
-        if obstacle:
-            bearing = -math.pi / 2 if obstacle["left"] >= obstacle["right"] else math.pi / 2
-        return {"bearing": bearing, "speed": ctx.params["speed"], "flee": "attacked"}
+        memory = ctx.percept("weak_memory")
+        return None if not memory else {"weaker": True, "learnt_by": memory.get("learnt_by")}
 
 
 class DisplayDrive(Drive):
@@ -234,19 +233,15 @@ REACTIVE_YIELDING = Layer(
     sources=[("weak_sense", 1.0)], inhibits=["fight_drive"], owns=["weak_sense"],
 )
 PECKING_ORDER_ADHERENCE = Layer(
-    "pecking_order_adherence", drive="avoid_opponent_drive", drive_class=AvoidOpponentDrive,
-    params="pecking_order_adherence",
-    # Fires with the memory and either the opponent in view or an attack felt.
-    sources=[("weak_memory", 1.0), ("khepera_sense", 1.0), ("weak_sense", 1.0), ("obstacle_sense", 0.0)],
-    threshold=2.0, competences=["approach_object"], inhibits=["fight_drive"] + FORAGING_DRIVES,
-    owns=["weak_memory"],
+    "pecking_order_adherence", drive="adherence_drive", drive_class=AdherenceDrive,
+    sources=[("weak_memory", 1.0)], inhibits=["fight_drive"], owns=["weak_memory"],
 )
 STYLIZED_HIERARCHY_FORMATION = Layer(
     "stylized_hierarchy_formation", drive="display_drive", drive_class=DisplayDrive,
     params="stylized_hierarchy_formation",
     sources=[("injury_sensor", 1.0), ("opponent_memory", 0.0), ("weak_memory", 0.0)],
     competences=["stand_still"],
-    inhibits=["avoid_opponent_drive", "yield_drive", "fight_drive"] + FORAGING_DRIVES,
+    inhibits=["adherence_drive", "yield_drive", "fight_drive"] + FORAGING_DRIVES,
     owns=["opponent_memory", "stand_still"],
 )
 
@@ -289,7 +284,8 @@ TREE = StrategyTree(
         ),
         Strategy(
             name="pecking_order_adherence",
-            description="Remember being weaker and avoid the opponent instead of fighting it.",
+            description="Remember being weaker and stop fighting the opponent; the foraging layers "
+                        "avoid it as an obstacle.",
             skills=("remember social position", "avoid opponent"),
             layers=(PECKING_ORDER_ADHERENCE,),
             supporting=("reactive_yielding",),
@@ -314,7 +310,8 @@ TREE = StrategyTree(
     params_file="conflict.yaml",
     # Paper 6.1: "The energy reduction rate was for this experiment set to 0.0".
     robot_overrides={"energy": {"decay_per_tick": 0.0}},
-    derived_params=lambda cfg: {"weak_sense": {"injury_rate": cfg["robot"]["injury"]["rate"]}},
+    # The robot knows the injury at which it dies (its own body), never the injury rate.
+    derived_params=lambda cfg: {"weak_sense": {"life": cfg["robot"]["injury"]["threshold"]}},
     paper={
         "uncritical_fighting": (63.4, 25.0),
         "reactive_yielding": (73.9, 37.1),

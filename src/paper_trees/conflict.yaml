@@ -13,17 +13,17 @@ uncritical_fighting:
   speed: 0.12
 
 weak_sense:
-  # The opponent counts as stronger when the injury it inflicts in one tick exceeds what
-  # an opponent of one's own strength would inflict by this fraction.
-  margin: 0.05
+  # Cumulative assessment (conflict.WeakSense): a robot being hurt stops fighting once its
+  # injury exceeds tolerance x its own strength x the injury at which it dies (`life`,
+  # derived from its own body, khepera.yaml injury.threshold; the injury rate is never
+  # read). The strong robot has taken weak/strong strength x life when the weak one dies,
+  # so tolerance x strong strength must exceed that (world file: 0.6/1.0 = 0.6), or the
+  # strong robot too yields; the closer above it, the earlier the weak robot yields
+  # (0.65: strength 0.6 yields at injury 0.39, 1.0 would at 0.65).
+  tolerance: 0.65
 
-pecking_order_adherence:
-  # Flight from a remembered stronger opponent: a little faster than an attack (0.12), so
-  # that a robot fleeing straight gains on its pursuer, which still catches it at walls
-  # and corners. Measured (evaluate.py, 12 trials, seeds 0-11): flight at 0.14 doubled the
-  # paper's survival time (173 +/- 44 s against 95 +/- 33 s); at 0.125 the weak robot
-  # lives 84 +/- 14 s (reactive yielding 69 +/- 13 s on the same seeds).
-  speed: 0.125
+# Pecking order adherence has no parameters: it only inhibits the fight drive while the
+# weak memory holds (the foraging layers below avoid the opponent as an obstacle).
 
 stylized_hierarchy_formation:
   # The display: remain motionless for seconds_per_strength * own strength after first
