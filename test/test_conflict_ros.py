@@ -7,16 +7,18 @@ from experiment_harness.session import Session
 
 
 def test_a_fight_injures_both_in_proportion_to_the_other_and_the_weak_dies_first():
-    # A fiercer injury rate than config/khepera.yaml so that one fight fits a short test.
+    # A fiercer injury rate than config/khepera.yaml so that one fight fits a short test
+    # (the attacker, slower than a cruising robot, may need a while to make contact).
     cfg = runconfig.load("conflict", robot_overrides={"injury": {"rate": 0.008}})
-    with Session("conflict", "uncritical_fighting", cfg, duration=40.0, seed=0) as session:
-        summary = session.run_trial(timeout=240)
+    duration = 90.0
+    with Session("conflict", "uncritical_fighting", cfg, duration=duration, seed=0) as session:
+        summary = session.run_trial(timeout=600)
     strong, weak = summary["robots"]["khepera1"], summary["robots"]["khepera2"]
     assert summary["weak_robot"] == "khepera2" and not summary["censored"]
     assert not weak["alive"] and strong["alive"]
     assert weak["injury"] > cfg["robot"]["injury"]["threshold"]
     # The trial ends with the weak robot's death (nothing after it changes the metric).
-    assert summary["sim_time"] == pytest.approx(weak["death_time"]) and weak["death_time"] < 40.0
+    assert summary["sim_time"] == pytest.approx(weak["death_time"]) and weak["death_time"] < duration
     # Every contact tick: weak += rate * 1.0, strong += rate * 0.6, until the weak one died.
     assert strong["injury"] == pytest.approx(0.6 * weak["injury"], rel=1e-6)
 

@@ -3,14 +3,20 @@
 # Times in seconds, speeds in m/s, angles in radians, distances in metres.
 
 uncritical_fighting:
-  # Attack speed (the approach-object competence's forward speed): the foraging layers'
-  # cruising speed. A pursuer cannot gain on a robot driving straight away from it, only
-  # where that robot turns (walls, corners: the paper's "cornering"); two robots that both
-  # attack push against each other and stay in contact until one dies. (Measured: 0.14
-  # pins a yielding robot for good - reactive yielding = uncritical fighting; 0.10 lets
-  # a robot that is attacked from behind outrun the attacker - uncritical fighting
-  # survival > 120 s.)
-  speed: 0.12
+  # Attack speed (the approach-object competence's forward speed): a little below the
+  # foraging layers' cruising speed (0.12). Yielding is only an inhibition of fighting
+  # (paper 6.2): the weak robot gets away by the foraging layers' default behaviour, which
+  # is possible only if an attacker is slower than a cruising robot; at equal speed a
+  # pursuer stays in contact with a robot driving straight away from it. The pursuer still
+  # gains where the other turns (walls, corners: the paper's "cornering"), and two robots
+  # that both attack push against each other until one dies. Measured (3 trials per
+  # strategy, world_s100_000 of `worlds.py --seed 100`): at 0.12 a weak robot that yielded
+  # stayed in contact until it died (seed 0: reactive yielding died at the same tick as
+  # uncritical fighting); at 0.11 reactive yielding lived 154-227 s against 51-98 s and
+  # pecking order adherence reached the trial's end (240 s), leaving nothing to improve.
+  # Earlier: 0.14 pins a yielding robot for good; 0.10 lets a robot attacked from behind
+  # outrun the attacker (uncritical fighting > 120 s).
+  speed: 0.115
 
 weak_sense:
   # Cumulative assessment (conflict.WeakSense): a robot being hurt stops fighting once its
