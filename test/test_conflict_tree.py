@@ -9,6 +9,7 @@ from paper_trees.conflict import (
     AdherenceDrive,
     DisplayDrive,
     FightDrive,
+    FightMemory,
     KheperaSense,
     OpponentMemory,
     WeakMemory,
@@ -135,11 +136,13 @@ def injury(received, strength, total=0.1):
     return {"injury_sensor": {"injury": total, "received": received, "strength": strength}}
 
 
-def fight(strengths, rate, sense, life=1.0, ticks=100000):
-    """Two robots in contact from no injury, tick by tick as the simulator's injury rule
-    (each gets rate x the other's strength). Returns, per robot, the first tick its weak
-    sense fired (None: never) and the tick the first one died."""
-    injured = [0.0, 0.0]
+def fight(strengths, rate, sense, life=1.0, ticks=100000, start=(0.0, 0.0)):
+    """Two robots in contact, tick by tick as the simulator's injury rule (each gets rate x
+    the other's strength), each with its own fight memory. Returns, per robot, the first
+    tick its weak sense fired (None: never) and the tick the first one died."""
+    memories = [FightMemory("fight_memory", params={"pause": 1.0}) for _ in (0, 1)]
+    states = [None, None]
+    injured = list(start)
     fired = [None, None]
     for tick in range(ticks):
         received = [rate * strengths[1], rate * strengths[0]]
@@ -147,8 +150,10 @@ def fight(strengths, rate, sense, life=1.0, ticks=100000):
         if max(injured) > life:
             return fired, tick
         for k in (0, 1):
-            percept = {"injury_sensor": {"injury": injured[k], "received": received[k], "strength": strengths[k]}}
-            if fired[k] is None and sense.evaluate(ctx_for(sense, percept)):
+            percepts = {"injury_sensor": {"injury": injured[k], "received": received[k], "strength": strengths[k]}}
+            states[k] = thaw(memories[k].evaluate(ctx_for(memories[k], percepts, tick=tick), states[k]))
+            percepts["fight_memory"] = states[k]
+            if fired[k] is None and sense.evaluate(ctx_for(sense, percepts)):
                 fired[k] = tick
     raise AssertionError("nobody died")
 
@@ -180,19 +185,43 @@ def test_weak_sense_fires_for_both_robots_when_the_stronger_cannot_bear_the_figh
     assert weak_fired < strong_fired < died
 
 
-def test_weak_sense_fires_only_while_hurt_and_past_its_own_strength_limit():
+def test_weak_sense_fires_only_while_hurt_and_past_its_own_strength_limit_in_this_fight():
     sense = WeakSense("weak_sense", params={"tolerance": 0.5, "life": 2.0})
-    # Limit: 0.5 x strength 0.6 x life 2.0 = 0.6.
-    assert sense.evaluate(ctx_for(sense, injury(0.002, 0.6, total=0.59))) is None
-    fired = sense.evaluate(ctx_for(sense, injury(0.002, 0.6, total=0.61)))
-    assert fired["limit"] == pytest.approx(0.6) and fired["own_strength"] == 0.6
-    # Past the limit but not hurt now (the fight is over): nothing to sense ...
-    assert sense.evaluate(ctx_for(sense, injury(0.0, 0.6, total=0.9))) is None
-    # ... and the next contact is felt as weakness from its first tick.
-    assert sense.evaluate(ctx_for(sense, injury(1e-6, 0.6, total=0.9))) is not None
-    # A stronger body bears more.
-    assert sense.evaluate(ctx_for(sense, injury(0.002, 1.0, total=0.9))) is None
+    # Limit: 0.5 x strength 0.6 x life 2.0 = 0.6 taken in this fight (it began at 0.2).
+    fight_ = {"fight_memory": {"start_injury": 0.2, "since": 1.0, "last_hurt": 5.0}}
+    assert sense.evaluate(ctx_for(sense, {**injury(0.002, 0.6, total=0.79), **fight_})) is None
+    fired = sense.evaluate(ctx_for(sense, {**injury(0.002, 0.6, total=0.81), **fight_}))
+    assert fired["limit"] == pytest.approx(0.6) and fired["taken"] == pytest.approx(0.61)
+    # Not hurt now: nothing to sense. A stronger body bears more.
+    assert sense.evaluate(ctx_for(sense, {**injury(0.0, 0.6, total=0.9), **fight_})) is None
+    assert sense.evaluate(ctx_for(sense, {**injury(0.002, 1.0, total=0.9), **fight_})) is None
     assert sense.evaluate(ctx_for(sense, {"injury_sensor": None})) is None
+    # The first tick of a fight (no memory yet): only that tick's injury is this fight's.
+    assert sense.evaluate(ctx_for(sense, injury(0.002, 0.6, total=0.95))) is None
+
+
+def test_each_fight_is_judged_anew():
+    # The weak robot got away from a first fight with injury 0.45; in the next fight it
+    # fights on until it has taken its limit (0.39) again: the reactive sense does not
+    # remember earlier fights (that is the pecking order's weak memory).
+    sense = WeakSense("weak_sense", params={"tolerance": 0.65, "life": 1.0})
+    (weak_fired, strong_fired), died = fight((0.6, 1.0), 0.0016, sense, start=(0.45, 0.27))
+    assert strong_fired is None and weak_fired is not None and weak_fired < died
+    assert 0.0016 * (weak_fired + 1) == pytest.approx(0.39, abs=0.0016)
+
+
+def test_fight_memory_spans_a_contact_and_forgets_it_after_a_pause():
+    memory = FightMemory("fight_memory", params={"pause": 1.0})
+    hurt = {"injury_sensor": {"injury": 0.5, "received": 0.0016, "strength": 0.6}}
+    calm = {"injury_sensor": {"injury": 0.5, "received": 0.0, "strength": 0.6}}
+    states = run_memory(memory, [calm] * 3 + [hurt] * 5 + [calm] * ticks(0.5) + [hurt] + [calm] * ticks(1.5))
+    assert states[2] is None
+    assert states[3]["start_injury"] == pytest.approx(0.5 - 0.0016)
+    # A gap shorter than the pause is the same fight ...
+    start = 3 + 5 + ticks(0.5)
+    assert states[start]["start_injury"] == states[3]["start_injury"]
+    # ... a longer one ends it: the next contact is a new fight.
+    assert states[-1] is None
 
 
 def test_weak_sense_knows_the_robots_own_death_threshold_never_the_injury_rate(cfg):
@@ -215,7 +244,7 @@ def test_weak_sense_knows_the_robots_own_death_threshold_never_the_injury_rate(c
 def test_reactive_yielding_stops_a_fight_when_the_weak_sense_fires(cfg):
     (graph, _) = runconfig.build_graphs("conflict", "reactive_yielding", cfg)
     drive = YieldDrive("yield_drive")
-    weak = {"injury": 0.4, "limit": 0.39, "own_strength": 0.6}
+    weak = {"taken": 0.4, "limit": 0.39, "own_strength": 0.6}
     assert drive.evaluate(ctx_for(drive, {"weak_sense": weak})) == weak
     assert drive.evaluate(ctx_for(drive, {"weak_sense": None})) is None
     # Fighting (the opponent in view) and the weak sense at once: the fight drive is
@@ -231,7 +260,7 @@ def test_reactive_yielding_stops_a_fight_when_the_weak_sense_fires(cfg):
 
 def test_weak_memory_is_imprinted_by_the_weak_sense_and_persists():
     memory = WeakMemory("weak_memory")
-    weak = {"injury": 0.4, "limit": 0.39, "own_strength": 0.6}
+    weak = {"taken": 0.4, "limit": 0.39, "own_strength": 0.6}
     states = run_memory(memory, [{"weak_sense": None}, {"weak_sense": weak}] + [{"weak_sense": None}] * 50)
     assert states[0] is None
     assert states[1]["weaker"] and states[1]["learnt_by"] == "fight"

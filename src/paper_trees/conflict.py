@@ -39,6 +39,34 @@ class KheperaSense(Sense):
         return best
 
 
+class FightMemory(Memory):
+    """Remembers the injury at the start of the current fight (contact with the opponent).
+
+    A fight starts with the first tick of injury received and ends once the robot has been
+    unhurt for `pause` s (contact flickers at the edge of the injury range). State:
+    {"start_injury", "since", "last_hurt"}. It lets the weak sense judge this fight alone.
+    """
+
+    defaults = {"pause": 1.0}
+
+    def evaluate(self, ctx, state):
+        injury = ctx.percept("injury_sensor")
+        if not injury:
+            return None if state is None else thaw(state)
+        hurt = injury["received"] > 0
+        if state is None:
+            if not hurt:
+                return None
+            return {"start_injury": injury["injury"] - injury["received"], "since": ctx.time,
+                    "last_hurt": ctx.time}
+        state = thaw(state)
+        if hurt:
+            state["last_hurt"] = ctx.time
+        elif ctx.time - state["last_hurt"] > ctx.params["pause"]:
+            return Memory.FORGET
+        return state
+
+
 class WeakSense(Sense):
     """Senses, while being hurt in a fight, that the opponent is the stronger (paper 6.2).
 
@@ -50,14 +78,15 @@ class WeakSense(Sense):
 
     The scale the robot does know is its own body: the injury at which it dies (`life`, as
     the foraging layers know the energy model). The sense fires while the robot is hurt
-    and its injury exceeds `tolerance` x own strength x life: a robot fights on until it
-    has taken what its strength can bear (the cumulative assessment of animal contests).
-    In a fight from no injury the weaker robot reaches its limit first, after
-    (own / opponent strength)^2 of the stronger one's time, whatever the rate. The
-    stronger has taken weak / strong strength x life when the weaker dies, so it never
-    yields while that stays below tolerance x its strength (default strengths 0.6 and
-    1.0: 0.6 < 0.65); closer strengths make both yield. Once past the limit, every later
-    contact is felt as weakness from its first tick: the sense reads the current percept.
+    and the injury taken in this fight (since the fight memory's start) exceeds
+    `tolerance` x own strength x life: a robot fights on until it has taken what its
+    strength can bear (the assessment of animal contests). In a fight from its start the
+    weaker robot reaches its limit first, after (own / opponent strength)^2 of the stronger
+    one's time, whatever the rate. The stronger has taken at most weak / strong strength x
+    life when the weaker dies, so it never yields while that stays below tolerance x its
+    strength (default strengths 0.6 and 1.0: 0.6 < 0.65); closer strengths make both
+    yield. Each fight is judged anew: what was learnt in earlier fights is the pecking
+    order's weak memory, not this reactive sense's.
     """
 
     defaults = {"tolerance": 0.65, "life": 1.0}
@@ -66,10 +95,13 @@ class WeakSense(Sense):
         injury = ctx.percept("injury_sensor")
         if not injury or injury["received"] <= 0:
             return None
+        fight = ctx.percept("fight_memory")
+        start = fight["start_injury"] if fight else injury["injury"] - injury["received"]
+        taken = injury["injury"] - start
         limit = ctx.params["tolerance"] * injury["strength"] * ctx.params["life"]
-        if injury["injury"] <= limit:
+        if taken <= limit:
             return None
-        return {"injury": injury["injury"], "limit": limit, "own_strength": injury["strength"]}
+        return {"taken": taken, "limit": limit, "own_strength": injury["strength"]}
 
 
 def display_duration(strength: float, params) -> float:
@@ -230,7 +262,7 @@ UNCRITICAL_FIGHTING = Layer(
 )
 REACTIVE_YIELDING = Layer(
     "reactive_yielding", drive="yield_drive", drive_class=YieldDrive,
-    sources=[("weak_sense", 1.0)], inhibits=["fight_drive"], owns=["weak_sense"],
+    sources=[("weak_sense", 1.0)], inhibits=["fight_drive"], owns=["weak_sense", "fight_memory"],
 )
 PECKING_ORDER_ADHERENCE = Layer(
     "pecking_order_adherence", drive="adherence_drive", drive_class=AdherenceDrive,
@@ -247,7 +279,9 @@ STYLIZED_HIERARCHY_FORMATION = Layer(
 
 SCHEMAS = [
     SchemaSpec("khepera_sense", KheperaSense, None, [("camera_sensor", 1.0)], reads=["camera_sensor"]),
-    SchemaSpec("weak_sense", WeakSense, "weak_sense", [("injury_sensor", 1.0)], reads=["injury_sensor"]),
+    SchemaSpec("fight_memory", FightMemory, "fight_memory", [("injury_sensor", 1.0)], reads=["injury_sensor"]),
+    SchemaSpec("weak_sense", WeakSense, "weak_sense", [("injury_sensor", 1.0), ("fight_memory", 0.0)],
+               reads=["injury_sensor", "fight_memory"]),
     # In pecking order adherence the weak memory echoes the weak sense only; with the
     # stylized layer the opponent memory (the display read) imprints it too.
     SchemaSpec("weak_memory", WeakMemory, None, [("injury_sensor", 1.0), ("weak_sense", 0.0)],

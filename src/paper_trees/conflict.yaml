@@ -19,14 +19,20 @@ uncritical_fighting:
   speed: 0.115
 
 weak_sense:
-  # Cumulative assessment (conflict.WeakSense): a robot being hurt stops fighting once its
-  # injury exceeds tolerance x its own strength x the injury at which it dies (`life`,
-  # derived from its own body, khepera.yaml injury.threshold; the injury rate is never
-  # read). The strong robot has taken weak/strong strength x life when the weak one dies,
-  # so tolerance x strong strength must exceed that (world file: 0.6/1.0 = 0.6), or the
-  # strong robot too yields; the closer above it, the earlier the weak robot yields
-  # (0.65: strength 0.6 yields at injury 0.39, 1.0 would at 0.65).
+  # Assessment within a fight (conflict.WeakSense): a robot being hurt stops fighting once
+  # the injury taken in this fight exceeds tolerance x its own strength x the injury at
+  # which it dies (`life`, derived from its own body, khepera.yaml injury.threshold; the
+  # injury rate is never read). The strong robot has taken at most weak/strong strength x
+  # life when the weak one dies, so tolerance x strong strength must exceed that (world
+  # file: 0.6/1.0 = 0.6), or the strong robot too yields; the closer above it, the
+  # earlier the weak robot yields (0.65: strength 0.6 yields after 0.39 in a fight, 1.0
+  # would after 0.65).
   tolerance: 0.65
+
+fight_memory:
+  # A fight ends once the robot has been unhurt this long [s] (contact flickers where the
+  # centres are about injury.proximity apart); the next contact is a new fight.
+  pause: 1.0
 
 # Pecking order adherence has no parameters: it only inhibits the fight drive while the
 # weak memory holds (the foraging layers below avoid the opponent as an obstacle).
