@@ -5,6 +5,10 @@ import pytest
 from experiment_harness import runconfig
 from experiment_harness.session import Session
 
+# Two robots' full graphs (some 40 schemas) on a busy 2-core machine: the default 120 s
+# was exceeded at load average 50 (no timed assertion: the outcome does not depend on it).
+pytestmark = pytest.mark.timeout(600)
+
 
 def test_a_fight_injures_both_in_proportion_to_the_other_and_the_weak_dies_first():
     # A fiercer injury rate than config/khepera.yaml so that one fight fits a short test
