@@ -3,27 +3,39 @@
 # Times in seconds, speeds in m/s, angles in radians, distances in metres.
 
 uncritical_fighting:
-  # Attack speed (the approach-object competence's forward speed): the foraging layers'
-  # cruising speed. A pursuer cannot gain on a robot driving straight away from it, only
-  # where that robot turns (walls, corners: the paper's "cornering"); two robots that both
-  # attack push against each other and stay in contact until one dies. (Measured: 0.14
-  # pins a yielding robot for good - reactive yielding = uncritical fighting; 0.10 lets
-  # a robot that is attacked from behind outrun the attacker - uncritical fighting
-  # survival > 120 s.)
-  speed: 0.12
+  # Attack speed (the approach-object competence's forward speed): a little below the
+  # foraging layers' cruising speed (0.12). Yielding is only an inhibition of fighting
+  # (paper 6.2): the weak robot gets away by the foraging layers' default behaviour, which
+  # is possible only if an attacker is slower than a cruising robot; at equal speed a
+  # pursuer stays in contact with a robot driving straight away from it. The pursuer still
+  # gains where the other turns (walls, corners: the paper's "cornering"), and two robots
+  # that both attack push against each other until one dies. Measured (3 trials per
+  # strategy, world_s100_000 of `worlds.py --seed 100`): at 0.12 a weak robot that yielded
+  # stayed in contact until it died (seed 0: reactive yielding died at the same tick as
+  # uncritical fighting); at 0.11 reactive yielding lived 154-227 s against 51-98 s and
+  # pecking order adherence reached the trial's end (240 s), leaving nothing to improve.
+  # Earlier: 0.14 pins a yielding robot for good; 0.10 lets a robot attacked from behind
+  # outrun the attacker (uncritical fighting > 120 s).
+  speed: 0.115
 
 weak_sense:
-  # The opponent counts as stronger when the injury it inflicts in one tick exceeds what
-  # an opponent of one's own strength would inflict by this fraction.
-  margin: 0.05
+  # Assessment within a fight (conflict.WeakSense): a robot being hurt stops fighting once
+  # the injury taken in this fight exceeds tolerance x its own strength x the injury at
+  # which it dies (`life`, derived from its own body, khepera.yaml injury.threshold; the
+  # injury rate is never read). The strong robot has taken at most weak/strong strength x
+  # life when the weak one dies, so tolerance x strong strength must exceed that (world
+  # file: 0.6/1.0 = 0.6), or the strong robot too yields; the closer above it, the
+  # earlier the weak robot yields (0.65: strength 0.6 yields after 0.39 in a fight, 1.0
+  # would after 0.65).
+  tolerance: 0.65
 
-pecking_order_adherence:
-  # Flight from a remembered stronger opponent: a little faster than an attack (0.12), so
-  # that a robot fleeing straight gains on its pursuer, which still catches it at walls
-  # and corners. Measured (evaluate.py, 12 trials, seeds 0-11): flight at 0.14 doubled the
-  # paper's survival time (173 +/- 44 s against 95 +/- 33 s); at 0.125 the weak robot
-  # lives 84 +/- 14 s (reactive yielding 69 +/- 13 s on the same seeds).
-  speed: 0.125
+fight_memory:
+  # A fight ends once the robot has been unhurt this long [s] (contact flickers where the
+  # centres are about injury.proximity apart); the next contact is a new fight.
+  pause: 1.0
+
+# Pecking order adherence has no parameters: it only inhibits the fight drive while the
+# weak memory holds (the foraging layers below avoid the opponent as an obstacle).
 
 stylized_hierarchy_formation:
   # The display: remain motionless for seconds_per_strength * own strength after first
