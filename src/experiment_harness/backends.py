@@ -32,6 +32,7 @@ SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LOOPBACK_ONLY = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
 LOCAL_OBJECT_STORE = 128 * 1024 * 1024  # bytes: trial lines are small; Ray's default is 30% of memory
 STOP_GRACE = 10.0                       # s for a cancelled job to stop its worker process
+FORCED_STOP = 120.0                     # s for a force-cancelled one (a busy machine is slow to reap)
 LOCAL_START_ATTEMPTS = 3
 
 
@@ -191,7 +192,7 @@ class RayBackend:
             except subprocess.TimeoutExpired:
                 self._ray.cancel(job.generator, force=True)
                 try:
-                    job.wait(timeout=STOP_GRACE)
+                    job.wait(timeout=FORCED_STOP)
                 except subprocess.TimeoutExpired:
                     pass  # its thread is a daemon: it ends with this process
 
