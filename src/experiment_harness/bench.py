@@ -95,8 +95,8 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
     ``floor_*``: the same trial with no ROS (best of the rounds): ``floor_rtf``,
     ``floor_ms_per_tick`` beside ``single_rtf``, ``single_ms_per_tick`` (single hosting
     without recording, steady state), and ``single_over_floor`` = ms per tick single /
-    floor (each round's ratio, median; ``floor_same_trajectory``: the floor's hash is
-    single hosting's)."""
+    floor (each round's ratio, median; ``single_over_floor_cpu``: the same from process CPU
+    time per tick; ``floor_same_trajectory``: the floor's hash is single hosting's)."""
     from . import runconfig
     cfg = runconfig.load("foraging")
     modes = {"without": None, "with": True}
@@ -158,6 +158,8 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
 def _floor_figures(floors, singles, base) -> dict:
     """The floor beside single hosting (best of the rounds; the ratio per round, median)."""
     ratios = sorted(s["wall_tick"] / f["wall_tick"] for s, f in zip(singles, floors))
+    # CPU time of the process per tick: less sensitive to other work on the machine.
+    cpu_ratios = sorted(s["cpu_tick"] / f["cpu_tick"] for s, f in zip(singles, floors))
     return {"floor_rtf": round(max(f["rtf"] for f in floors), 2),
             "floor_ms_per_tick": round(1e3 * min(f["wall_tick"] for f in floors), 3),
             "floor_cpu_rtf": round(max(f["cpu_rtf"] for f in floors), 2),
@@ -165,4 +167,5 @@ def _floor_figures(floors, singles, base) -> dict:
             "single_ms_per_tick": round(1e3 * base["wall_tick"], 3),
             "single_over_floor": round(ratios[len(ratios) // 2], 2),
             "single_over_floor_pairs": [round(r, 2) for r in ratios],
+            "single_over_floor_cpu": round(cpu_ratios[len(cpu_ratios) // 2], 2),
             "floor_same_trajectory": {f["sha"] for f in floors} == {s["sha"] for s in singles}}

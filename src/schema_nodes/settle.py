@@ -40,7 +40,7 @@ class SchemaCore:
     ``warn(message)``: the context's rate-limited warning (for schema code); ``log(key,
     message)``: the framework's own warnings (a raising or non-JSON schema).
     The answer (:attr:`answer`, a frozen :class:`codec.Percept`) is what every reader of
-    the settled tick gets; :attr:`answer_text` is its JSON, made once, on demand.
+    the settled tick gets; :meth:`answer_text` is its JSON, made once, on demand.
     """
 
     def __init__(self, schema, robot: str, weights, warn, log):
@@ -69,7 +69,6 @@ class SchemaCore:
         self._text = None
         self._plain = None                # (tick, value) checked JSON data, encoded on demand
 
-    @property
     def answer_text(self) -> str:
         """The answer as JSON (what get_percept and the percept topic send)."""
         if self._text is None:
