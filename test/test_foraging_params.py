@@ -49,36 +49,23 @@ def test_sequence_of_the_default_map_is_the_papers_square():
 
 def test_low_energy_threshold_follows_energy_model_arena_and_speed():
     points = {"a": (0.5, 0.5), "b": (-0.5, -0.5)}
-
-    def threshold(side, decay=0.0016, speed=None):
-        cfg = {"world": world_with(points, side), "robot": robot(decay)}
-        if speed:
-            cfg["params"] = {"structured_exploration": {"speed": speed}}
-        return TREE.derive_params(cfg)["low_energy"]["threshold"]
-
-    def round_trips(side, rate=0.025, speed=0.12):   # two round trips across the diagonal
-        return 2.0 * (2.0 * math.sqrt(2.0) * side / speed) * rate
-
-    def after_quarter_lap(side, rate=0.025, speed=0.12):   # full minus a quarter of the boundary lap
-        return 2.0 - 0.25 * (4.0 * side / speed) * rate
-
-    # The 1.0 m arena: a quarter lap after a feeding comes before the round-trip energy,
-    # so the robot turns back while a return still beats the lap (not after it).
-    assert threshold(1.0) == pytest.approx(after_quarter_lap(1.0))
-    assert threshold(1.0) > round_trips(1.0)
-    # A faster decay: the energy to get back from anywhere decides (a higher threshold).
-    assert threshold(1.0, decay=0.0024) == pytest.approx(round_trips(1.0, rate=0.0375))
-    assert threshold(1.0, decay=0.0024) > after_quarter_lap(1.0, rate=0.0375)
-    # So does a larger arena (the default world's 1.5 m).
-    assert threshold(1.5) == pytest.approx(round_trips(1.5))
-    assert round_trips(1.5) > after_quarter_lap(1.5)
-    # A smaller arena: the quarter lap is shorter, the robot turns back sooner after feeding.
-    assert threshold(0.5) == pytest.approx(after_quarter_lap(0.5)) and threshold(0.5) > threshold(1.0)
-    # A slower robot takes longer for the same lap.
-    assert threshold(0.5, speed=0.06) == pytest.approx(after_quarter_lap(0.5, speed=0.06))
-    assert threshold(0.5, speed=0.06) < threshold(0.5)
-    # Never above the energy after a feeding.
-    assert threshold(2.0) == 2.0
+    cfg = {"world": world_with(points, side=1.0), "robot": robot()}
+    threshold = TREE.derive_params(cfg)["low_energy"]["threshold"]
+    # Two round trips across the 1.0 m arena's diagonal at 0.12 m/s, 0.025 energy per second.
+    expected = 2.0 * (2.0 * math.sqrt(2.0) / 0.12) * (0.0016 / 0.064)
+    assert threshold == pytest.approx(expected)
+    # Faster decay or a larger arena: the robot turns back sooner (a higher threshold) ...
+    faster = TREE.derive_params({"world": world_with(points, 1.0), "robot": robot(0.0024)})
+    assert faster["low_energy"]["threshold"] == pytest.approx(1.5 * expected)
+    # ... but never above the energy after a feeding.
+    large = TREE.derive_params({"world": world_with(points, 3.0), "robot": robot()})
+    assert large["low_energy"]["threshold"] == 2.0
+    # A faster robot reaches the feeder with less energy.
+    small = {"world": world_with(points, 0.5), "robot": robot()}
+    assert TREE.derive_params(small)["low_energy"]["threshold"] == pytest.approx(0.5 * expected)
+    slow = {"world": world_with(points, 0.5), "robot": robot(),
+            "params": {"structured_exploration": {"speed": 0.06}}}
+    assert TREE.derive_params(slow)["low_energy"]["threshold"] == pytest.approx(expected)
 
 
 def test_nothing_derived_reads_the_feeder_position_or_refill_time():
@@ -138,8 +125,6 @@ def test_the_composed_schemas_get_the_derived_values():
     assert schema_params(cfg, "full_feeder_sense")["max_distance"] == derived["approach_full_feeders"]["max_distance"]
     assert schema_params(cfg, "structured_exploration_drive")["follow_avoidance"] == \
         derived["structured_exploration"]["follow_avoidance"]
-    assert schema_params(cfg, "feeder_sighting_memory")["contact_offset"] == \
-        derived["feeder_position_memory"]["contact_offset"] == pytest.approx(0.055 / 2 + 0.03)
 
 
 @pytest.mark.parametrize("name", sorted(variant_worlds.variants()))

@@ -120,18 +120,3 @@ def test_script_help_describes_the_family_and_bad_count_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, script, "--seed", "5", "--count", "2", "--out", str(tmp_path / "w")],
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0 and sorted(os.listdir(tmp_path / "w")) == ["world_s5_000.yaml", "world_s5_001.yaml"]
-
-
-def test_the_refill_time_keeps_the_default_worlds_ratio_to_the_boundary(family):
-    # Remembering the feeder pays only if it refills well before the exploration's lap
-    # comes round again: a fixed time would make the lap no longer than the refill in
-    # small arenas. The default world: 20 s for 6 m of boundary.
-    default = load_config().world
-    ratio = default["feeder"]["refill_time"] / (2 * sum(half_extents(default["arena"])) * 2)
-    refills = []
-    for path in family:
-        w = load_config(world_path=path).world
-        boundary = 2 * sum(half_extents(w["arena"])) * 2
-        assert w["feeder"]["refill_time"] == pytest.approx(ratio * boundary, abs=1e-3), path
-        refills.append(w["feeder"]["refill_time"])
-    assert max(refills) > 1.5 * min(refills)        # the arenas vary, and so do the refill times

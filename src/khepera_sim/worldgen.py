@@ -32,10 +32,7 @@ The family (paper sections 5.1 and 6.1; everything not listed is khepera_sim/def
               colour saturated and >= 18 degrees (rgb direction) from every other colour
               of the world (walls, obstacles, feeder full/empty, robots, other panels), as
               the colour classifier needs
-  feeder      near the boundary: in a corner or along a wall, 0.12-0.22 m from the walls;
-              refill_time: khepera_sim/defaults/world.yaml's per metre of boundary (20 s
-              for its 6 m) times the arena's boundary, so that the feeder refills in
-              well under an exploration lap in every arena
+  feeder      near the boundary: in a corner or along a wall, 0.12-0.22 m from the walls
   obstacles   0-4 boxes, sides 0.08-0.25 m, any yaw, >= 0.2 m from the walls (the
               boundary stays passable), >= 0.15 m from the feeder and 0.12 m from each other
   robots      both robots (conflict uses 2) start anywhere free: start box (pose +/-
@@ -162,19 +159,6 @@ def _feeder(rng, hx, hy):
             "east": lambda: [_r(hx - off), _r(along)], "west": lambda: [_r(-hx + off), _r(along)]}[wall]()
 
 
-def refill_time(template: dict, hx: float, hy: float) -> float:
-    """[s] The template's refill time per metre of boundary times this arena's boundary.
-
-    The premise of remembering the feeder (paper 5.2): returning to it pays only if it
-    refills well before the exploration's lap along the boundary comes round again. A
-    fixed time breaks that in small arenas (the lap hardly longer than the refill);
-    scaling with the boundary keeps khepera_sim/defaults/world.yaml's ratio (20 s for
-    6 m) in every arena.
-    """
-    thx, thy = half_extents(template["arena"])
-    return _r(float(template["feeder"]["refill_time"]) * (hx + hy) / (thx + thy))
-
-
 def _obstacles(rng, hx, hy, feeder, colour):
     out, boxes = [], []
     for i in range(int(rng.integers(N_OBSTACLES[0], N_OBSTACLES[1] + 1))):
@@ -227,7 +211,7 @@ def draw_world(rng, template: dict, radius: float) -> dict:
     taken = [arena["wall_colour"], f["colour_full"], f["colour_empty"]]
     taken += [o["colour"] for o in template["obstacles"]] + [r["colour"] for r in template["robots"]]
     landmarks = _landmarks(rng, hx, hy, taken)
-    feeder = dict(f, position=_feeder(rng, hx, hy), refill_time=refill_time(template, hx, hy))
+    feeder = dict(f, position=_feeder(rng, hx, hy))
     obstacle_colour = template["obstacles"][0]["colour"] if template["obstacles"] else [235, 235, 235]
     world = {"arena": arena, "landmarks": landmarks, "feeder": feeder,
              "obstacles": _obstacles(rng, hx, hy, feeder["position"], obstacle_colour)}

@@ -16,7 +16,6 @@ from . import localization
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
-    FeederSightingMemory,
     FullFeederSense,
     LowEnergySense,
     MoveForward,
@@ -67,13 +66,9 @@ def boundary_sequence(world) -> list[str]:
 # Rules of the derived parameters (docs/parameters.md gives each its reason).
 # The exploration's corners count as reached this fraction of the arena's shorter side away.
 REACH_FRACTION = 0.25
-# The low-energy sense fires with at least this many times the energy of a round trip
-# across the arena's diagonal left: paths are no straight lines (turns to find
-# landmarks, obstacles).
+# The low-energy sense fires with this many times the energy of a round trip across the
+# arena's diagonal left: paths are no straight lines (turns to find landmarks, obstacles).
 RETURN_MARGIN = 2.0
-# ... or once this fraction of an exploration lap (the boundary at the exploration's speed)
-# has been spent since a feeding: back by half a lap at the latest (low_energy_threshold).
-RETURN_AFTER = 0.25
 # A feeder narrower than this many camera pixels is not trusted: its two edge pixels are
 # mixed with the background, and fewer than two pure pixels cannot tell full from empty.
 FEEDER_MIN_PIXELS = 4.0
@@ -102,37 +97,20 @@ def derive_params(cfg: dict) -> dict:
         "low_energy": {"threshold": low_energy_threshold(robot, width, height, speed)},
         "approach_full_feeders": {"max_distance": feeder_range(world, robot["camera"])},
         "approach_visible_feeder_position": {"landmark_radius": reach},
-        "feeder_position_memory": {"contact_offset": contact_offset(world, robot)},
     }
 
 
 def low_energy_threshold(robot, width, height, speed) -> float:
-    """The higher of two energies, at most the energy after a feeding (then the sense fires
-    at once: no time to explore on):
-
-    - RETURN_MARGIN round trips across the arena's diagonal at `speed` (enough left to get
-      back from anywhere; it decides in the arenas of 1.45 m side and more, and caps
-      at the energy after a feeding in those with a diagonal over 2.4 m);
-    - the energy after RETURN_AFTER of an exploration lap along the boundary since a
-      feeding: the way back is at most about as long as the way out, so the robot is
-      back at the feeder by half a lap, sooner than the lap would bring it there. In
-      small arenas the first rule alone fires only after the lap has passed the feeder.
-    """
+    """Energy for RETURN_MARGIN round trips across the arena's diagonal at `speed`, at most
+    the energy after a feeding (then the sense fires at once: no time to explore on)."""
     per_second = robot["energy"]["decay_per_tick"] / robot["tick_period"]
-    full = float(robot["energy"]["max"])
     round_trip = 2.0 * math.hypot(width, height) / speed
-    lap = 2.0 * (width + height) / speed
-    return min(full, max(RETURN_MARGIN * round_trip * per_second, full - RETURN_AFTER * lap * per_second))
+    return min(float(robot["energy"]["max"]), RETURN_MARGIN * round_trip * per_second)
 
 
 def follow_avoidance(robot, speed, max_turn) -> float:
     """[s] A full search turn at `max_turn` plus the time to move one body diameter clear."""
     return 2.0 * math.pi / max_turn + robot["body"]["diameter"] / speed
-
-
-def contact_offset(world, robot) -> float:
-    """[m] The robot's centre at feeder contact lies this far short of the feeder's centre."""
-    return 0.5 * robot["body"]["diameter"] + float(world["feeder"]["radius"])
 
 
 def feeder_range(world, camera) -> float:
@@ -185,26 +163,18 @@ class ApproachVisibleFeederPositionDrive(Drive):
     A location is defined by the visible landmarks (paper 5.2): with a position fix, the
     position is in view when its bearing lies in the field of view; without one (most
     headings give no fix), a position near a landmark is in view where that landmark is.
-    Standing at the position (feeding_place_memory) counts as seeing it: the robot turns
-    on the spot until the feeder shows up full, instead of exploring on.
     """
 
     # landmark_radius: derived from the arena (derive_params).
     defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None,
-                "wait_bearing": 1.0, "camera": None, "world": None}
+                "camera": None, "world": None}
 
     def evaluate(self, ctx):
         position = ctx.percept("position_sense")
         feeder = ctx.percept("feeder_position_memory")
-        if not (ctx.percept("low_energy_sense") and feeder):
+        if not (ctx.percept("low_energy_sense") and feeder and position):
             return None
-        p = ctx.params
-        if ctx.percept("feeding_place_memory"):
-            # At the feeding position: turn on the spot until the feeder shows up full.
-            return {"bearing": p["wait_bearing"], "speed": 0.0}
-        if not position:
-            return None
-        pose = position["pose"]
+        pose, p = position["pose"], ctx.params
         half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
         if not pose:
             seen = position["landmarks"].get(landmark_near(p["world"], feeder, p["landmark_radius"]))
@@ -212,33 +182,12 @@ class ApproachVisibleFeederPositionDrive(Drive):
                 return None
             return {"bearing": seen["bearing"], "speed": p["speed"]}
         bearing = bearing_from(pose, feeder["x"], feeder["y"])
-        # Arriving at the position (the feeding place memory latches it from the next tick).
+        # Standing at the position counts as seeing it: the robot stays there (turning on
+        # the spot) until the feeder shows up full, instead of exploring on.
         here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
         if abs(bearing) > half_fov and not here:
             return None
         return {"bearing": bearing, "speed": p["speed"]}
-
-
-class FeedingPlaceMemory(Memory):
-    """Remembers that the robot, low on energy, stood at the remembered feeding position.
-
-    Standing there counts as seeing the position: the robot waits (turns on the spot)
-    until the feeder shows up full. Arriving needs a fix, waiting does not (near a bare
-    wall most headings give none, and the exploration would lead the robot away). Forgets
-    when the energy is no longer low (a feeding).
-    """
-
-    defaults = {"arrived": 0.15}
-
-    def evaluate(self, ctx, state):
-        if not ctx.percept("low_energy_sense"):
-            return Memory.FORGET if state is not None else None
-        feeder = ctx.percept("feeder_position_memory")
-        position = ctx.percept("position_sense")
-        pose = position and position.get("pose")
-        if feeder and pose and math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < ctx.params["arrived"]:
-            return {"x": feeder["x"], "y": feeder["y"]}
-        return None if state is None else thaw(state)
 
 
 def landmark_near(world, point, radius):
@@ -395,10 +344,9 @@ STRUCTURED_EXPLORATION = Layer(
 APPROACH_VISIBLE_FEEDER_POSITION = Layer(
     "approach_visible_feeder_position", drive="approach_visible_feeder_position_drive",
     drive_class=ApproachVisibleFeederPositionDrive, params="approach_visible_feeder_position",
-    sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0),
-             ("feeding_place_memory", 1.0)],
+    sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0)],
     threshold=3.0, competences=["approach_object"], inhibits=SEARCH_DRIVES,
-    owns=["low_energy_sense", "feeder_position_memory", "feeder_sighting_memory", "feeding_place_memory"],
+    owns=["low_energy_sense", "feeder_position_memory"],
 )
 APPROACH_GENERAL_FEEDER_POSITION = Layer(
     "approach_general_feeder_position", drive="approach_general_feeder_position_drive",
@@ -417,16 +365,8 @@ SCHEMAS = [
     SchemaSpec("position_sense", PositionSense, None, [("camera_sensor", 1.0)], reads=["camera_sensor"]),
     SchemaSpec("low_energy_sense", LowEnergySense, "low_energy", [("energy_sensor", 1.0)],
                reads=["energy_sensor"]),
-    SchemaSpec("feeder_sighting_memory", FeederSightingMemory, "feeder_position_memory",
-               [("energy_sensor", 1.0), ("position_sense", 0.0), ("full_feeder_sense", 0.0)],
-               reads=["position_sense", "full_feeder_sense"]),
-    SchemaSpec("feeder_position_memory", FeederPositionMemory, "feeder_position_memory",
-               [("energy_sensor", 1.0), ("position_sense", 0.0), ("feeder_sighting_memory", 0.0)],
-               reads=["energy_sensor", "position_sense", "feeder_sighting_memory"]),
-    SchemaSpec("feeding_place_memory", FeedingPlaceMemory, "approach_visible_feeder_position",
-               [("energy_sensor", 1.0), ("low_energy_sense", 0.0), ("feeder_position_memory", 0.0),
-                ("position_sense", 0.0)],
-               reads=["low_energy_sense", "feeder_position_memory", "position_sense"]),
+    SchemaSpec("feeder_position_memory", FeederPositionMemory, None,
+               [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["energy_sensor", "position_sense"]),
     SchemaSpec("exploration_memory", ExplorationMemory, "structured_exploration",
                [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["position_sense"]),
     SchemaSpec("move_forward", MoveForward, "move"),
@@ -472,7 +412,7 @@ TREE = StrategyTree(
             skills=("sense low energy", "remember feeder positions"),
             layers=(APPROACH_VISIBLE_FEEDER_POSITION,),
             supporting=("structured_exploration", "random_wandering"),
-            shared_schemas=("low_energy_sense", "feeder_position_memory", "feeder_sighting_memory"),
+            shared_schemas=("low_energy_sense", "feeder_position_memory"),
             evaluation="returning to a known feeder when energy is low beats exploring on",
         ),
         Strategy(

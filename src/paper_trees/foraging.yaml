@@ -55,21 +55,14 @@ structured_exploration:
   search_bearing: -1.2        # target not visible: turn right, as at a corner (clockwise sequence)
 
 # derived: low_energy.threshold - fires below the energy of two round trips across the
-#   arena's diagonal at structured_exploration.speed, or once a quarter of an exploration
-#   lap (the arena's boundary at that speed) has been spent since a feeding if that comes
-#   sooner, from the robot's energy model (decay_per_tick / tick_period), at most
-#   energy.max: 1.77 in the 1.5 m arena. The feeder's refill time is a world property the strategy does not read.
-
-feeder_position_memory:        # and feeder_sighting_memory
-  recall: 5.0                 # [s] feeding without a fix: imprint the feeder sighting of at most this long before
-  # derived: contact_offset - the robot's centre at feeder contact lies this far short of the
-  #   feeder's centre: body radius + feeder radius (0.0575 m)
+#   arena's diagonal at structured_exploration.speed, from the robot's energy model
+#   (decay_per_tick / tick_period), at most energy.max: 1.77 in the 1.5 m arena.
+#   The feeder's refill time is a world property the strategy does not read.
 
 approach_visible_feeder_position:
   speed: 0.12
   visible_margin: 0.0         # the remembered position must lie this far inside the field of view
-  arrived: 0.15               # closer than this to the position counts as seeing it (and the robot waits there)
-  wait_bearing: 1.0           # waiting: steer at this bearing with speed 0 (turn on the spot)
+  arrived: 0.15               # closer than this to the position counts as seeing it
   # derived: landmark_radius - without a position fix, a remembered position within this of
   #   a landmark's reference point is in view where that landmark is: the exploration's
   #   reach_distance (the same "at a landmark"). Only ~60% of poses give a fix, and with the

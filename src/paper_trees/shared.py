@@ -9,7 +9,6 @@ Percepts (JSON):
 - full_feeder_sense: {"bearing", "distance"}
 - position_sense: {"pose": {"x", "y", "yaw"} | null, "landmarks": {name: {"bearing", "width"}}}
 - low_energy_sense: {"energy"}
-- feeder_sighting_memory: {"x", "y", "time"} where the robot would touch the feeder last seen with a fix
 - feeder_position_memory: {"x", "y"} where the robot last fed
 - competences: wheel commands {"linear", "angular"}
 """
@@ -172,51 +171,19 @@ class LowEnergySense(Sense):
 
 # --------------------------------------------------------------------------- memories
 
-class FeederSightingMemory(Memory):
-    """Where the robot would stand touching the full feeder it last saw with a position fix.
-
-    The feeder's estimated distance and bearing, taken from the fix's pose and shortened by
-    `contact_offset` (body radius + feeder radius: the robot's centre at contact). Feeding
-    mostly happens facing a wall, where the landmarks seldom give a fix (measured: 12-36%
-    of contact poses in generated worlds), while the approach that led there had views.
-    """
-
-    # contact_offset: derived from the robot's body and the feeder's size (derive_params).
-    defaults = {"contact_offset": None}
-
-    def evaluate(self, ctx, state):
-        feeder = ctx.percept("full_feeder_sense")
-        position = ctx.percept("position_sense")
-        if not (feeder and position and position.get("pose")):
-            return None if state is None else thaw(state)
-        pose = position["pose"]
-        ahead = max(0.0, feeder["distance"] - ctx.params["contact_offset"])
-        heading = pose["yaw"] + feeder["bearing"]
-        return {"x": pose["x"] + ahead * math.cos(heading), "y": pose["y"] + ahead * math.sin(heading),
-                "time": ctx.time}
-
-
 class FeederPositionMemory(Memory):
     """Imprints the position where a feeding took place (a deictic variable).
 
     Feeding is sensed as the energy sensor's charging flag; the position is the position
-    sense's fix of that tick or, without one, the feeder sighting of at most `recall`
-    seconds before (the approach that ended in the feeding). The last feeding position wins.
+    sense's fix of that tick. The last feeding position wins.
     """
-
-    defaults = {"recall": 5.0}
 
     def evaluate(self, ctx, state):
         energy = ctx.percept("energy_sensor")
-        if not (energy and energy.get("charging")):
-            return state
         position = ctx.percept("position_sense")
-        if position and position.get("pose"):
+        if energy and energy.get("charging") and position and position.get("pose"):
             pose = position["pose"]
             return {"x": pose["x"], "y": pose["y"]}
-        sighting = ctx.percept("feeder_sighting_memory")
-        if sighting and ctx.time - sighting["time"] <= ctx.params["recall"]:
-            return {"x": sighting["x"], "y": sighting["y"]}
         return state
 
 
