@@ -24,8 +24,7 @@ run: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
 
 test: $(STAMP)
-	# Two workers (pytest-xdist): most tests wait on other processes and on discovery.
-	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup $(ARGS)
+	$(ROS_ENV) $(PY) -m pytest $(ARGS)
 
 bench: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bench.py all

@@ -3,14 +3,7 @@ import os
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # One domain per pytest process; parallel test runs on one machine do not see each other.
-# Under pytest-xdist (`make test` runs two workers) the workers share the controller's
-# parent pid and are 3 domains apart: tests use their domain, +1 (a second evaluation job),
-# +37 and +50..52 (test_packaging, test_shutdown), which must not meet the other worker's.
-_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-if _worker.startswith("gw"):
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + (os.getppid() % 12 * 8 + int(_worker[2:]) * 3) % 100))
-else:
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
 # Compile (or load) the simulator's numba kernels once here, before any test starts a
 # simulator process: on a fresh checkout the first compile takes seconds, and a process

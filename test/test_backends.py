@@ -18,9 +18,6 @@ import pytest
 from experiment_harness import backends
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# One worker of `make test`'s two runs the Ray tests: two local clusters at once would
-# compete for the same ports.
-pytestmark = pytest.mark.xdist_group("ray")
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray (the optional extra) not installed")
 
 

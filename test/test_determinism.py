@@ -20,8 +20,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# One worker of `make test`'s two runs these (their busy loops load the other one's tests too).
-pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group("busy_cores")]
+pytestmark = pytest.mark.timeout(900)
 STRATEGIES = {"foraging": "approach_general_feeder_position", "conflict": "stylized_hierarchy_formation"}
 HOSTING = {"foraging": ("single", "per-layer", "per-node"), "conflict": ("single", "per-layer")}
 SEED = 4
