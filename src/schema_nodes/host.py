@@ -13,8 +13,7 @@ import rclpy
 
 from .graph import Graph
 from .hosting import default_executor
-from .node import SchemaNode
-from .transport import LocalBus
+from .node import LocalBus, SchemaNode
 from .runtoken import RunToken
 
 

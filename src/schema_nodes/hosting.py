@@ -18,8 +18,7 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 import rclpy
 
 from .graph import Graph
-from .node import SchemaNode
-from .transport import LocalBus
+from .node import LocalBus, SchemaNode
 
 MODES = ("single", "per-layer", "per-node")
 
