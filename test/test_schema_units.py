@@ -276,3 +276,17 @@ def test_log_limiter_rate_limits():
         lim.warn("k", "bad")
     lim.warn("other", "worse")
     assert lines == ["bad", "worse"]
+
+
+def test_a_trial_ack_needs_each_reader_in_the_graph_by_name_or_among_the_unnamed():
+    """The graph names an endpoint's node only once that node's participant has said which
+    endpoints are its own; until then (minutes, under load) it is "_NODE_NAME_UNKNOWN_"."""
+    from schema_nodes.node import covers
+    unnamed = "_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_"
+    assert covers(["/k/a", "/k/b"], ["/k/a", "/k/b"])
+    assert covers([unnamed, unnamed], ["/k/a", "/k/b"])
+    assert covers(["/k/a", unnamed, "/echo"], ["/k/a", "/k/b"])
+    assert not covers(["/k/a", "/echo"], ["/k/a", "/k/b"])        # /k/b is not there
+    assert not covers(["/k/a"], ["/k/a", "/k/b"])
+    assert not covers([unnamed], ["/k/a", "/k/b"])
+    assert covers([], [])

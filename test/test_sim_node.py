@@ -224,6 +224,20 @@ def test_expected_acks_makes_the_trial_wait(harness):
     assert start["acks"] == ["a", "b"]
 
 
+@pytest.mark.parametrize("harness", [{"expected_nodes": ["/k/a", "/k/b"],
+                                      "robot_overrides": {"start_timeout": 0.5}}], indirect=True)
+def test_a_start_that_times_out_names_the_nodes_it_did_not_hear(harness):
+    h = harness
+    assert h.spin_until(lambda: h.trials)
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "/k/a"})))
+    assert h.spin_until(lambda: h.saw_tick(0))          # after start_timeout, degraded
+    assert h.sim.expected_acks == 2
+    (entry,) = h.sim.degraded
+    assert entry["node"] == "/khepera_sim" and entry["tick"] == 0
+    assert "1/2 acks" in entry["reason"] and "no ack from /k/b" in entry["reason"]
+    assert "/k/a" not in entry["reason"]
+
+
 @pytest.mark.parametrize("harness", [{"duration": 0.64}], indirect=True)
 def test_duration_ends_the_trial(harness):
     h = harness

@@ -52,7 +52,7 @@ class Session:
         self._record_poses = record_poses
         self._sim: KheperaSimNode | None = None
         token = RunToken.new()            # fresh per run: nobody else can start or steer its trials
-        acks = sum(g.schema_count() for g in self.graphs)
+        acking = [f"/{g.robot}/{name}" for g in self.graphs for name in g.names()]   # the trial acks
         files = cfg["files"]
 
         # Conflict: the trial is over once the weak robot (the metric's subject) is dead.
@@ -60,7 +60,7 @@ class Session:
         end_when_dead = (weakest_robot(cfg["world"], names),) if self.spec.metric == "survival_time" else ()
 
         def simulator(context):
-            sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_acks=acks, end_when_dead=end_when_dead,
+            sim = KheperaSimNode(seed=seed, rate=rate, duration=duration, expected_nodes=acking, end_when_dead=end_when_dead,
                                  robots=self.spec.robots, world=runconfig.abs_path(files["world"]["path"]),
                                  robot_config=runconfig.abs_path(files["robot"]["path"]),
                                  robot_overrides=cfg.get("robot_overrides") or None, context=context,

@@ -101,7 +101,9 @@ class KheperaSimNode(Node):
     duration (sim s per trial, 0 = unlimited), expected_acks, robots (count), world and
     robot_config (YAML paths, '' = the packaged defaults). `robot_overrides` (nested dict) is merged
     over khepera.yaml, e.g. {"energy": {"decay_per_tick": 0.0}} for the conflict domain.
-    `expected_readers` ({topic: n}): see expect_readers.
+    `expected_readers` ({topic: n}): see expect_readers. `expected_nodes`: the names of the
+    nodes that ack (then expected_acks is their number); a start that times out names the
+    ones it did not hear.
     Raises config.ConfigError for bad config files.
 
     Embedder API: reset(seed) -> trial dict, stats(), trajectory_sha256(), trial_time,
@@ -116,7 +118,7 @@ class KheperaSimNode(Node):
     def __init__(self, *, seed: int = 0, rate="max", duration: float = 0.0, expected_acks: int = 0,
                  robots: int = 1, world: str = "", robot_config: str = "", robot_overrides=None,
                  end_when_dead=(), node_name: str = "khepera_sim", run_token=None, teleop: bool = False,
-                 expected_readers=None,
+                 expected_readers=None, expected_nodes=(),
                  **node_kwargs):
         # The simulator is the source of /clock, so its own clock is not driven by it
         # (use_sim_time stays false here; every other node of a run has it true).
@@ -134,7 +136,8 @@ class KheperaSimNode(Node):
             description="honour /<robot>/cmd_vel_teleop over the controller", read_only=True)).value
         self.rate = parse_rate(rate_s)
         self.duration = float(duration) if duration and duration > 0 else None
-        self.expected_acks = int(expected)
+        self.expected_nodes = tuple(expected_nodes or ())
+        self.expected_acks = len(self.expected_nodes) if self.expected_nodes else int(expected)
         self.config = load_config(world_file or None, robot_file or None, robot_overrides)
         rc = self.config.robot
         self.command_timeout = rc["command_timeout"]
@@ -584,12 +587,29 @@ class KheperaSimNode(Node):
         elif self._state == "acks" and len(self._acks) >= self.expected_acks and self._readers_matched():
             self._begin()
         elif self._state == "acks" and now > self._ack_deadline:
+            missing = self._start_missing()
             self.get_logger().warning(
-                f"trial {self.trial}: {len(self._acks)}/{self.expected_acks} acks after {self.start_timeout:g} s: starting")
+                f"trial {self.trial}: {len(self._acks)}/{self.expected_acks} acks after {self.start_timeout:g} s "
+                f"({missing}): starting")
             self.degraded.append({"node": self.get_fully_qualified_name(), "tick": self.world.tick,
-                                  "reason": f"{len(self._acks)}/{self.expected_acks} acks (or readers unmatched) "
-                                            f"after start_timeout {self.start_timeout:g} s"})
+                                  "reason": f"{len(self._acks)}/{self.expected_acks} acks after start_timeout "
+                                            f"{self.start_timeout:g} s ({missing})"})
             self._begin()
+
+    def _start_missing(self) -> str:
+        """What a trial start still waits for, in words."""
+        parts = []
+        if self.expected_nodes:
+            unheard = sorted(set(self.expected_nodes) - self._acks)
+            if unheard:
+                parts.append("no ack from " + ", ".join(unheard))
+        elif len(self._acks) < self.expected_acks:
+            parts.append(f"{self.expected_acks - len(self._acks)} acks missing")
+        for out in self._all_outputs():
+            need = self._readers.get(out.topic)
+            if need and out.pub.get_subscription_count() < need:
+                parts.append(f"{out.topic}: {out.pub.get_subscription_count()}/{need} readers matched")
+        return "; ".join(parts) or "nothing missing"
 
     # ------------------------------------------------------------ results
 

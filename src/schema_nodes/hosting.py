@@ -109,8 +109,12 @@ class Supervisor:
                     dead.append(name)
         return dead
 
-    def stop_all(self, timeout: float = 5.0) -> None:
-        """SIGTERM every child's process group, wait up to ``timeout``, then SIGKILL the rest."""
+    def stop_all(self, timeout: float = 20.0) -> None:
+        """SIGTERM every child's process group, wait up to ``timeout``, then SIGKILL the rest.
+
+        The grace period is long because a child killed while it writes to another process's
+        shared-memory port leaves that port locked (Fast DDS), and whoever writes to it next
+        blocks; a healthy child stops in well under a second, a loaded one in a few."""
         self._stopping = True
         for proc in self.children.values():
             if proc.poll() is None:
@@ -359,13 +363,16 @@ class Host:
 
     # ------------------------------------------------------------------ teardown
     def shutdown(self) -> int:
-        """Stop children, destroy nodes, shut the context down; returns the exit status."""
-        status = 0
+        """Destroy our nodes and shut the context down, then stop the children; returns the
+        exit status.
+
+        Ours first, while every child is alive: destroying a node writes to the other
+        processes' shared-memory ports, and the port of a child killed while it held that
+        port's lock (one that did not stop within the grace period) would block the writer
+        for good.
+        """
         if self.supervisor is not None:
-            self.supervisor.check()
-            self.supervisor.stop_all()
-            self.supervisor.restore_signal_handlers()
-            status = self.supervisor.returncode
+            self.supervisor.check()           # a child that died during the run is a failure
         self._reap()
         for node in self.nodes:
             try:
@@ -383,6 +390,11 @@ class Host:
             except Exception:  # noqa: BLE001
                 pass
             rclpy.shutdown(context=self.context)
+        status = 0
+        if self.supervisor is not None:
+            self.supervisor.stop_all()
+            self.supervisor.restore_signal_handlers()
+            status = self.supervisor.returncode
         return status
 
     def __enter__(self):

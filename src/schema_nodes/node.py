@@ -12,7 +12,7 @@ import weakref
 from collections import deque
 from functools import partial
 from types import MappingProxyType
-from typing import Optional
+from typing import List, Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
@@ -36,6 +36,8 @@ LOCKSTEP_QOS = STREAM_QOS       # every per-tick stream, published and subscribe
 DEAD_TOPIC = "/sim/dead"
 # A schema node's last-resort timeout changed a trial: {"trial", "node", "tick", "reason"}.
 DEGRADED_TOPIC = "/sim/degraded"
+# [wall s] a trial ack still waiting for its matches this long is logged, with the reason.
+SLOW_ACK = 20.0
 
 
 def activation_topic(robot: str, schema: str) -> str:
@@ -247,6 +249,20 @@ class CountedPublisher:
         self.pub.publish(msg)
 
 
+# The node name the ROS graph gives an endpoint whose node it does not know (yet): the
+# participant's node-to-endpoint map (ros_discovery_info) lags DDS discovery, sometimes for
+# minutes under load, while the endpoint itself is already matched.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+def covers(subscribers, needed) -> bool:
+    """Whether graph subscriptions named ``subscribers`` ("/ns/name") can include one of each
+    node in ``needed``: a needed node not seen by name must be one of the unnamed ones."""
+    unnamed = sum(1 for s in subscribers if s.rsplit("/", 1)[-1] == UNKNOWN_NODE)
+    unseen = len(set(needed) - set(subscribers))
+    return len(subscribers) >= len(needed) and unseen <= unnamed
+
+
 def _can_match(offered, requested) -> bool:
     """Whether a writer with QoS ``offered`` can match a reader with ``requested`` (the two
     policies our writers set; rclpy's qos_check_compatible also flags the graph's
@@ -318,6 +334,7 @@ class SchemaNode(Node):
         self._futures = {}
         self._trial = None
         self._ack_pending = None
+        self._ack_since = None          # wall time the pending ack began to wait
         self._gate = TrialGate(run_token)    # only the run's own trials reset this node
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
@@ -559,30 +576,57 @@ class SchemaNode(Node):
         each writer has matched every remote node that needs it and every subscriber the
         graph shows (an observer there at the start sees the whole trial); cmd_vel and the
         acks at least one (the simulator)."""
-        if any(sub.get_publisher_count() < 1 for sub in self._subs):
-            return False
-        if not all(client.service_is_ready() for client in self._percept_clients.values()):
-            return False
+        return self.unmatched() is None
+
+    def unmatched(self) -> Optional[str]:
+        """What :meth:`matched` still waits for, in words (None: nothing)."""
+        for sub in self._subs:
+            if sub.get_publisher_count() < 1:
+                return f"a publisher on {sub.topic_name}"
+        for prov, client in self._percept_clients.items():
+            if not client.service_is_ready():
+                return f"the percept service of {prov}"
         for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
             if pub is not None and not self._writer_matched(pub.pub, pub.topic, self._readers.get(pub, ())):
-                return False
+                return f"the subscribers of {pub.topic} ({self._match_state(pub.pub, pub.topic, self._readers.get(pub, ()))})"
         outs = [(p, p.topic_name) for p in self._out_pubs.values()] + [(self._ack_pub.pub, self._ack_pub.topic)]
-        return all(self._writer_matched(p, topic, (), 1) for p, topic in outs)
+        for pub, topic in outs:
+            if not self._writer_matched(pub, topic, (), 1):
+                return f"the subscribers of {topic} ({self._match_state(pub, topic, ())})"
+        return None
+
+    def _subscribers(self, pub, topic: str) -> List[str]:
+        """Node names ("/ns/name") of the QoS-compatible subscriptions the graph shows on ``topic``."""
+        return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_subscriptions_info_by_topic(topic)
+                if _can_match(pub.qos_profile, i.qos_profile)]
+
+    def _match_state(self, pub, topic: str, needed) -> str:
+        names = self._subscribers(pub, topic)
+        missing = sorted(set(needed) - set(names))
+        return (f"{pub.get_subscription_count()} matched of {len(names)} in the graph: {', '.join(sorted(names))}"
+                + (f"; not in the graph by name: {', '.join(missing)}" if missing else ""))
 
     def _writer_matched(self, pub, topic: str, needed, at_least: int = 0) -> bool:
         """Whether ``pub`` has matched every QoS-compatible subscription the graph shows on
         ``topic`` (at least ``at_least``), and those include one of each node in ``needed``."""
-        infos = [i for i in self.get_subscriptions_info_by_topic(topic) if _can_match(pub.qos_profile, i.qos_profile)]
-        if len(infos) < max(at_least, len(needed)):
+        names = self._subscribers(pub, topic)
+        if len(names) < at_least or not covers(names, needed):
             return False
-        if needed and not set(needed) <= {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}:
-            return False
-        return pub.get_subscription_count() >= len(infos)
+        return pub.get_subscription_count() >= len(names)
 
     def _try_ack(self) -> None:
-        if self.matched():
+        waiting = self.unmatched()
+        if waiting is None:
             self._send(self._ack_pub, self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
+            self._ack_since = None
+            return
+        now = time.monotonic()
+        if self._ack_since is None:
+            self._ack_since = now
+        elif now - self._ack_since > SLOW_ACK:      # tells a user why a start hangs; changes nothing
+            self._log.warn("slow-ack", f"{self.schema.name}: trial {self._ack_pending!r} not acked after "
+                                       f"{now - self._ack_since:.0f} s: waiting for {waiting}")
 
     # ------------------------------------------------------------------ actions
     def kill(self) -> None:
