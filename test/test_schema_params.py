@@ -6,7 +6,6 @@ schema parameter is listed, described and readable, `use_sim_time` is on, a stru
 parameter is refused with a reason, a bad value is refused by the schema itself, and an
 accepted change is not applied to the running trial but to the next one.
 """
-import os
 
 import pytest
 from rcl_interfaces.msg import ParameterType
@@ -46,17 +45,24 @@ class Asker:
         return future.result()
 
 
-def run_trial(host, nodes, key, trial, start_tick, expected_acks):
-    def make(ctx):
-        nodes[key] = LockstepDriver(ctx, "toy", toy_script(), start_tick=start_tick, trial=trial,
-                                    expected_acks=expected_acks, node_name=f"driver_{key}")
-        return nodes[key]
-    host._add(make(host.context))
-    assert host.spin_until(lambda: nodes[key].done, 300), f"stuck: acks {nodes[key].acks}"
-    return [(round(lin, 9), round(ang, 9)) for _, lin, ang in nodes[key].commands]
+def run_trial(host, nodes, key, trial, start_tick, expected_acks, log=None):
+    """One trial driven by a fresh stand-in simulator; the previous one goes first (a run
+    has one simulator: its trial and tick writers are the only ones)."""
+    for old in [k for k in nodes if k.startswith("driver_")]:
+        driver = nodes.pop(old)
+        host.executor.remove_node(driver)
+        host.nodes.remove(driver)
+        driver.destroy_node()
+    driver = LockstepDriver(host.context, "toy", toy_script(), start_tick=start_tick, trial=trial,
+                            expected_acks=expected_acks, node_name=f"driver_{key}")
+    nodes[f"driver_{key}"] = nodes[key] = driver
+    host._add(driver)
+    assert host.spin_until(lambda: driver.done, 300), \
+        f"stuck: acks {sorted(driver.acks)}\n" + ("" if log is None else log.read_text()[-3000:])
+    return [(round(lin, 9), round(ang, 9)) for _, lin, ang in driver.commands]
 
 
-def test_ros_param_list_get_describe_set_from_another_process():
+def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
     graph = toy_graph()
     nodes = {}
 
@@ -64,7 +70,9 @@ def test_ros_param_list_get_describe_set_from_another_process():
         nodes["asker"] = Node("param_asker", context=ctx)
         return nodes["asker"]
 
-    with Host(graph, mode="per-layer", extra_nodes=[asker], child_log=open(os.devnull, "w")) as host:
+    log = tmp_path / "children.log"
+    with open(log, "w") as child_log, \
+            Host(graph, mode="per-layer", extra_nodes=[asker], child_log=child_log) as host:
         ask = Asker(host, nodes["asker"])
         forward = ask.client("/toy/move_forward")
         names = ask.wait(forward.list_parameters()).result.names
@@ -77,7 +85,7 @@ def test_ros_param_list_get_describe_set_from_another_process():
         assert described["params.speed"].type == ParameterType.PARAMETER_DOUBLE
         assert described["schema.threshold"].read_only
 
-        first = run_trial(host, nodes, "first", 1, 5, graph.schema_count())
+        first = run_trial(host, nodes, "first", 1, 5, graph.schema_count(), log)
         assert (0.1, 0.0) in first
 
         def set_one(client, name, value):
@@ -94,7 +102,7 @@ def test_ros_param_list_get_describe_set_from_another_process():
         values = ask.wait(forward.get_parameters(["params.speed"])).values
         assert values[0].double_value == 0.05
 
-        second = run_trial(host, nodes, "second", 2, 5 + len(toy_script()), graph.schema_count())
+        second = run_trial(host, nodes, "second", 2, 5 + len(toy_script()), graph.schema_count(), log)
     forward_ticks = [i for i, c in enumerate(first) if c[0] == 0.1]
     assert forward_ticks and all(second[i][0] == 0.05 for i in forward_ticks)
     assert [c[1] for c in second] == [c[1] for c in first]                  # only the speed changed
