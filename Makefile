@@ -24,7 +24,8 @@ run: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
 
 test: $(STAMP)
-	$(ROS_ENV) $(PY) -m pytest $(ARGS)
+	# Two workers (2 cores); each test module runs on a ROS domain of its own (test/conftest.py).
+	$(ROS_ENV) $(PY) -m pytest -n 2 $(ARGS)
 
 bench: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bench.py all

@@ -18,12 +18,22 @@ import khepera_sim.raycast  # noqa: E402,F401
 _DOMAINS = itertools.count()
 
 
+def _module_domain(k: int) -> int:
+    """ROS domain of the k-th test module: steps of 4 (an evaluation's workers take the next
+    ones); under pytest-xdist each worker has a range of its own."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")            # "gw0", "gw1", ...
+    if worker is None:
+        return 1 + (int(os.environ["ROS_DOMAIN_ID"]) - 1 + 4 * k) % 97
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    span = 96 // count
+    return 1 + int(worker[2:]) * span + (4 * k) % (span - 4)
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _fresh_ros_domain():
-    """Each test module on a domain of its own (stepping by 4: an evaluation's workers take
-    the next ones): a module's processes never meet what an earlier module left behind."""
-    base = int(os.environ["ROS_DOMAIN_ID"])
+    """Each test module on a domain of its own: its processes never meet what an earlier
+    module (or the other worker) left behind."""
     previous = os.environ["ROS_DOMAIN_ID"]
-    os.environ["ROS_DOMAIN_ID"] = str(1 + (base - 1 + 4 * next(_DOMAINS)) % 97)
+    os.environ["ROS_DOMAIN_ID"] = str(_module_domain(next(_DOMAINS)))
     yield
     os.environ["ROS_DOMAIN_ID"] = previous
