@@ -45,18 +45,16 @@ class Asker:
         return future.result()
 
 
-def run_trial(host, nodes, key, trial, start_tick, expected_acks, log=None):
-    """One trial driven by a fresh stand-in simulator; the previous one goes first (a run
-    has one simulator: its trial and tick writers are the only ones)."""
-    for old in [k for k in nodes if k.startswith("driver_")]:
-        driver = nodes.pop(old)
-        host.executor.remove_node(driver)
-        host.nodes.remove(driver)
-        driver.destroy_node()
-    driver = LockstepDriver(host.context, "toy", toy_script(), start_tick=start_tick, trial=trial,
-                            expected_acks=expected_acks, node_name=f"driver_{key}")
-    nodes[f"driver_{key}"] = nodes[key] = driver
-    host._add(driver)
+def run_trial(host, nodes, trial, start_tick, expected_acks, log=None):
+    """One trial of the stand-in simulator: the first makes it, later ones reset it (a new
+    /sim/trial from the same writers, as the real simulator's reset)."""
+    driver = nodes.get("driver")
+    if driver is None:
+        driver = nodes["driver"] = LockstepDriver(host.context, "toy", toy_script(), start_tick=start_tick,
+                                                  trial=trial, expected_acks=expected_acks, node_name="driver")
+        host._add(driver)
+    else:
+        driver.new_trial(trial, start_tick)
     assert host.spin_until(lambda: driver.done, 300), \
         f"stuck: acks {sorted(driver.acks)}\n" + ("" if log is None else log.read_text()[-3000:])
     return [(round(lin, 9), round(ang, 9)) for _, lin, ang in driver.commands]
@@ -85,7 +83,7 @@ def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
         assert described["params.speed"].type == ParameterType.PARAMETER_DOUBLE
         assert described["schema.threshold"].read_only
 
-        first = run_trial(host, nodes, "first", 1, 5, graph.schema_count(), log)
+        first = run_trial(host, nodes, 1, 5, graph.schema_count(), log)
         assert (0.1, 0.0) in first
 
         def set_one(client, name, value):
@@ -102,7 +100,7 @@ def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
         values = ask.wait(forward.get_parameters(["params.speed"])).values
         assert values[0].double_value == 0.05
 
-        second = run_trial(host, nodes, "second", 2, 5 + len(toy_script()), graph.schema_count(), log)
+        second = run_trial(host, nodes, 2, 5 + len(toy_script()), graph.schema_count(), log)
     forward_ticks = [i for i, c in enumerate(first) if c[0] == 0.1]
     assert forward_ticks and all(second[i][0] == 0.05 for i in forward_ticks)
     assert [c[1] for c in second] == [c[1] for c in first]                  # only the speed changed

@@ -201,6 +201,8 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
     each tick of ``script`` publishes the six IR ranges and /clock and waits for the robot's
     ``cmd_vel`` of that tick before the next. ``node.commands`` collects (tick, linear, angular);
     ``node.done`` turns true after the last tick; ``node.timing`` holds (first, last) wall times.
+    ``node.new_trial(trial, start_tick)`` runs the script again as a new trial (as a reset of
+    the simulator does: same writers, a new /sim/trial).
     """
     from geometry_msgs.msg import TwistStamped
     from rclpy.node import Node
@@ -217,32 +219,37 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
             super().__init__(node_name or f"lockstep_driver_{robot}", context=context,
                              start_parameter_services=False, enable_rosout=False)
             self.script = [list(r) for r in script]
-            self.start_tick = start_tick
-            self.tick = None
-            self.commands, self.drive_in_control, self.acks, self.timeouts = [], [], set(), 0
-            self.done = False
-            self.timing = [None, None]
+            self.drive_in_control, self.timeouts = [], 0
             self.ir = [self.create_publisher(Range, f"/{robot}/" + IR_TOPIC.format(i=i), LOCKSTEP_QOS) for i in range(IR_COUNT)]
             self.clock = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
             self.trial_pub = self.create_publisher(String, "/sim/trial", LATCHED_QOS)
             self.create_subscription(TwistStamped, f"/{robot}/cmd_vel", self._on_cmd, LOCKSTEP_QOS)
             self.create_subscription(String, f"/{robot}/drive_in_control", self._on_dic, LOCKSTEP_QOS)
             self.create_subscription(String, "/sim/trial_ack", self._on_ack, LOCKSTEP_QOS)
+            self._sent_at = 0.0
+            self.new_trial(trial, start_tick)
+            self.create_timer(0.05, self._on_timer)
+
+        def new_trial(self, trial, start_tick: int) -> None:
+            """Announce trial ``trial`` starting at ``start_tick`` and run the script again."""
+            self.trial, self.start_tick = trial, start_tick
+            self.tick = None
+            self.commands, self.acks = [], set()
+            self.done = False
+            self.timing = [None, None]
             self.trial_pub.publish(String(data=json.dumps({"trial": trial, "seed": 0, "start_tick": start_tick,
                                                            "robots": [robot]})))
-            self._sent_at = 0.0
-            self.create_timer(0.05, self._on_timer)
 
         def _on_ack(self, msg):
             data = json.loads(msg.data)
-            if data.get("trial") == trial:
+            if data.get("trial") == self.trial:
                 self.acks.add(data["node"])
             if self.tick is None and len(self.acks) >= expected_acks and self._matched():
-                self._publish(start_tick)
+                self._publish(self.start_tick)
 
         def _on_timer(self):
             if self.tick is None and len(self.acks) >= expected_acks and self._matched():
-                self._publish(start_tick)
+                self._publish(self.start_tick)
             elif self.tick is not None and not self.done and time.monotonic() - self._sent_at > command_timeout:
                 self.timeouts += 1
                 self.get_logger().warning(f"no cmd_vel for tick {self.tick}; advancing")
@@ -258,7 +265,7 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
                 self.timing[0] = time.monotonic()
             self.tick = tick
             self._sent_at = time.monotonic()
-            ranges = self.script[tick - start_tick]
+            ranges = self.script[tick - self.start_tick]
             for i, pub in enumerate(self.ir):
                 pub.publish(make_range(tick, robot, i, ranges[i]))
             clock = Clock()
@@ -266,7 +273,7 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
             self.clock.publish(clock)
 
         def _next(self):
-            if self.tick - start_tick + 1 >= len(self.script):
+            if self.tick - self.start_tick + 1 >= len(self.script):
                 self.done = True
                 self.timing[1] = time.monotonic()
             else:
