@@ -332,12 +332,20 @@ class KheperaSimNode(Node):
         known = {out.topic for out in self._all_outputs()}
         self._readers = {t: int(n) for t, n in counts.items() if t in known and n > 0}
 
-    def _readers_matched(self) -> bool:
+    def _unmatched_readers(self) -> list:
+        """[(topic, readers matched, readers needed)] of the writers still short of their
+        lockstep readers."""
+        short = []
         for out in self._all_outputs():
             need = self._readers.get(out.topic)
-            if need and out.pub.get_subscription_count() < need:
-                return False
-        return True
+            if need:
+                have = out.pub.get_subscription_count()
+                if have < need:
+                    short.append((out.topic, have, need))
+        return short
+
+    def _readers_matched(self) -> bool:
+        return not self._unmatched_readers()
 
     def _try_begin(self) -> None:
         if len(self._acks) >= self.expected_acks and self._readers_matched():
@@ -605,10 +613,7 @@ class KheperaSimNode(Node):
                 parts.append("no ack from " + ", ".join(unheard))
         elif len(self._acks) < self.expected_acks:
             parts.append(f"{self.expected_acks - len(self._acks)} acks missing")
-        for out in self._all_outputs():
-            need = self._readers.get(out.topic)
-            if need and out.pub.get_subscription_count() < need:
-                parts.append(f"{out.topic}: {out.pub.get_subscription_count()}/{need} readers matched")
+        parts += [f"{topic}: {have}/{need} readers matched" for topic, have, need in self._unmatched_readers()]
         return "; ".join(parts) or "nothing missing"
 
     # ------------------------------------------------------------ results

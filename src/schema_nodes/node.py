@@ -543,6 +543,7 @@ class SchemaNode(Node):
             self._percept_clients[prov].remove_pending_request(future)
         self._futures.clear()
         self._ack_pending = trial["trial"]
+        self._ack_since = None                       # a slow ack is timed per trial
         self._try_ack()
 
     def _on_dead(self, msg: String) -> None:
