@@ -1,5 +1,6 @@
 """Clean shutdown of bringup.py in per-node hosting: Ctrl-C, SIGTERM and a killed child stop
-every process it started within seconds, leave no orphans, and set the exit status."""
+every process it started (a child that does not stop within the supervisor's grace period is
+killed), leave no orphans, and set the exit status."""
 import os
 import re
 import signal
@@ -9,6 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from schema_nodes.hosting import Supervisor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,13 +50,25 @@ def start_bringup(domain: int):
     return proc, pids
 
 
-def finish(proc, timeout=20.0):
+# bringup's own teardown, then Supervisor.stop_all's grace and kill, with room for a loaded
+# machine: a stop that takes longer is a hang.
+STOP_BUDGET = 10.0 + Supervisor.GRACE + 2.0 + 20.0
+
+
+def finish(proc, pids, timeout=STOP_BUDGET):
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        # The children hold our pipe too: kill them as well, or reading it never ends.
         os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-        pytest.fail(f"bringup did not stop within {timeout} s:\n{out}")
+        for p in pids:
+            if alive(p):
+                os.kill(p, signal.SIGKILL)
+        try:
+            out, _ = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired as err:
+            out = err.output or ""
+        pytest.fail(f"bringup did not stop within {timeout:.0f} s:\n{out}")
     return out
 
 
@@ -72,7 +87,7 @@ def test_no_orphans_and_exit_status(how, offset):
             os.kill(pids[len(pids) // 2], signal.SIGKILL)
         else:
             proc.send_signal(getattr(signal, how))
-        out = finish(proc)  # fails if stopping takes longer than its timeout
+        out = finish(proc, pids)  # fails if stopping takes longer than its budget
         deadline = time.monotonic() + 5
         while any(alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -83,6 +98,9 @@ def test_no_orphans_and_exit_status(how, offset):
         else:
             assert proc.returncode == 0, out
             assert "trajectory sha256" in out, out            # the summary is printed
+            assert "stopped by " + how in out, out
+            # A signal is no error: nothing raised out of a node's callback (rclpy logs that FATAL).
+            assert "FATAL" not in out and "Traceback" not in out, out
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -133,23 +133,28 @@ class Session:
         self.wall_start = time.monotonic()
         return self.sim.reset(seed)
 
-    def run_trial(self, timeout: float | None = None, on_progress=None, progress_every: float = 0.25) -> dict:
+    def run_trial(self, timeout: float | None = None, on_progress=None, progress_every: float = 0.25,
+                  stop_when=None) -> dict:
         """Spin until the current trial ends; returns its summary.
 
         timeout: wall seconds (default: generous for the duration at the given rate).
         on_progress: called with the session every `progress_every` wall seconds.
+        stop_when: a callable; once it returns true the trial is left unfinished and its
+        summary so far returned (Ctrl-C: a flag set by a signal handler, so no exception is
+        raised from inside a node's callback).
         """
+        stopped = stop_when or (lambda: False)
         if timeout is None:
             pace = 1.0 if self.rate == "max" else 1.0 / float(self.rate)
             timeout = 120.0 + 20.0 * self.duration * pace
         deadline = time.monotonic() + timeout
         next_progress = time.monotonic()
-        while not self.sim.finished:
+        while not self.sim.finished and not stopped():
             now = time.monotonic()
             if now > deadline:
                 raise TrialTimeout(f"trial did not finish within {timeout:.0f} s of wall time "
                                    f"(sim time {self.sim.trial_time:.1f} s)")
-            self.host.spin_until(lambda: self.sim.finished, timeout=min(progress_every, deadline - now))
+            self.host.spin_until(lambda: self.sim.finished or stopped(), timeout=min(progress_every, deadline - now))
             if on_progress and time.monotonic() >= next_progress:
                 on_progress(self)
                 next_progress = time.monotonic() + progress_every

@@ -58,6 +58,8 @@ class Supervisor:
     ``check()`` returns the children that died; the caller (Host) then stops the rest.
     """
 
+    GRACE = 20.0   # seconds a child has to stop after SIGTERM before it is killed
+
     def __init__(self, env: Optional[dict] = None):
         self.env = ros_env(env)
         self.children: Dict[str, subprocess.Popen] = {}
@@ -109,7 +111,7 @@ class Supervisor:
                     dead.append(name)
         return dead
 
-    def stop_all(self, timeout: float = 20.0) -> None:
+    def stop_all(self, timeout: float = GRACE) -> None:
         """SIGTERM every child's process group, wait up to ``timeout``, then SIGKILL the rest.
 
         The grace period is long because a child killed while it writes to another process's

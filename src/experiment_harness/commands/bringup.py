@@ -68,7 +68,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 class Stop(Exception):
-    """Raised from a signal handler to leave the spin loop."""
+    """Raised from a signal handler to abandon the start-up (during the trial a flag is set)."""
 
 
 def main(argv=None) -> int:
@@ -121,8 +121,14 @@ def main(argv=None) -> int:
         monitor["node"] = ControlMonitor(robots, context=context)
         return monitor["node"]
 
+    # While the trial runs a signal only sets a flag that run_trial polls: an exception
+    # raised there would come out of a node's callback (logged by rclpy as FATAL).
+    stop = {"by": None, "raise": True}
+
     def on_signal(signum, frame):
-        raise Stop(signal.Signals(signum).name)
+        stop["by"] = signal.Signals(signum).name
+        if stop["raise"]:
+            raise Stop(stop["by"])
 
     status = 0
     session = None
@@ -144,9 +150,12 @@ def main(argv=None) -> int:
               f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
               + (f", faults {' '.join(f.spec for f in faults)}" if faults else ""), flush=True)
         show = None if line is None else (lambda s: line.show(status_text(s, monitor["node"])))
-        summary = session.run_trial(on_progress=show)
-    except Stop as stop:
-        reason = f"stopped by {stop}"
+        stop["raise"] = False
+        summary = session.run_trial(on_progress=show, stop_when=lambda: stop["by"] is not None)
+        if stop["by"] is not None:
+            reason = f"stopped by {stop['by']}"
+    except Stop as stopped:
+        reason = f"stopped by {stopped}"
     except TrialTimeout as err:
         print(f"\nbringup: {err}", file=sys.stderr)
         reason, status = "timeout", 1
