@@ -53,7 +53,7 @@ def _run(context, bag, ticks, storage="mcap", take="poll", feed=(), info=None, t
             import fnmatch
             names = [t for t in [*sim.topics, *resp.published]
                      if any(fnmatch.fnmatchcase(t, p) for p in topics)]
-            assert rec.wait_for_topics(names, ex, timeout=10)
+            assert rec.wait_for_topics(names, ex, timeout=30)
         run_lockstep(ex, sim, resp, timeout=30, min_subscribers=0 if topics else 1)
         expected = dict(sim.published, **resp.published)
         end = time.monotonic() + 3
@@ -69,13 +69,33 @@ def _run(context, bag, ticks, storage="mcap", take="poll", feed=(), info=None, t
             node.destroy_node()
 
 
+def _streamed_counts(mcap_file):
+    """Messages per topic in an MCAP file read as a stream (a killed writer's file too)."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    counts, channels = {}, {}
+    if not Path(mcap_file).exists():
+        return counts
+    with open(mcap_file, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if type(record).__name__ == "Channel":
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = channels[record.channel_id]
+                    counts[topic] = counts.get(topic, 0) + 1
+        except Exception:  # noqa: BLE001 - the unfinished tail
+            pass
+    return counts
+
+
 def _bag_counts(bag):
     from rosbags.highlevel import AnyReader
     with AnyReader([Path(bag)]) as reader:
         return {c.topic: c.msgcount for c in reader.connections}
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize("take", ["poll", "callback"])
 def test_lockstep_full_speed_nothing_lost(context, tmp_path, take):
     bag = tmp_path / "bag"
@@ -87,7 +107,7 @@ def test_lockstep_full_speed_nothing_lost(context, tmp_path, take):
     assert on_disk["/run/config"] == 1
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 def test_bag_contents_rosbags_and_mcap(context, tmp_path):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
@@ -155,7 +175,7 @@ def test_bag_contents_rosbags_and_mcap(context, tmp_path):
         assert {t: n.get(t) for t in expected} == expected
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 def test_sqlite3_storage(context, tmp_path):
     from rosbags.highlevel import AnyReader
     bag = tmp_path / "bag"
@@ -170,7 +190,7 @@ def test_sqlite3_storage(context, tmp_path):
     assert len(charges) == 100 and charges[0] == pytest.approx(0.999)
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 def test_topic_list_and_patterns(context, tmp_path):
     bag = tmp_path / "bag"
     wanted = [f"/{ROBOTS[0]}/pose", P + "/clock"]
@@ -218,21 +238,28 @@ def _stop(proc, sig=signal.SIGKILL):
             proc.wait(timeout=5)
 
 
+# History of the writers the recorder process reads in these tests: more than they publish
+# per topic before the recorder stops, so none is dropped however far it lags (the default
+# of 100 loses samples across processes when the machine is busy: publisher sequence gaps).
+CROSS_PROCESS_DEPTH = 5000
+
+
 def _external_run(context, ticks, stop_after=None):
     """Lockstep run in this process; the recorder subprocess is the only other subscriber.
     With ``stop_after``, returns after that many ticks while the run goes on."""
     n = next(_names)
     ex = EventsExecutor(context=context)
-    # paced (2 ms per tick): across processes DDS can drop samples in transport when this
-    # machine is loaded, and a KEEP_LAST(100) writer cannot resend what it no longer has;
+    # paced (2 ms per tick), and writers deep enough (CROSS_PROCESS_DEPTH) that a recorder
+    # process a loaded machine lets fall behind still finds every sample in their history;
     # the full-speed no-loss tests run the recorder in-process (the supported way)
     sim = SyntheticSim(ticks=ticks, robots=ROBOTS[:1], feed_ticks=[12], name=f"xsim{n}",
-                       context=context, prefix=P, pace=0.002)
-    resp = Responder(robots=ROBOTS[:1], name=f"xresp{n}", context=context, prefix=P)
+                       context=context, prefix=P, pace=0.002, depth=CROSS_PROCESS_DEPTH)
+    resp = Responder(robots=ROBOTS[:1], name=f"xresp{n}", context=context, prefix=P,
+                     depth=CROSS_PROCESS_DEPTH)
     ex.add_node(sim)
     ex.add_node(resp)
     try:
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60   # a recorder process starting on a loaded machine
         while not (sim.matched(1) and resp.matched()):
             assert time.monotonic() < deadline, "recorder never subscribed"
             ex.spin_once(timeout_sec=0.05)
@@ -241,14 +268,14 @@ def _external_run(context, ticks, stop_after=None):
             assert time.monotonic() < deadline, "recorder never subscribed to cmd_vel"
             ex.spin_once(timeout_sec=0.05)
         sim.start()
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120
         while not sim.done and (stop_after is None or sim.tick - sim.start_tick < stop_after):
             assert time.monotonic() < deadline
             ex.spin_once(timeout_sec=0.05)
         # the recorder in its process has acknowledged everything (DDS repairs a sample lost
         # in transport on the next heartbeat: the publishers must live until then)
         if stop_after is None:
-            assert sim.wait_for_all_acked(10.0) and resp.wait_for_all_acked(10.0)
+            assert sim.wait_for_all_acked(30.0) and resp.wait_for_all_acked(30.0)
         return dict(sim.published, **resp.published)
     finally:
         ex.shutdown()
@@ -256,7 +283,7 @@ def _external_run(context, ticks, stop_after=None):
         resp.destroy_node()
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize("sig", [signal.SIGINT])     # SIGTERM: the mid-run test below
 def test_record_script_clean_shutdown(context, tmp_path, sig):
     bag = tmp_path / "bag"
@@ -265,7 +292,7 @@ def test_record_script_clean_shutdown(context, tmp_path, sig):
         expected = _external_run(context, ticks=150)
         time.sleep(0.1)
         os.killpg(proc.pid, sig)
-        out, _ = proc.communicate(timeout=15)
+        out, _ = proc.communicate(timeout=60)
     finally:
         _stop(proc)
     assert proc.returncode == 0, out
@@ -275,7 +302,7 @@ def test_record_script_clean_shutdown(context, tmp_path, sig):
     assert on_disk["/run/config"] == 1
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 def test_record_script_sigterm_mid_run_leaves_readable_bag(context, tmp_path):
     bag = tmp_path / "bag"
     proc = _start_recorder(bag)
@@ -283,21 +310,25 @@ def test_record_script_sigterm_mid_run_leaves_readable_bag(context, tmp_path):
         n = next(_names)
         ex = EventsExecutor(context=context)
         sim = SyntheticSim(ticks=100_000, robots=ROBOTS[:1], name=f"msim{n}", context=context,
-                           prefix=P, pace=0.002)
-        resp = Responder(robots=ROBOTS[:1], name=f"mresp{n}", context=context, prefix=P)
+                           prefix=P, pace=0.002, depth=CROSS_PROCESS_DEPTH)
+        resp = Responder(robots=ROBOTS[:1], name=f"mresp{n}", context=context, prefix=P,
+                         depth=CROSS_PROCESS_DEPTH)
         ex.add_node(sim)
         ex.add_node(resp)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60   # a recorder process starting on a loaded machine
         while not (sim.matched(1) and resp.matched()):
             assert time.monotonic() < deadline
             ex.spin_once(timeout_sec=0.05)
         sim.start()
         while sim.tick - sim.start_tick < 200:
             ex.spin_once(timeout_sec=0.05)
+        # The recorder has every sample of those ticks (its reader acknowledged them), however
+        # far a loaded machine let its process fall behind; the run goes on after the signal.
+        assert sim.wait_for_all_acked(60.0)
         os.killpg(proc.pid, signal.SIGTERM)       # while messages are streaming in
-        while proc.poll() is None and time.monotonic() < deadline + 15:
+        while proc.poll() is None and time.monotonic() < deadline + 60:
             ex.spin_once(timeout_sec=0.01)
-        out = proc.communicate(timeout=10)[0]
+        out = proc.communicate(timeout=60)[0]
         ex.shutdown()
         sim.destroy_node()
         resp.destroy_node()
@@ -316,10 +347,8 @@ def test_record_script_sigterm_mid_run_leaves_readable_bag(context, tmp_path):
     assert ticks == list(range(10, 10 + len(ticks)))
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)
 def test_record_script_sigkill_then_reindex(context, tmp_path):
-    from mcap.records import Message
-    from mcap.stream_reader import StreamReader
     from rosbags.highlevel import AnyReader
 
     from recording.bagreader import load_run
@@ -328,7 +357,14 @@ def test_record_script_sigkill_then_reindex(context, tmp_path):
     proc = _start_recorder(bag, "--flush-period", "0.2")
     try:
         expected = _external_run(context, ticks=150)
-        time.sleep(0.8)                       # > flush period: everything is on disk
+        # Kill once everything is on disk (the flush period is 0.2 s of the recorder's
+        # time; a loaded machine may give it less than that of ours), bounded for a hang.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            counts = _streamed_counts(bag / "bag.mcap")
+            if {t: counts.get(t) for t in expected} == expected:
+                break
+            time.sleep(0.2)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
@@ -338,18 +374,7 @@ def test_record_script_sigkill_then_reindex(context, tmp_path):
     with pytest.raises(Exception):
         with AnyReader([bag]):
             pass
-    counts = {}
-    channels = {}
-    with open(mcap_file, "rb") as f:
-        try:
-            for record in StreamReader(f).records:
-                if type(record).__name__ == "Channel":
-                    channels[record.id] = record.topic
-                elif isinstance(record, Message):
-                    topic = channels[record.channel_id]
-                    counts[topic] = counts.get(topic, 0) + 1
-        except Exception:  # noqa: BLE001 - the unfinished tail
-            pass
+    counts = _streamed_counts(mcap_file)
     assert {t: counts.get(t) for t in expected} == expected
     # the analysis reads it as it is (streaming fallback)
     run = load_run(bag)
@@ -366,7 +391,7 @@ def test_record_script_sigkill_then_reindex(context, tmp_path):
     assert json.loads(metadata(bag)["custom_data"]["run_config"])["seed"] == 3
 
 
-@pytest.mark.timeout(30)
+@pytest.mark.timeout(120)
 def test_record_script_errors_and_help(tmp_path):
     (tmp_path / "exists").mkdir()
     run = lambda *a: subprocess.run([sys.executable, str(RECORD), *a], env=_env(),  # noqa: E731

@@ -47,8 +47,12 @@ class SyntheticSim(Node):
 
     def __init__(self, ticks=100, robots=("khepera1",), start_tick=10, feed_ticks=(),
                  death_ticks=None, camera_width=50, trial=1, seed=7, name="khepera_sim",
-                 schemas=SCHEMAS, strengths=None, context=None, prefix="", pace=None):
+                 schemas=SCHEMAS, strengths=None, context=None, prefix="", pace=None, depth=100):
         super().__init__(name, context=context)
+        # depth: each writer's history; a reader in another process that falls further
+        # behind than this loses samples (KEEP_LAST), so cross-process tests pass more
+        self._qos = QoSProfile(reliability=LOCKSTEP_QOS.reliability, durability=LOCKSTEP_QOS.durability,
+                               history=HistoryPolicy.KEEP_LAST, depth=depth)
         # pace: at most one tick per `pace` wall seconds (None: as fast as answered)
         self._pace_due = None
         self._pace = pace
@@ -83,12 +87,12 @@ class SyntheticSim(Node):
             for s in self.schemas:
                 self._pub(f"/{r}/{s}/activation", String)
             self.create_subscription(TwistStamped, f"/{r}/cmd_vel",
-                                     lambda m, _r=r: self._on_cmd(_r, m), LOCKSTEP_QOS)
+                                     lambda m, _r=r: self._on_cmd(_r, m), self._qos)
         for topic, cls in (("/clock", Clock), ("/sim/events", String), ("/sim/trial", String)):
             self._pub(prefix + topic, cls)
 
     def _pub(self, topic, cls):
-        self._pubs[topic] = self.create_publisher(cls, topic, LOCKSTEP_QOS)
+        self._pubs[topic] = self.create_publisher(cls, topic, self._qos)
         self.published[topic] = 0
 
     def publish(self, topic, msg):
@@ -224,10 +228,12 @@ def _feed_pairs(feed_ticks, robots):
 class Responder(Node):
     """Answers every /clock of tick k with each robot's cmd_vel stamped t_k."""
 
-    def __init__(self, robots=("khepera1",), name="responder", context=None, prefix=""):
+    def __init__(self, robots=("khepera1",), name="responder", context=None, prefix="", depth=100):
         super().__init__(name, context=context)
         self.published = {}
-        self._pubs = {r: self.create_publisher(TwistStamped, f"/{r}/cmd_vel", LOCKSTEP_QOS)
+        qos = QoSProfile(reliability=LOCKSTEP_QOS.reliability, durability=LOCKSTEP_QOS.durability,
+                         history=HistoryPolicy.KEEP_LAST, depth=depth)
+        self._pubs = {r: self.create_publisher(TwistStamped, f"/{r}/cmd_vel", qos)
                       for r in robots}
         for r in robots:
             self.published[f"/{r}/cmd_vel"] = 0
