@@ -57,11 +57,14 @@ def worker(argv=None) -> int:
     from . import faults as fault_mod
     from .session import Session
 
-    stop = {"now": False}
+    # During a trial SIGTERM only sets the flag run_trial polls (raised there it would come
+    # out of a node's callback, which rclpy logs as FATAL); elsewhere it interrupts.
+    stop = {"now": False, "in_trial": False}
 
     def on_signal(signum, frame):
         stop["now"] = True
-        raise KeyboardInterrupt
+        if not stop["in_trial"]:
+            raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
     cfg = runconfig.load(args.tree, world_file=args.world, params_file=args.params)
@@ -74,7 +77,11 @@ def worker(argv=None) -> int:
                 for i, seed in enumerate(seeds):
                     if i > 0:
                         session.reset(seed)
-                    summary = session.run_trial()
+                    stop["in_trial"] = True
+                    summary = session.run_trial(stop_when=lambda: stop["now"])
+                    stop["in_trial"] = False
+                    if stop["now"]:
+                        raise KeyboardInterrupt     # the unfinished trial is not reported
                     poses = [p for k, p in enumerate(session.poses) if k % POSE_EVERY == 0]
                     line = {"strategy": strategy, "seed": seed, "summary": summary, "poses": poses}
                     print(json.dumps(line), flush=True)
