@@ -7,7 +7,8 @@ the ros2 command line (the pip-installed rclpy is enough).
 A plain subscription with the default QoS (reliable, volatile, depth 10), as `ros2 topic
 echo` makes. Run it on the ROS_DOMAIN_ID the bringup printed, with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. Exits 0 after --count messages, 1 if none came
-within --wait seconds of wall time (default: wait for ever).
+within --wait seconds of wall time (default: wait for ever). "listening on TOPIC" goes to
+stderr once the subscription exists.
 """
 import argparse
 import sys
@@ -32,6 +33,8 @@ def main(argv=None) -> int:
         print(msg.data, flush=True)
 
     node.create_subscription(String, args.topic, on_message, 10)
+    # On stderr, so stdout stays the messages alone: a script may start the run once we listen.
+    print(f"listening on {args.topic}", file=sys.stderr, flush=True)
     start = node.get_clock().now()  # wall clock: this node does not use /clock
     try:
         while rclpy.ok() and not (args.count and len(heard) >= args.count):

@@ -101,7 +101,8 @@ def test_a_plugin_tree_runs_by_name(installed):
     py, env, cwd = installed
     out = run(["khepera-tree", "creeping"], cwd, env)
     assert "layer creep: drive creep_drive" in out
-    env = dict(env, ROS_DOMAIN_ID=str(1 + (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 37) % 100))
+    # The next domain of this module's block (test/conftest.py): no other module uses it.
+    env = dict(env, ROS_DOMAIN_ID=str(int(os.environ["ROS_DOMAIN_ID"]) + 1))
     summary = cwd / "run.json"
     run(["khepera-bringup", "creeping", "--rate", "max", "--duration", "2", "--quiet", "--summary", str(summary)],
         cwd, env, timeout=180)

@@ -73,8 +73,10 @@ def finish(proc, pids, timeout=STOP_BUDGET):
 
 
 def own_domain(offset: int) -> int:
-    """A domain of this test session's range (conftest sets ROS_DOMAIN_ID per session)."""
-    return 1 + (int(os.environ["ROS_DOMAIN_ID"]) + 50 + offset) % 100
+    """A domain of this module's block (conftest gives each module a domain and the next three,
+    so no other module, on either xdist worker, meets these runs)."""
+    assert 0 <= offset <= 3
+    return int(os.environ["ROS_DOMAIN_ID"]) + offset
 
 
 @pytest.mark.parametrize("how, offset", [("SIGINT", 0), ("SIGTERM", 1), ("child", 2)])

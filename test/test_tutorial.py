@@ -86,6 +86,10 @@ def test_live_run_echo_of_the_new_sense_record_and_analysis(tmp_path):
     echo = start([sys.executable, os.path.join(REPO, "examples", "echo_percept.py"),
                   "/khepera1/feeder_sense/percept", "--count", "1"])
     try:
+        # The run starts once the subscriber exists (a loaded machine may start it slowly;
+        # the run at --rate max is over in seconds). EOF instead: it failed, shown below.
+        ready = echo.stderr.readline()
+        assert ready.startswith("listening on"), ready + echo.communicate(timeout=HANG)[1][-2000:]
         run = script("bringup.py", "examples/feeder_keeping.py", "--strategy", "keep_near_feeder",
                      "--rate", "max", "--duration", "20", "--quiet",
                      "--summary", str(tmp_path / "run.json"), "--record", str(tmp_path / "bag"))
