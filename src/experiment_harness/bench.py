@@ -1,10 +1,13 @@
 """Benchmark of the whole stack: a foraging trial's real-time factor, with and without
-recording (issue 6: recording may cost at most 20% of the real-time factor).
+recording (issue 6: recording may cost at most 20% of the real-time factor), and beside
+it the floor: the same trial with no ROS at all (experiment_harness.floor, the schemas
+settled in a plain loop against the simulator's World; issue 16: single hosting within
+2x of it).
 
 Runs the top foraging strategy (simulator + every schema node, single-process hosting)
 for `duration` simulated seconds per run (default 120 s: a trial of the evaluation, what
 `bringup.py foraging --record` records by default), in rounds of one run without
-recording, one with the recorder `bringup.py --record` embeds (every topic it records;
+recording, one of the floor, one with the recorder `bringup.py --record` embeds (every topic it records;
 schema and simulator sensor topics from the in-process taps) and - for comparison - one
 with the same recorder taking everything over DDS (``local_taps=False``). The cost is
 the median over the rounds of each round's cost (see `run`).
@@ -71,6 +74,15 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
+def _floor(cfg, duration: float, seed: int) -> dict:
+    from .floor import PlainTrial
+    cpu0 = time.process_time()
+    summary = PlainTrial("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed).run()
+    cpu = time.process_time() - cpu0
+    return {"rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": summary["wall_time"] / summary["ticks"],
+            "cpu_tick": cpu / summary["ticks"], "sha": summary["trajectory_sha256"]}
+
+
 def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = True) -> dict:
     """``repeats`` rounds of one run per mode, one after the other. ``cost``: the median
     over the rounds of 1 - RTF with / RTF without (``cost_pairs``: each round's, sorted):
@@ -79,7 +91,12 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
     included: the issue's measure), ``cpu_rtf_*`` (the same from process CPU time, less
     sensitive to load), ``cost_best``/``cpu_cost`` = 1 - best with / best without,
     and the steady-state recording cost per tick in microseconds (``tick_us``: wall,
-    ``tick_cpu_us``: CPU). ``dds``: also run the all-over-DDS recorder (``dds_*``)."""
+    ``tick_cpu_us``: CPU). ``dds``: also run the all-over-DDS recorder (``dds_*``).
+    ``floor_*``: the same trial with no ROS (best of the rounds): ``floor_rtf``,
+    ``floor_ms_per_tick`` beside ``single_rtf``, ``single_ms_per_tick`` (single hosting
+    without recording, steady state), and ``single_over_floor`` = ms per tick single /
+    floor (each round's ratio, median; ``single_over_floor_cpu``: the same from process CPU
+    time per tick; ``floor_same_trajectory``: the floor's hash is single hosting's)."""
     from . import runconfig
     cfg = runconfig.load("foraging")
     modes = {"without": None, "with": True}
@@ -87,7 +104,9 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
         modes["dds"] = False
     runs = {m: [] for m in modes}
     _trial(cfg, 3.0, seed, None)                          # warm-up: imports, caches
+    floors = []
     for _ in range(repeats):
+        floors.append(_floor(cfg, duration, seed))
         for mode, taps in modes.items():
             if taps is None:
                 runs[mode].append(_trial(cfg, duration, seed, None))
@@ -132,4 +151,21 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
         out[f"{key}cost"] = round(pairs[len(pairs) // 2], 3)
     out["cpu_rtf_without"] = round(base["cpu_rtf"], 2)
     out.pop("dds_rtf_without", None)
+    out.update(_floor_figures(floors, runs["without"], base))
     return out
+
+
+def _floor_figures(floors, singles, base) -> dict:
+    """The floor beside single hosting (best of the rounds; the ratio per round, median)."""
+    ratios = sorted(s["wall_tick"] / f["wall_tick"] for s, f in zip(singles, floors))
+    # CPU time of the process per tick: less sensitive to other work on the machine.
+    cpu_ratios = sorted(s["cpu_tick"] / f["cpu_tick"] for s, f in zip(singles, floors))
+    return {"floor_rtf": round(max(f["rtf"] for f in floors), 2),
+            "floor_ms_per_tick": round(1e3 * min(f["wall_tick"] for f in floors), 3),
+            "floor_cpu_rtf": round(max(f["cpu_rtf"] for f in floors), 2),
+            "single_rtf": round(base["rtf"], 2),
+            "single_ms_per_tick": round(1e3 * base["wall_tick"], 3),
+            "single_over_floor": round(ratios[len(ratios) // 2], 2),
+            "single_over_floor_pairs": [round(r, 2) for r in ratios],
+            "single_over_floor_cpu": round(cpu_ratios[len(cpu_ratios) // 2], 2),
+            "floor_same_trajectory": {f["sha"] for f in floors} == {s["sha"] for s in singles}}

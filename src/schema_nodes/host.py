@@ -13,7 +13,8 @@ import rclpy
 
 from .graph import Graph
 from .hosting import default_executor
-from .node import LocalBus, SchemaNode
+from .node import SchemaNode
+from .transport import LocalBus
 from .runtoken import RunToken
 
 

@@ -18,7 +18,8 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 import rclpy
 
 from .graph import Graph
-from .node import LocalBus, SchemaNode
+from .node import SchemaNode
+from .transport import LocalBus
 
 MODES = ("single", "per-layer", "per-node")
 

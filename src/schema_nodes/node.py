@@ -1,21 +1,20 @@
 """SchemaNode: the rclpy wrapper that turns one schema of a graph into node ``/<robot>/<schema>``.
 
-It owns the ROS plumbing only - activation/percept/suppression topics, the percept
-service, percept clients, the trial protocol - and dispatches every callback to the
-plain-Python :class:`~schema_nodes.tick.TickProtocol`. Callbacks never block: percepts
-are fetched with ``call_async`` and a done-callback that continues the tick.
+The paper's semantics, in three parts: the :class:`~schema_nodes.tick.TickProtocol`
+collects a tick's activation, suppression, percepts and inputs and says when it is
+settled; :class:`~schema_nodes.settle.SchemaCore` fires (or not) and keeps the percept;
+the :class:`~schema_nodes.transport.Transport` carries the reports (in-process, DDS,
+recorder taps). The node owns the ROS plumbing only - topics, the percept service and
+clients, the trial protocol - and dispatches every callback. Callbacks never block:
+percepts are fetched with ``call_async`` and a done-callback that continues the tick.
 """
 import json
 import time
-import traceback
 import weakref
-from collections import deque
 from functools import partial
-from types import MappingProxyType
 from typing import List, Optional
 
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -26,8 +25,10 @@ from . import codec
 from .qos import LATCHED_QOS, STREAM_QOS
 from .parameters import SchemaParameters
 from .runtoken import RunToken, TrialGate
-from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
+from .schema import freeze
+from .settle import SchemaCore, raised_at  # noqa: F401 - raised_at: part of this module's API
 from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
+from .transport import CountedPublisher, LocalBus, Outlet, Transport
 
 LOCKSTEP_QOS = STREAM_QOS       # every per-tick stream, published and subscribed
 
@@ -73,182 +74,6 @@ def local_buses(context) -> list:
     return list(buses.values())
 
 
-class LocalBus:
-    """In-process delivery of activation and suppression between schema nodes of one process.
-
-    Why: in one executor a DDS hop costs ~25 us plus (de)serialisation; a schema graph sends
-    ~40 such messages per tick. Nodes hosted on the same bus hand each other the decoded
-    values through a FIFO queue instead (drained iteratively: no deep recursion, the same
-    order as publishing). The ROS topics are still published whenever anything outside
-    subscribes (``ros2 topic echo``, other processes), so what is observable is unchanged.
-    ``hosted`` = the (robot, schema) pairs that will be on this bus.
-
-    ``local_inputs``: an in-process simulator will feed the sensors' input topics the same
-    way (see :meth:`local_input_topics`), so sensors on this bus
-    do not subscribe to them. Whatever it turns out not to deliver is subscribed over DDS
-    (:meth:`inputs_settled`). Why: a DDS hop of a sensor message costs ~40 us in-process.
-    ``taps``: in-process observers (an embedded recorder), each called as ``tap(topic, text)``
-    with the data of every std_msgs/String a node on this bus publishes (activation,
-    percept, suppression, drive in control, trial ack) - or would publish if anything
-    outside subscribed - so they see every message without a DDS write.
-    ``sources``: the in-process input sources (the simulator, see :meth:`add_source`); an
-    observer may join their own taps (``source.taps``, ``source.tapped_types()``).
-    """
-
-    def __init__(self, hosted, local_inputs: bool = False):
-        self.hosted = set(hosted)
-        self.nodes = {}
-        self._queue = deque()
-        self._draining = False
-        self._act_listeners = {}
-        self._sup_listeners = {}
-        # Sensor input topics delivered in-process: all of them until a source says which
-        # it delivers (None: no in-process source, sensors subscribe over DDS).
-        self.local_inputs = bool(local_inputs)
-        self.input_topics = None
-        self._inputs = {}                  # topic -> [(node, callable(msg))]
-        self.taps = []
-        self.sources = []
-
-    def local(self, robot: str, name: str) -> bool:
-        """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
-        return (robot, name) in self.hosted
-
-    def register(self, node) -> None:
-        """Add a SchemaNode."""
-        self.nodes[(node.robot, node.schema.name)] = node
-        self._act_listeners.clear()
-        self._sup_listeners.clear()
-
-    def unregister(self, node) -> None:
-        """Remove a SchemaNode (on destroy)."""
-        self.nodes.pop((node.robot, node.schema.name), None)
-        self.hosted.discard((node.robot, node.schema.name))
-        self._act_listeners.clear()
-        self._sup_listeners.clear()
-        for topic, listeners in self._inputs.items():
-            self._inputs[topic] = [(n, fn) for n, fn in listeners if n is not node]
-
-    # ------------------------------------------------------------------ simulator inputs
-    def takes_local(self, topic: str) -> bool:
-        """Whether a sensor on this bus reads ``topic`` from :meth:`deliver_inputs`."""
-        if not self.local_inputs:
-            return False
-        return self.input_topics is None or topic in self.input_topics
-
-    def local_input_topics(self, offered) -> set:
-        """An in-process source (the simulator) delivers ``offered`` topics; returns those
-        the sensors on this bus read. Sensor inputs it does not offer get DDS subscriptions."""
-        if not self.local_inputs:
-            return set()
-        offered = set(offered) if self.input_topics is None else set(offered) & self.input_topics
-        wanted = set()
-        for node in self.nodes.values():
-            wanted |= set(node.input_topic_names()) & offered
-        self._settle_inputs(frozenset(wanted))
-        return wanted
-
-    def add_source(self, node) -> None:
-        """An in-process input source (a node delivering through :meth:`deliver_inputs`)."""
-        if not any(n is node for n in self.sources):
-            self.sources.append(node)
-
-    def inputs_settled(self) -> None:
-        """No (further) in-process source: sensor inputs nobody delivers go back to DDS."""
-        if self.local_inputs and self.input_topics is None:
-            self._settle_inputs(frozenset())
-
-    def _settle_inputs(self, topics) -> None:
-        self.input_topics = topics
-        for topic in list(self._inputs):
-            if topic not in topics:
-                del self._inputs[topic]
-        for node in list(self.nodes.values()):
-            node.subscribe_missing_inputs()
-
-    def listen_input(self, node, topic: str, fn) -> None:
-        """``fn(msg)`` is called for every message of ``topic`` the source delivers."""
-        self._inputs.setdefault(topic, []).append((node, fn))
-
-    def deliver_inputs(self, messages) -> None:
-        """Hand ``[(topic, msg), ...]`` to the listening sensors, in order; each delivery is
-        drained before the next one, as when each was its own DDS callback."""
-        for topic, msg in messages:
-            for _, fn in self._inputs.get(topic, ()):
-                self.post(fn, msg)
-
-    def activation_listeners(self, robot: str, name: str) -> list:
-        """Nodes on this bus that wait for ``name``'s activation."""
-        key = (robot, name)
-        if key not in self._act_listeners:
-            self._act_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
-                                        if r == robot and (name in n.spec.sources or name in n.spec.waits)]
-        return self._act_listeners[key]
-
-    def suppression_listeners(self, robot: str, name: str) -> list:
-        """Nodes on this bus that wait for drive ``name``'s suppression report."""
-        key = (robot, name)
-        if key not in self._sup_listeners:
-            self._sup_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
-                                        if r == robot and name in n.spec.suppressors]
-        return self._sup_listeners[key]
-
-    def post(self, fn, *args) -> None:
-        """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
-        self._queue.append((fn, args))
-        if self._draining:
-            return
-        self._draining = True
-        try:
-            while self._queue:
-                fn, args = self._queue.popleft()
-                try:
-                    fn(*args)
-                except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
-                    traceback.print_exc()
-        finally:
-            self._draining = False
-
-
-class CountedPublisher:
-    """A publisher that knows its subscription count without asking DDS on every write.
-
-    Why: a schema node decides three times per tick whether anyone outside listens
-    (asking DDS costs ~2 us each). The count follows the publisher's *matched* events,
-    which the executor delivers as soon as a subscription comes or goes, and
-    :meth:`refresh` re-reads it from DDS (the node does so at each trial start and on its
-    timer), so a subscriber that appears later (``ros2 topic echo``, a recorder) gets the
-    messages published once it is matched, as before.
-    """
-
-    __slots__ = ("pub", "count", "topic", "__weakref__")
-
-    def __init__(self, node: Node, msg_type, topic: str, qos):
-        self.count = 0
-        self.topic = topic                # absolute; Publisher.topic_name costs ~1.5 us a call
-        ref = weakref.ref(self)
-
-        def on_matched(info, ref=ref):     # weak: the publisher must not keep us alive
-            me = ref()
-            if me is not None:
-                me.count = info.current_count
-        try:
-            self.pub = node.create_publisher(msg_type, topic, qos,
-                                             event_callbacks=PublisherEventCallbacks(matched=on_matched))
-        except UnsupportedEventTypeError:   # an RMW without matched events: the timer refresh only
-            self.pub = node.create_publisher(msg_type, topic, qos)
-        self.refresh()
-
-    def refresh(self) -> int:
-        """Re-read the subscription count from DDS; returns it."""
-        self.count = self.pub.get_subscription_count()
-        return self.count
-
-    def publish(self, msg) -> None:
-        """Write ``msg`` (whether or not anyone listens: the caller checks :attr:`count`)."""
-        self.pub.publish(msg)
-
-
 # The node name the ROS graph gives an endpoint whose node it does not know (yet): the
 # participant's node-to-endpoint map (ros_discovery_info) lags DDS discovery, sometimes for
 # minutes under load, while the endpoint itself is already matched.
@@ -271,17 +96,6 @@ def _can_match(offered, requested) -> bool:
         return False
     return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
                 and offered.durability == DurabilityPolicy.VOLATILE)
-
-
-# Longest percept message around the percept itself: {"tick":..,"stamp":..,"sender":"",
-# "fired":false,"percept":} with the largest tick and stamp (the sender is added apart).
-_ENVELOPE = 120
-
-
-def raised_at(err: BaseException) -> str:
-    """'file:line' where user code raised (the innermost frame of the traceback)."""
-    frames = traceback.extract_tb(err.__traceback__)
-    return f"{frames[-1].filename}:{frames[-1].lineno}" if frames else "<unknown>"
 
 
 def _frozen(answer: codec.Percept) -> codec.Percept:
@@ -308,12 +122,14 @@ class SchemaNode(Node):
         super().__init__(name, namespace="/" + graph.robot, context=context, enable_rosout=enable_rosout,
                          parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self.graph = graph
-        self.schema = graph.schemas[name]
-        self._params = SchemaParameters(self, self.schema, silent_timeout=silent_timeout,
-                                        percept_timeout=percept_timeout)
-        self.kind = kind_of(self.schema)
         self.robot = graph.robot
         self._log = codec.LogLimiter(self.get_logger())
+        # What the schema does with a settled tick (fire, percept, memory state).
+        self.core = SchemaCore(graph.schemas[name], self.robot, graph.sources(name),
+                               partial(self._log.warn, ("schema", name)), self._log.warn)
+        self.kind = self.core.kind
+        self._params = SchemaParameters(self, self.schema, silent_timeout=silent_timeout,
+                                        percept_timeout=percept_timeout)
         inputs = self.schema.input_topics() if self.kind == "sensor" else {}
         self._bus = local_bus
         local = (lambda n: False) if local_bus is None else (lambda n: local_bus.local(self.robot, n))
@@ -328,8 +144,6 @@ class SchemaNode(Node):
         self._local_key = (id(self.context), graph.robot, name)
         _LOCAL[self._local_key] = self
         self.protocol = TickProtocol(self.spec)
-        self._weights_view = MappingProxyType(dict(self.spec.sources))
-        self._warn = partial(self._log.warn, ("schema", name))
         self._subs = []
         self._futures = {}
         self._trial = None
@@ -338,7 +152,6 @@ class SchemaNode(Node):
         self._gate = TrialGate(run_token)    # only the run's own trials reset this node
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
-        self._init_state(None)
 
         # Outputs.
         self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS)
@@ -392,11 +205,35 @@ class SchemaNode(Node):
             not local(n) for n in graph.schemas
             if (graph.kind(n) == "drive" and name in graph.suppressors(n))
             or (graph.kind(n) == "actuator" and n in graph.descendants(name)))
+        self._transport = self._make_transport()
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
         # Wall time: the timer must fire while simulated time stands still (a silent source).
         self._timer = self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _make_transport(self) -> Transport:
+        """Our streams and when each goes over DDS (see transport.Outlet): on a local bus only
+        what remote receivers need always; elsewhere every report (the percept topic when a
+        reader is there, as DDS says at each write)."""
+        bus = self._bus
+        outlets = {"activation": Outlet(self._act_pub, always=bus is None or self._listeners > 0),
+                   "percept": Outlet(self._percept_pub, ask=bus is None),
+                   "ack": Outlet(self._ack_pub, always=True)}
+        if self._supp_pub is not None:
+            outlets["suppression"] = Outlet(self._supp_pub, always=bus is None or self._supp_remote)
+        if self._dic_pub is not None:
+            outlets["drive_in_control"] = Outlet(self._dic_pub, always=bus is None)
+        return Transport(self.robot, self.schema.name, outlets, bus)
+
+    @property
+    def schema(self):
+        """The schema this node runs (replaced at a trial start when parameters were set)."""
+        return self.core.schema
+
+    @schema.setter
+    def schema(self, schema) -> None:
+        self.core.schema = schema
 
     def _lockstep_readers(self, graph, name: str, local) -> dict:
         """{publisher: names of the remote nodes that need its messages}: a trial is acked
@@ -429,26 +266,6 @@ class SchemaNode(Node):
         for key, (topic, mtype) in self.schema.input_topics().items():
             if key not in self._input_subs and not self._bus.takes_local(f"/{self.robot}/{topic}"):
                 self._subscribe_input(key, topic, mtype)
-
-    # ------------------------------------------------------------------ state
-    def _init_state(self, start_tick: Optional[int]) -> None:
-        """Reset the percept answer (and memory state) for a new trial."""
-        before = -1 if start_tick is None else start_tick - 1
-        self._state = None                       # memory only: state at the end of _settled
-        self._state_frozen = None                # freeze(self._state), made once per change
-        self._settled = before
-        self._fired = False
-        previous = (max(before - 1, 0), None) if self.kind == "memory" else None
-        self._answer_obj = codec.Percept(max(before, 0), self.schema.name, False, None, previous)
-        self._answer_text = None
-
-    @property
-    def _answer(self) -> str:
-        """The percept answer as JSON (what get_percept and the percept topic send)."""
-        if self._answer_text is None:
-            a = self._answer_obj      # frozen values: the codec encodes them as they are
-            self._answer_text = codec.encode_percept(a.tick, a.sender, a.fired, a.percept, a.previous)
-        return self._answer_text
 
     @property
     def trial(self):
@@ -513,8 +330,8 @@ class SchemaNode(Node):
 
     def _on_get_percept(self, request, response):
         # Answer from the last settled tick only: deterministic, never waits.
-        response.success = self._fired
-        response.message = self._answer
+        response.success = self.core.fired
+        response.message = self.core.answer_text()
         return response
 
     def _on_trial(self, msg: String) -> None:
@@ -538,7 +355,7 @@ class SchemaNode(Node):
         self._trial = trial["trial"]
         self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
-        self._init_state(trial["start_tick"])
+        self.core.reset(trial["start_tick"])
         for (tick, prov), future in list(self._futures.items()):
             self._percept_clients[prov].remove_pending_request(future)
         self._futures.clear()
@@ -618,7 +435,7 @@ class SchemaNode(Node):
     def _try_ack(self) -> None:
         waiting = self.unmatched()
         if waiting is None:
-            self._send(self._ack_pub, self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
+            self._transport.ack(self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
             self._ack_since = None
             return
@@ -662,7 +479,7 @@ class SchemaNode(Node):
         for prov in action.providers:
             node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
             if node is not None:
-                local.append((prov, None if node is _DEAD else node._answer_obj))
+                local.append((prov, None if node is _DEAD else node.core.answer))
                 continue
             if self.protocol.muted(prov) and any(k[1] == prov for k in self._futures):
                 continue                 # known not to answer: one outstanding probe is enough
@@ -675,121 +492,32 @@ class SchemaNode(Node):
             self._run(self.protocol.on_percept(prov, action.tick, answer, time.monotonic()))
 
     def _evaluate(self, ev: Evaluate) -> None:
-        name = self.schema.name
+        """Tick ``ev.tick`` is settled: fire or not, then report it - the percept (if fired),
+        a drive's suppression, an actuator's command, and last our activation level."""
+        self._forget_requests(ev.tick)
+        out = self.core.settle(ev)
+        if out.fired:
+            self._transport.percept(self.core.answer_text)
+        if self.kind == "drive":
+            self._transport.suppression(ev.tick, out.fired, self._suppresses)
+        if self.kind == "actuator":
+            self._actuate(ev, out.result)
+        self._transport.activation(ev.tick, out.level)
+
+    def _forget_requests(self, tick: int) -> None:
+        """Drop percept requests of ticks up to ``tick`` (timed out: the tick settled without
+        them); a muted provider's probe stays out."""
         if self._futures:
-            for key in [k for k in self._futures if k[0] <= ev.tick]:     # timed-out requests
-                if not self.protocol.muted(key[1]):    # a muted provider's probe stays out
+            for key in [k for k in self._futures if k[0] <= tick]:
+                if not self.protocol.muted(key[1]):
                     self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
-        result = None
-        if ev.run:
-            # The protocol hands over the settled tick's own dicts: views, not copies.
-            ctx = Context(tick=ev.tick, start_tick=self.protocol.start_tick or 0, level=ev.level,
-                          levels=MappingProxyType(ev.levels), weights=self._weights_view,
-                          params=self.schema.params, robot=self.robot, name=name, percepts=ev.percepts,
-                          inputs=MappingProxyType(ev.inputs), warn=self._warn, percepts_frozen=True)
-            try:
-                if self.kind == "memory":
-                    result = self.schema.evaluate(ctx, self._state)
-                else:
-                    result = self.schema.evaluate(ctx)
-            except Exception as err:  # noqa: BLE001 - user code must not stop the tick
-                self._log.warn(("raised", name), f"{name}: evaluate() raised {type(err).__name__}: {err} "
-                                                 f"at {raised_at(err)}; treating as not firing")
-                result = None
-        fired = result is not None
-        if self.kind == "actuator":
-            # An actuator "fires" when a competence is in control (a zero command is not firing).
-            fired = isinstance(result, dict) and result.get("competence") is not None
-        previous = (max(ev.tick - 1, 0), self._state) if self.kind == "memory" else None  # tick 0: initial
-        frozen_previous = None if previous is None else (previous[0], self._state_frozen)
-        state_before = self._state
-        text = None
-        frozen = None
-        checked = False              # frozen holds freeze(value), found JSON-able on the way
-        try:
-            if self.kind == "memory":
-                if result is None:
-                    fired = False
-                elif isinstance(result, str) and result == Memory.FORGET:
-                    self._state, fired = None, False
-                else:
-                    self._state = json.loads(json.dumps(result, allow_nan=False))   # own copy, JSON-able
-                value = self._state
-            else:
-                value = result if fired or self.kind == "actuator" else None
-            if value is not None:
-                if previous is None:
-                    # Plain JSON data well under the size limit: frozen and checked in one
-                    # walk; the JSON is made only if someone asks (service, percept topic).
-                    try:
-                        frozen, bound = freeze_json(value)
-                        checked = bound + _ENVELOPE + 12 * len(name) <= codec.MAX_PERCEPT_CHARS
-                    except NotSure:
-                        pass
-                if not checked:
-                    # Encoding checks the percept is JSON-able and not too large.
-                    text = codec.encode_percept(ev.tick, name, fired, value, previous,
-                                                plain=self.kind == "memory")   # json.loads made it
-        except (codec.CodecError, TypeError, ValueError) as err:
-            self._log.warn(("unjson", name), f"{name}: percept is not JSON-able ({err}); treating as not firing")
-            fired, value, text, checked = False, (self._state if self.kind == "memory" else None), None, False
-        # The answer is kept decoded and frozen once here: every in-process reader (local
-        # percept reads) shares it read-only; its JSON is made on demand (service, topic).
-        if self.kind == "memory":
-            if self._state is not state_before:
-                self._state_frozen = freeze(self._state)
-            frozen = self._state_frozen if value is not None else None
-        elif not checked:
-            frozen = None if value is None else freeze(value)
-        self._answer_obj = codec.Percept(ev.tick, name, fired, frozen, frozen_previous)
-        self._answer_text = text
-        self._fired, self._settled = fired, ev.tick
-        bus = self._bus
-        taps = bus.taps if bus is not None else ()
-        # Published when fired; skipped when nobody listens (a DDS write costs ~50 us). On a
-        # local bus only observers can listen: the count kept by matched events will do.
-        # Elsewhere receivers may read it (percept topics), so DDS is asked at once. Taps
-        # (an embedded recorder) see the message either way.
-        if fired:
-            dds = (self._percept_pub.count if bus is not None else self._percept_pub.refresh()) > 0
-            if dds or taps:
-                if text is None and checked:
-                    # The plain value the schema returned (checked JSON data) encodes to the
-                    # same text as its frozen copy, without the encoder's hook per mapping.
-                    text = self._answer_text = codec.encode_percept(ev.tick, name, fired, value, plain=True)
-                self._send(self._percept_pub, self._answer, dds)
-        if self._supp_pub is not None:
-            if bus is not None:
-                for node in bus.suppression_listeners(self.robot, name):
-                    bus.post(node._local_suppression, name, ev.tick, fired, self._suppresses)
-            dds = bus is None or self._supp_remote or self._supp_pub.count > 0
-            if dds or taps:
-                self._send(self._supp_pub, codec.encode_suppression(ev.tick, name, fired, self._suppresses), dds)
-        if self.kind == "actuator":
-            self._actuate(ev, result)
-        level = self.schema.weight if fired else 0.0
-        if bus is not None:
-            for node in bus.activation_listeners(self.robot, name):
-                bus.post(node._local_activation, name, ev.tick, level)
-        # Published for remote receivers and observers; a DDS write nobody reads is skipped.
-        # With remote receivers the count is >= 1 anyway (the trial ack waits for them).
-        dds = bus is None or self._listeners or self._act_pub.count > 0
-        if dds or taps:
-            self._send(self._act_pub, codec.encode_activation(ev.tick, name, level), dds)
 
-    def _send(self, pub: CountedPublisher, text: str, dds: bool = True) -> None:
-        """Publish String ``text`` on ``pub`` if ``dds``; show it to the bus's taps either way
-        (no message is built for the taps alone)."""
-        if dds:
-            pub.publish(String(data=text))
-        if self._bus is not None and self._bus.taps:
-            for tap in self._bus.taps:
-                tap(pub.topic, text)
-
-    def _local_activation(self, source: str, tick: int, level: float) -> None:
+    def hear_activation(self, source: str, tick: int, level: float) -> None:
+        """An activation report delivered in-process (LocalBus)."""
         self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))
 
-    def _local_suppression(self, sender: str, tick: int, active: bool, suppresses) -> None:
+    def hear_suppression(self, sender: str, tick: int, active: bool, suppresses) -> None:
+        """A drive's suppression report delivered in-process (LocalBus)."""
         self._run(self.protocol.on_suppression(sender, tick, active, suppresses, time.monotonic()))
 
     def destroy_node(self):
@@ -815,8 +543,5 @@ class SchemaNode(Node):
             if self._sign is not None:
                 self._sign(f"/{self.robot}/{topic}", msg)       # the simulator takes only the run's commands
             pub.publish(msg)                            # checked: the schema made it
-        # Observers only (ros2 topic echo, the bringup status line, a recorder): on a local bus a
-        # DDS write nobody reads is skipped, as for the other topics.
-        dds = self._bus is None or self._dic_pub.count > 0
-        if dds or (self._bus is not None and self._bus.taps):
-            self._send(self._dic_pub, codec.encode_drive_in_control(ev.tick, drive, competence), dds)
+        # Observers only (ros2 topic echo, the bringup status line, a recorder).
+        self._transport.drive_in_control(ev.tick, drive, competence)

@@ -1,0 +1,88 @@
+"""The schema node's delivery path (schema_nodes.transport) without DDS: reports reach the
+in-process receivers first, DDS only when a reader may listen, the taps with the same JSON;
+the JSON is made only when someone takes it."""
+import json
+from types import SimpleNamespace
+
+from schema_nodes.transport import LocalBus, Outlet, Transport
+
+
+class FakePub:
+    """Stands for a CountedPublisher: a subscription count, and what was written."""
+
+    def __init__(self, topic, count=0, dds_count=None):
+        self.topic, self.count = topic, count
+        self._dds_count = count if dds_count is None else dds_count
+        self.written, self.refreshed = [], 0
+
+    def refresh(self):
+        self.refreshed += 1
+        self.count = self._dds_count
+        return self.count
+
+    def publish(self, msg):
+        self.written.append(msg.data)
+
+
+def _receiver(bus, robot, name, sources=(), suppressors=()):
+    heard = []
+    node = SimpleNamespace(robot=robot, schema=SimpleNamespace(name=name),
+                           spec=SimpleNamespace(sources={s: 1.0 for s in sources}, waits=(), suppressors=suppressors),
+                           hear_activation=lambda *a: heard.append(("activation",) + a),
+                           hear_suppression=lambda *a: heard.append(("suppression",) + a))
+    bus.register(node)
+    return heard
+
+
+def _transport(bus, **counts):
+    pubs = {k: FakePub(f"/r/{k}", counts.get(k, 0)) for k in ("activation", "percept", "suppression", "ack")}
+    outlets = {k: Outlet(p) for k, p in pubs.items()}
+    outlets["ack"] = Outlet(pubs["ack"], always=True)
+    return Transport("r", "drive_a", outlets, bus), pubs
+
+
+def test_reports_reach_in_process_receivers_and_taps_but_not_dds_without_readers():
+    bus = LocalBus({("r", "drive_a"), ("r", "drive_b"), ("r", "go")})
+    go = _receiver(bus, "r", "go", sources=("drive_a",))
+    drive_b = _receiver(bus, "r", "drive_b", suppressors=("drive_a",))
+    tapped = []
+    bus.taps.append(lambda topic, text: tapped.append((topic, json.loads(text))))
+    transport, pubs = _transport(bus)
+    transport.suppression(7, True, ("drive_b",))
+    transport.activation(7, 1.0)
+    assert drive_b == [("suppression", "drive_a", 7, True, ("drive_b",))]
+    assert go == [("activation", "drive_a", 7, 1.0)]
+    assert [t for t, _ in tapped] == ["/r/suppression", "/r/activation"]
+    assert tapped[1][1] == {"tick": 7, "stamp": 0.448, "sender": "drive_a", "level": 1.0}
+    assert all(not p.written for p in pubs.values())
+
+
+def test_dds_is_written_when_a_reader_listens_or_always():
+    bus = LocalBus({("r", "drive_a")})
+    transport, pubs = _transport(bus, activation=1)
+    transport.activation(3, 0.0)
+    transport.ack('{"trial": 1}')
+    assert [json.loads(t)["level"] for t in pubs["activation"].written] == [0.0]
+    assert pubs["ack"].written == ['{"trial": 1}']
+
+
+def test_the_json_is_made_only_when_dds_or_a_tap_takes_it():
+    made = []
+
+    def text():
+        made.append(1)
+        return '{"fired": true}'
+    bus = LocalBus({("r", "drive_a")})
+    transport, pubs = _transport(bus)
+    transport.percept(text)
+    assert made == [] and pubs["percept"].written == []
+    bus.taps.append(lambda topic, t: None)
+    transport.percept(text)
+    assert made == [1] and pubs["percept"].written == []
+
+
+def test_without_a_bus_the_percept_topic_asks_dds_at_each_write():
+    pub = FakePub("/r/percept", count=0, dds_count=1)   # a reader DDS knows, matched events not yet
+    transport = Transport("r", "sense", {"percept": Outlet(pub, ask=True)}, None)
+    transport.percept(lambda: "{}")
+    assert pub.refreshed == 1 and pub.written == ["{}"]
