@@ -42,7 +42,8 @@ class _Clock:
         return tuple((self.last[i] - self.first[i]) / n for i in range(3))
 
 
-def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = True) -> dict:
+def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = True,
+           hosting: str = "single") -> dict:
     from . import recording_setup
     from .session import Session
     box = {}
@@ -56,7 +57,7 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             return box["rec"]
         extra.append(make)
     session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
-                      extra_nodes=extra)
+                      extra_nodes=extra, hosting=hosting)
     clock = _Clock()
     session.sim.on_tick.append(clock)
     try:
@@ -70,7 +71,7 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
         session.close()
     return {"rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
             "cpu_tick": cpu_tick, "thread_tick": thread_tick, "sha": summary["trajectory_sha256"],
-            "timeouts": summary["command_timeouts"],
+            "timeouts": summary["command_timeouts"], "degraded": summary["degraded"],
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
@@ -169,3 +170,36 @@ def _floor_figures(floors, singles, base) -> dict:
             "single_over_floor_pairs": [round(r, 2) for r in ratios],
             "single_over_floor_cpu": round(cpu_ratios[len(cpu_ratios) // 2], 2),
             "floor_same_trajectory": {f["sha"] for f in floors} == {s["sha"] for s in singles}}
+
+
+# Issue 15, item 5: real-time factor of a 120 s top-strategy foraging trial on 2 cores.
+HOSTING_TARGETS = {"per-node": 10.0, "per-layer": 15.0}
+
+
+def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: int = 1) -> dict:
+    """A multi-process hosting beside single hosting: ``repeats`` rounds of one trial in each,
+    seconds apart (this machine's speed drifts between minutes). ``rtf_*``: simulated s /
+    wall s of the trial, its start (every node's ack) included, best of the rounds;
+    ``ms_per_tick_*``: steady-state wall time per tick (after the first ticks), best;
+    ``single_over``: each round's single-hosting RTF / the hosting's, median. Process CPU
+    time is not reported: the schemas run in child processes."""
+    from . import runconfig
+    cfg = runconfig.load("foraging")
+    _trial(cfg, 3.0, seed, None)                          # warm-up: imports, caches
+    rounds = [(_trial(cfg, duration, seed, None), _trial(cfg, duration, seed, None, hosting=hosting))
+              for _ in range(repeats)]
+    ratios = sorted(single["rtf"] / multi["rtf"] for single, multi in rounds)
+    key = hosting.replace("-", "_")
+    best = max(multi["rtf"] for _, multi in rounds)
+    return {"hosting": hosting, "duration": duration, "repeats": repeats,
+            "loadavg": [round(x, 2) for x in os.getloadavg()],
+            "rtf_single": round(max(single["rtf"] for single, _ in rounds), 2),
+            f"rtf_{key}": round(best, 2),
+            f"rtf_{key}_rounds": [round(multi["rtf"], 2) for _, multi in rounds],
+            "ms_per_tick_single": round(1e3 * min(single["wall_tick"] for single, _ in rounds), 3),
+            f"ms_per_tick_{key}": round(1e3 * min(multi["wall_tick"] for _, multi in rounds), 3),
+            "single_over": round(ratios[len(ratios) // 2], 2),
+            # the same trajectory in every hosting, and no last-resort timeout changed one
+            "same_trajectory": len({r["sha"] for pair in rounds for r in pair}) == 1,
+            "degraded": any(r["degraded"] for pair in rounds for r in pair),
+            "target_rtf": HOSTING_TARGETS[hosting], "target_met": best >= HOSTING_TARGETS[hosting]}

@@ -5,6 +5,9 @@
     python scripts/bench.py stack [--json FILE]   a foraging trial, without and with recording
                                                   (what --record costs a run: issue 6's measure),
                                                   and its floor with no ROS (single_over_floor)
+    python scripts/bench.py stack --hosting per-node|per-layer
+                                                  the same trial in that hosting beside single
+                                                  hosting, round by round (rtf_per_node, ...)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
     python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, bare orjson
@@ -64,14 +67,22 @@ def main(argv=None):
                         help="rounds per benchmark (default: each benchmark's own)")
     parser.add_argument("--duration", type=_positive_float, metavar="S",
                         help="simulated seconds per trial where a benchmark takes it (stack, ray)")
+    parser.add_argument("--hosting", choices=("per-node", "per-layer"),
+                        help="stack only: measure this multi-process hosting beside single hosting "
+                             "instead of the recording cost")
     args = parser.parse_args(argv)
+    if args.hosting and args.which != "stack":
+        parser.error("--hosting applies to the stack benchmark only")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     names = sorted(BENCHES) if args.which == "all" else [args.which]
     results = {}
     for name in names:
         module = importlib.import_module(BENCHES[name])
-        results[name] = module.run(**_options(module.run, args))
+        if args.hosting:
+            results[name] = module.run_hosting(args.hosting, **_options(module.run_hosting, args))
+        else:
+            results[name] = module.run(**_options(module.run, args))
         print(f"{name}: {json.dumps(results[name])}", flush=True)
     if args.json:
         with open(args.json, "w") as handle:
