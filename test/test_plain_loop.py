@@ -39,9 +39,9 @@ def test_plain_loop_has_single_hostings_trajectory(tree):
     assert other["trajectory_sha256"] != plain["trajectory_sha256"]
 
 
-def _toy_graph() -> Graph:
-    g = Graph("khepera1")
-    g.add(RangeRingSensor("ir_sensor"))
+def _toy_graph(robot: str = "khepera1", **sensor) -> Graph:
+    g = Graph(robot)
+    g.add(RangeRingSensor("ir_sensor", **sensor))
     g.add(Drive("move_drive", threshold=1.0))
     g.add(Competence("go"))
     g.add(WheelActuator("wheels"))
@@ -69,16 +69,7 @@ def test_floor_refuses_a_sensor_topic_the_simulator_does_not_publish(monkeypatch
 
     def renamed(tree, strategy, cfg):
         graphs = real(tree, strategy, cfg)
-        g = Graph(graphs[0].robot)
-        g.add(RangeRingSensor("ir_sensor", params={"topic": "sonar_{i}"}))
-        g.add(Drive("move_drive", threshold=1.0))
-        g.add(Competence("go"))
-        g.add(WheelActuator("wheels"))
-        g.connect("ir_sensor", "move_drive")
-        g.connect("move_drive", "go")
-        g.connect("go", "wheels")
-        g.layer("move", drive="move_drive", schemas=["go"])
-        return [g]
+        return [_toy_graph(graphs[0].robot, params={"topic": "sonar_{i}"})]
     monkeypatch.setattr(runconfig, "build_graphs", renamed)
     with pytest.raises(ValueError, match="sonar_0"):
         PlainTrial("foraging", STRATEGIES["foraging"], cfg, duration=1.0, seed=0)
