@@ -33,6 +33,14 @@ READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durab
 LOCKSTEP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL,
                           history=HistoryPolicy.KEEP_LAST, depth=100)
+
+
+def writer_qos(depth: int) -> QoSProfile:
+    """LOCKSTEP_QOS with a history of ``depth`` samples per writer."""
+    return QoSProfile(reliability=LOCKSTEP_QOS.reliability, durability=LOCKSTEP_QOS.durability,
+                      history=HistoryPolicy.KEEP_LAST, depth=depth)
+
+
 SCHEMAS = ("ir_sensor", "obstacle_sense", "hunger", "wander", "approach_feeder")
 DRIVES = ("hunger", "wander")
 
@@ -51,8 +59,7 @@ class SyntheticSim(Node):
         super().__init__(name, context=context)
         # depth: each writer's history; a reader in another process that falls further
         # behind than this loses samples (KEEP_LAST), so cross-process tests pass more
-        self._qos = QoSProfile(reliability=LOCKSTEP_QOS.reliability, durability=LOCKSTEP_QOS.durability,
-                               history=HistoryPolicy.KEEP_LAST, depth=depth)
+        self._qos = writer_qos(depth)
         # pace: at most one tick per `pace` wall seconds (None: as fast as answered)
         self._pace_due = None
         self._pace = pace
@@ -231,9 +238,7 @@ class Responder(Node):
     def __init__(self, robots=("khepera1",), name="responder", context=None, prefix="", depth=100):
         super().__init__(name, context=context)
         self.published = {}
-        qos = QoSProfile(reliability=LOCKSTEP_QOS.reliability, durability=LOCKSTEP_QOS.durability,
-                         history=HistoryPolicy.KEEP_LAST, depth=depth)
-        self._pubs = {r: self.create_publisher(TwistStamped, f"/{r}/cmd_vel", qos)
+        self._pubs = {r: self.create_publisher(TwistStamped, f"/{r}/cmd_vel", writer_qos(depth))
                       for r in robots}
         for r in robots:
             self.published[f"/{r}/cmd_vel"] = 0

@@ -404,13 +404,14 @@ class SchemaNode(Node):
         for prov, client in self._percept_clients.items():
             if not client.service_is_ready():
                 return f"the percept service of {prov}"
-        for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
-            if pub is not None and not self._writer_matched(pub.pub, pub.topic, self._readers.get(pub, ())):
-                return f"the subscribers of {pub.topic} ({self._match_state(pub.pub, pub.topic, self._readers.get(pub, ()))})"
-        outs = [(p, p.topic_name) for p in self._out_pubs.values()] + [(self._ack_pub.pub, self._ack_pub.topic)]
-        for pub, topic in outs:
-            if not self._writer_matched(pub, topic, (), 1):
-                return f"the subscribers of {topic} ({self._match_state(pub, topic, ())})"
+        writers = [(p.pub, p.topic, self._readers.get(p, ()), 0)
+                   for p in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub) if p is not None]
+        writers += [(p, p.topic_name, (), 1) for p in self._out_pubs.values()]
+        writers.append((self._ack_pub.pub, self._ack_pub.topic, (), 1))
+        for pub, topic, needed, at_least in writers:
+            waiting = self._writer_unmatched(pub, topic, needed, at_least)
+            if waiting is not None:
+                return f"the subscribers of {topic} ({waiting})"
         return None
 
     def _subscribers(self, pub, topic: str) -> List[str]:
@@ -418,19 +419,17 @@ class SchemaNode(Node):
         return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_subscriptions_info_by_topic(topic)
                 if _can_match(pub.qos_profile, i.qos_profile)]
 
-    def _match_state(self, pub, topic: str, needed) -> str:
+    def _writer_unmatched(self, pub, topic: str, needed, at_least: int) -> Optional[str]:
+        """None if ``pub`` has matched every QoS-compatible subscription the graph shows on
+        ``topic`` (at least ``at_least``) and those include one of each node in ``needed``;
+        else what the graph shows, in words (one graph query either way)."""
         names = self._subscribers(pub, topic)
+        count = pub.get_subscription_count()
+        if len(names) >= at_least and covers(names, needed) and count >= len(names):
+            return None
         missing = sorted(set(needed) - set(names))
-        return (f"{pub.get_subscription_count()} matched of {len(names)} in the graph: {', '.join(sorted(names))}"
+        return (f"{count} matched of {len(names)} in the graph: {', '.join(sorted(names))}"
                 + (f"; not in the graph by name: {', '.join(missing)}" if missing else ""))
-
-    def _writer_matched(self, pub, topic: str, needed, at_least: int = 0) -> bool:
-        """Whether ``pub`` has matched every QoS-compatible subscription the graph shows on
-        ``topic`` (at least ``at_least``), and those include one of each node in ``needed``."""
-        names = self._subscribers(pub, topic)
-        if len(names) < at_least or not covers(names, needed):
-            return False
-        return pub.get_subscription_count() >= len(names)
 
     def _try_ack(self) -> None:
         waiting = self.unmatched()
