@@ -5,8 +5,35 @@ import os
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def _domain_range() -> tuple:
+    """The ROS domains this test run may use, inclusive: ``KHEPERA_TEST_DOMAINS=LO-HI``
+    (two suites on one machine, each with a range of its own), by default 1-100.
+    Returns (lo, hi, error)."""
+    spec = os.environ.get("KHEPERA_TEST_DOMAINS", "1-100")
+    try:
+        lo, hi = (int(v) for v in spec.split("-"))
+    except ValueError:
+        return 1, 100, f"KHEPERA_TEST_DOMAINS={spec!r}: expected LO-HI, e.g. 50-99"
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if not 0 <= lo <= hi <= 232 or (hi - lo + 1) // 4 < workers:
+        return 1, 100, f"KHEPERA_TEST_DOMAINS={spec!r}: need 0 <= LO <= HI <= 232 and 4 domains per worker"
+    return lo, hi, None
+
+
+_LO, _HI, _RANGE_ERROR = _domain_range()
+# A test module takes a block of 4 domains (an evaluation's workers take the ones after the
+# module's); under pytest-xdist each worker has blocks of its own.
+_BLOCKS = (_HI - _LO + 1) // 4
 # One domain per pytest process; parallel test runs on one machine do not see each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ.setdefault("ROS_DOMAIN_ID", str(_LO + 4 * (os.getpid() % _BLOCKS)))
+
+
+def pytest_configure(config):
+    if _RANGE_ERROR:
+        raise pytest.UsageError(_RANGE_ERROR)
+
 
 # Compile (or load) the simulator's numba kernels once here, before any test starts a
 # simulator process: on a fresh checkout the first compile takes seconds, and a process
@@ -19,14 +46,14 @@ _DOMAINS = itertools.count()
 
 
 def _module_domain(k: int) -> int:
-    """ROS domain of the k-th test module: steps of 4 (an evaluation's workers take the next
-    ones); under pytest-xdist each worker has a range of its own."""
+    """First ROS domain of the k-th test module's block of 4 (see _BLOCKS)."""
     worker = os.environ.get("PYTEST_XDIST_WORKER")            # "gw0", "gw1", ...
     if worker is None:
-        return 1 + (int(os.environ["ROS_DOMAIN_ID"]) - 1 + 4 * k) % 97
+        start = (int(os.environ["ROS_DOMAIN_ID"]) - _LO) // 4
+        return _LO + 4 * ((start + k) % _BLOCKS)
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    span = 96 // count
-    return 1 + int(worker[2:]) * span + (4 * k) % (span - 4)
+    per = _BLOCKS // count
+    return _LO + 4 * (int(worker[2:]) * per + k % per)
 
 
 @pytest.fixture(scope="module", autouse=True)
