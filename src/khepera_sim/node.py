@@ -172,6 +172,7 @@ class KheperaSimNode(Node):
         self._pace_t0 = 0.0
         self._pace_k0 = 0
         self._local = None         # attach_local_inputs: the sink, if it takes any topic
+        self._local_clock = False  # ... and whether it takes /clock (sink.set_clock)
         # In-process observers of the per-tick topics, called as tap(topic, CDR bytes)
         # with every message (also those not written to DDS); see tapped_types().
         self.taps = []
@@ -262,15 +263,17 @@ class KheperaSimNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset_srv)
 
     def local_topics(self) -> set:
-        """The per-robot sensor topics of this run (what attach_local_inputs can deliver)."""
-        return {out.topic for pairs in self._sensors.values() for out, _ in pairs}
+        """The per-robot sensor topics of this run and /clock (what attach_local_inputs can deliver)."""
+        return {out.topic for pairs in self._sensors.values() for out, _ in pairs} | {self._clock_out.topic}
 
     def attach_local_inputs(self, sink) -> None:
         """Also hand each tick's sensor messages to ``sink`` in-process (single hosting).
 
         ``sink.local_input_topics(topics)`` says which of our topics it takes (its sensors
         then stop subscribing to them over DDS); ``sink.deliver_inputs([(topic, msg), ...])``
-        gets them, in publishing order, once the tick is published. Those topics are written
+        gets them, in publishing order, once the tick is published; if it takes /clock,
+        ``sink.set_clock(stamp)`` gets each tick's time first (before its sensor
+        messages, so the readers' clocks show the tick they settle). Those topics are written
         to DDS only while a DDS subscriber is matched (``ros2 topic echo``, a recorder in
         another process): nothing else can read them. The message objects are reused next
         tick: the sink must be done with them by then (lockstep sensors settle within the
@@ -280,6 +283,7 @@ class KheperaSimNode(Node):
         """
         topics = sink.local_input_topics(self.local_topics())
         self._local = sink if topics else None
+        self._local_clock = self._clock_out.topic in topics
         for out in self._all_outputs():
             out.local = out.topic in topics
         add_source = getattr(sink, "add_source", None)
@@ -484,6 +488,8 @@ class KheperaSimNode(Node):
         self._cmds = {name: (0.0, 0.0) for name in readings if name in self.silent_robots}
         self._tick_wall = time.monotonic()
         self._state = "wait_cmd"
+        if self._local_clock:
+            self._local.set_clock(stamp)
         if local:
             # Last, as the DDS callbacks ran after this method: the tick is fully published
             # and we wait for its commands when the sensors see it.

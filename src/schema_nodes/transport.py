@@ -15,9 +15,14 @@ from collections import deque
 
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.time import Time
 from std_msgs.msg import String
 
 from . import codec
+
+# What an in-process simulator offers beside its sensor topics: simulated time (see
+# LocalBus.set_clock).
+CLOCK_TOPIC = "/clock"
 
 
 class LocalBus:
@@ -40,6 +45,14 @@ class LocalBus:
     outside subscribed - so they see every message without a DDS write.
     ``sources``: the in-process input sources (the simulator, see :meth:`add_source`); an
     observer may join their own taps (``source.taps``, ``source.tapped_types()``).
+
+    The clock: with ``local_inputs``, a source that offers ``/clock`` (CLOCK_TOPIC) sets
+    the ROS clocks of the nodes on this bus in-process (:meth:`set_clock`) and each node's
+    own ``/clock`` subscription (made by ``use_sim_time``) is removed. Why: one DDS
+    delivery per node per tick (24 in a foraging graph) cost about as much CPU as the
+    schemas' own work (measured 0.8-1.8 ms per tick). The nodes keep ``use_sim_time``
+    true and read the same simulated time; ``/clock`` is still written to DDS for anyone
+    else who subscribes.
     """
 
     def __init__(self, hosted, local_inputs: bool = False):
@@ -54,6 +67,7 @@ class LocalBus:
         self.local_inputs = bool(local_inputs)
         self.input_topics = None
         self._inputs = {}                  # topic -> [(node, callable(msg))]
+        self._clocks = {}                  # (robot, schema) -> the node's ROS clock (set_clock)
         self.taps = []
         self.sources = []
 
@@ -63,13 +77,18 @@ class LocalBus:
 
     def register(self, node) -> None:
         """Add a SchemaNode."""
-        self.nodes[(node.robot, node.schema.name)] = node
+        key = (node.robot, node.schema.name)
+        self.nodes[key] = node
+        self._clocks[key] = node.get_clock()
+        if self.input_topics is not None and CLOCK_TOPIC in self.input_topics:
+            _drop_clock_subscription(node)        # a node added later (a revived one)
         self._act_listeners.clear()
         self._sup_listeners.clear()
 
     def unregister(self, node) -> None:
         """Remove a SchemaNode (on destroy)."""
         self.nodes.pop((node.robot, node.schema.name), None)
+        self._clocks.pop((node.robot, node.schema.name), None)
         self.hosted.discard((node.robot, node.schema.name))
         self._act_listeners.clear()
         self._sup_listeners.clear()
@@ -85,13 +104,17 @@ class LocalBus:
 
     def local_input_topics(self, offered) -> set:
         """An in-process source (the simulator) delivers ``offered`` topics; returns those
-        the sensors on this bus read. Sensor inputs it does not offer get DDS subscriptions."""
+        the sensors on this bus read (and CLOCK_TOPIC, if offered, when nodes are on this
+        bus: the source then calls :meth:`set_clock` every tick). Sensor inputs it does not
+        offer get DDS subscriptions."""
         if not self.local_inputs:
             return set()
         offered = set(offered) if self.input_topics is None else set(offered) & self.input_topics
         wanted = set()
         for node in self.nodes.values():
             wanted |= set(node.input_topic_names()) & offered
+        if CLOCK_TOPIC in offered and self.nodes:
+            wanted.add(CLOCK_TOPIC)
         self._settle_inputs(frozenset(wanted))
         return wanted
 
@@ -112,6 +135,15 @@ class LocalBus:
                 del self._inputs[topic]
         for node in list(self.nodes.values()):
             node.subscribe_missing_inputs()
+            if CLOCK_TOPIC in topics:
+                _drop_clock_subscription(node)
+
+    def set_clock(self, stamp) -> None:
+        """Simulated time ``stamp`` (a builtin_interfaces/Time) on every node's clock: what
+        their ``/clock`` subscriptions did (rclpy's TimeSource), once per tick for all."""
+        now = Time.from_msg(stamp)
+        for clock in self._clocks.values():
+            clock.set_ros_time_override(now)
 
     def listen_input(self, node, topic: str, fn) -> None:
         """``fn(msg)`` is called for every message of ``topic`` the source delivers."""
@@ -155,6 +187,15 @@ class LocalBus:
                     traceback.print_exc()
         finally:
             self._draining = False
+
+
+def _drop_clock_subscription(node) -> None:
+    """Remove ``node``'s ``/clock`` subscriptions: its clock is set in-process instead
+    (LocalBus.set_clock). If ``use_sim_time`` is set false, the node's clock reads wall
+    time as usual; set true again, rclpy subscribes to ``/clock`` anew."""
+    for sub in list(node.subscriptions):
+        if sub.topic_name == CLOCK_TOPIC:
+            node.destroy_subscription(sub)
 
 
 class CountedPublisher:
