@@ -7,7 +7,10 @@
 - Subscription counts kept by matched events: a subscriber that appears later still gets
   the messages published after it matched.
 - Sensor inputs handed over in-process by the simulator: the same trial as over DDS, the
-  topics still published; no in-process source -> DDS subscriptions as before.
+  topics still published; no in-process source -> DDS subscriptions as before. So are the
+  clock (the nodes' clocks set in-process, no /clock subscription of their own,
+  use_sim_time still true) and the actuator's cmd_vel (handed to the simulator, still
+  written, signed, for a DDS subscriber).
 """
 from __future__ import annotations
 
@@ -342,6 +345,7 @@ def test_local_inputs_without_an_in_process_source_fall_back_to_dds():
 def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
     import time
 
+    from geometry_msgs.msg import TwistStamped
     from rclpy.node import Node
     from sensor_msgs.msg import BatteryState, Range
 
@@ -351,9 +355,9 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
     from experiment_harness.session import Session
 
     cfg = runconfig.load("foraging")
-    results = {}
+    results, commands = {}, {}
     for local in (True, False):
-        seen = {"ir": {}, "energy": {}}
+        seen = {"ir": {}, "energy": {}, "cmd": {}}
 
         def watcher(ctx, seen=seen):
             node = Node("input_watcher", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -363,6 +367,10 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             node.create_subscription(BatteryState, "/khepera1/energy",
                                      lambda m: seen["energy"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                                                          m.charge), LOCKSTEP_QOS)
+            node.create_subscription(TwistStamped, "/khepera1/cmd_vel",
+                                     lambda m: seen["cmd"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                                      (m.twist.linear.x, m.twist.angular.z,
+                                                                       "#" in m.header.frame_id)), LOCKSTEP_QOS)
             return node
 
         with Session("foraging", "approach_general_feeder_position", cfg, duration=4.0, seed=2,
@@ -390,9 +398,21 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             session.host.spin_until(lambda: False, 0.3)
             time.sleep(0.05)
             session.host.spin_until(lambda: False, 0.2)
-        assert summary["command_timeouts"] == 0
+            schema_nodes = [n for n in session.host.nodes if isinstance(n, SchemaNode)]
+            clock_subs = [n for n in schema_nodes if any(s.topic_name == "/clock" for s in n.subscriptions)]
+            assert all(n.get_parameter("use_sim_time").value for n in schema_nodes)
+            if local:
+                # set in-process: the last tick published (the trial ended after stepping it)
+                assert not clock_subs
+                last = session.sim.world.stamp_ns - session.sim.world.tick_ns
+                assert {n.get_clock().now().nanoseconds for n in schema_nodes} == {last}
+            else:
+                assert len(clock_subs) == len(schema_nodes)
+        assert summary["command_timeouts"] == 0 and not summary["disturbed"]
         results[local] = (summary["trajectory_sha256"], summary["feedings"])
+        commands[local] = seen["cmd"]
         assert len(seen["ir"]) >= 60 and len(seen["energy"]) >= 60   # still published on DDS
+        assert len(seen["cmd"]) >= 60 and all(signed for _, _, signed in seen["cmd"].values())
         if local:
             common = set(seen["ir"]) & set(delivered["ir"])
             assert len(common) >= 60
@@ -400,6 +420,8 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             assert all(seen["ir"][k] == delivered["ir"][k] for k in common)
             assert all(seen["energy"][k] == delivered["energy"][k] for k in set(seen["energy"]) & set(delivered["energy"]))
     assert results[True] == results[False]
+    common = set(commands[True]) & set(commands[False])
+    assert len(common) >= 60 and all(commands[True][k] == commands[False][k] for k in common)
 
 
 @settings(max_examples=300, deadline=None)

@@ -1,10 +1,14 @@
 """The schema node's delivery path (schema_nodes.transport) without DDS: reports reach the
 in-process receivers first, DDS only when a reader may listen, the taps with the same JSON;
-the JSON is made only when someone takes it."""
+the JSON is made only when someone takes it. An actuator's command goes in-process to a
+taker on the bus (the simulator), over DDS (signed) only for other readers; an in-process
+clock source replaces the nodes' own /clock subscriptions."""
 import json
 from types import SimpleNamespace
 
-from schema_nodes.transport import LocalBus, Outlet, Transport
+from builtin_interfaces.msg import Time
+
+from schema_nodes.transport import CLOCK_TOPIC, LocalBus, Outlet, Transport
 
 
 class FakePub:
@@ -86,3 +90,76 @@ def test_without_a_bus_the_percept_topic_asks_dds_at_each_write():
     transport = Transport("r", "sense", {"percept": Outlet(pub, ask=True)}, None)
     transport.percept(lambda: "{}")
     assert pub.refreshed == 1 and pub.written == ["{}"]
+
+
+class CountingPub:
+    """Stands for an rclpy publisher: DDS's subscription count, and what was written."""
+
+    def __init__(self, subscribers):
+        self.subscribers, self.written = subscribers, []
+
+    def get_subscription_count(self):
+        return self.subscribers
+
+    def publish(self, msg):
+        self.written.append(msg)
+
+
+def test_an_actuator_output_goes_in_process_and_over_dds_only_for_other_readers():
+    bus = LocalBus({("r", "wheels")})
+    taken, signed = [], []
+    bus.take_commands({"/r/cmd_vel": taken.append}, readers=1)      # the simulator's own DDS reader
+    transport = Transport("r", "wheels", {}, bus)
+    pub = CountingPub(1)
+    transport.output("/r/cmd_vel", "k1", pub, sign=lambda topic, msg: signed.append((topic, msg)))
+    assert taken == ["k1"] and pub.written == [] and signed == []
+    pub.subscribers = 2                                               # an observer (ros2 topic echo, a recorder)
+    transport.output("/r/cmd_vel", "k2", pub, sign=lambda topic, msg: signed.append((topic, msg)))
+    assert taken == ["k1", "k2"] and pub.written == ["k2"] and signed == [("/r/cmd_vel", "k2")]
+    other = CountingPub(0)                                            # a topic nobody takes in-process
+    transport.output("/r/other", "x", other, sign=lambda topic, msg: signed.append((topic, msg)))
+    assert other.written == ["x"] and taken == ["k1", "k2"]
+    alone = CountingPub(1)                                            # no bus: DDS, signed
+    Transport("r", "wheels", {}, None).output("/r/cmd_vel", "k3", alone, sign=lambda t, m: signed.append((t, m)))
+    assert alone.written == ["k3"] and signed[-1] == ("/r/cmd_vel", "k3")
+
+
+class _Clock:
+    def __init__(self):
+        self.set = []
+
+    def set_ros_time_override(self, time):
+        self.set.append(time.nanoseconds)
+
+
+def _clocked_node(bus, name):
+    subs = [SimpleNamespace(topic_name=CLOCK_TOPIC), SimpleNamespace(topic_name="/r/other")]
+    node = SimpleNamespace(robot="r", schema=SimpleNamespace(name=name), clock=_Clock(), subs=subs,
+                           input_topic_names=lambda: ["/r/ir_0"], subscribe_missing_inputs=lambda: None)
+    node.get_clock = lambda: node.clock
+    node.subscriptions = subs
+    node.destroy_subscription = subs.remove
+    bus.register(node)
+    return node
+
+
+def test_an_in_process_clock_source_sets_every_nodes_clock_instead_of_their_subscriptions():
+    bus = LocalBus({("r", "a"), ("r", "b")}, local_inputs=True)
+    a = _clocked_node(bus, "a")
+    assert [s.topic_name for s in a.subs] == [CLOCK_TOPIC, "/r/other"]     # until a source says it delivers /clock
+    assert bus.local_input_topics({"/r/ir_0", "/r/pose", CLOCK_TOPIC}) == {"/r/ir_0", CLOCK_TOPIC}
+    b = _clocked_node(bus, "b")                                              # a node added later (revived)
+    assert [s.topic_name for s in a.subs] == [s.topic_name for s in b.subs] == ["/r/other"]
+    bus.set_clock(Time(sec=2, nanosec=48_000_000))
+    assert a.clock.set == b.clock.set == [2_048_000_000]
+    bus.unregister(b)
+    bus.set_clock(Time(sec=2, nanosec=112_000_000))
+    assert a.clock.set == [2_048_000_000, 2_112_000_000] and b.clock.set == [2_048_000_000]
+
+
+def test_without_an_in_process_clock_the_nodes_keep_their_clock_subscriptions():
+    bus = LocalBus({("r", "a")}, local_inputs=True)
+    a = _clocked_node(bus, "a")
+    assert bus.local_input_topics({"/r/ir_0"}) == {"/r/ir_0"}
+    bus.inputs_settled()
+    assert [s.topic_name for s in a.subs] == [CLOCK_TOPIC, "/r/other"]

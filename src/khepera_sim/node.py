@@ -280,12 +280,22 @@ class KheperaSimNode(Node):
         tick). If the sink has ``add_source``, it is called with this node: in-process
         observers (an embedded recorder) may then add themselves to :attr:`taps`. Attach
         before the first tick is published.
+
+        If the sink has ``take_commands``, it is called with ``{cmd_vel topic: callable(msg)}``
+        (:meth:`local_command`, which its actuators call instead of a DDS write when no
+        one else subscribes) and ``readers``, the DDS subscriptions we keep on each topic
+        (commands from other processes still come that way).
         """
         topics = sink.local_input_topics(self.local_topics())
         self._local = sink if topics else None
         self._local_clock = self._clock_out.topic in topics
         for out in self._all_outputs():
             out.local = out.topic in topics
+        take = getattr(sink, "take_commands", None)
+        if take is not None:
+            # Every robot of world.yaml, as the DDS subscriptions (one each: ``readers``).
+            take({f"/{n}/cmd_vel": (lambda msg, n=n: self.local_command(n, msg))
+                  for n in (r["name"] for r in self.config.world["robots"])}, readers=1)
         add_source = getattr(sink, "add_source", None)
         if add_source is not None:
             add_source(self)
@@ -521,6 +531,30 @@ class KheperaSimNode(Node):
     def _on_cmd(self, name: str, msg: TwistStamped):
         if not self.guard.command_ok(name, f"/{name}/cmd_vel", msg):
             return
+        if self._take_cmd(name, msg):
+            self._advance()
+
+    def local_command(self, name: str, msg: TwistStamped) -> None:
+        """Robot ``name``'s cmd_vel from an actuator in this process (attach_local_inputs):
+        taken as from DDS, without the run token check (nothing outside the process can
+        call this). It completes a tick inside a schema node's callback, so the world
+        advances in a task of the executor instead (timers, services and DDS readers run
+        between ticks, as with a DDS command; a task is queued in this thread, where a
+        timer would wait for the executor's timer thread, milliseconds on a busy machine)."""
+        if self._take_cmd(name, msg):
+            executor = self.executor
+            if executor is not None:
+                executor.create_task(self._on_next_tick)
+            else:                      # not spun by any executor: nothing else can run anyway
+                self._advance()
+
+    def _on_next_tick(self) -> None:
+        if self._state == "wait_cmd" and not self._pending:   # (the watchdog may have advanced)
+            self._advance()
+
+    def _take_cmd(self, name: str, msg: TwistStamped) -> bool:
+        """Record ``name``'s command if it is for the current tick; True if it was the
+        last one the tick waited for."""
         tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / self.world.tick_ns)
         log = self.get_logger()
         if name not in self.world.names or not self.world.robots[self.world.names.index(name)].alive:
@@ -530,13 +564,13 @@ class KheperaSimNode(Node):
             if name not in self._reported:  # one event per robot and trial, not one per message
                 self._reported.add(name)
                 self._event("bad_command", robot=name, reason=f"robot {what}")
-            return
+            return False
         if self._state != "wait_cmd" or tick != self.world.tick:
             log.debug(f"cmd_vel of {name} for tick {tick} ignored (current tick {self.world.tick}, {self._state})")
-            return
+            return False
         if name not in self._pending:
             log.debug(f"duplicate cmd_vel of {name} for tick {tick} ignored")
-            return
+            return False
         v, w = msg.twist.linear.x, msg.twist.angular.z
         if not (math.isfinite(v) and math.isfinite(w)):
             self.bad_commands += 1
@@ -546,8 +580,7 @@ class KheperaSimNode(Node):
             v = w = 0.0
         self._cmds[name] = (v, w)
         self._pending.discard(name)
-        if not self._pending:
-            self._advance()
+        return not self._pending
 
     def _advance(self):
         world = self.world

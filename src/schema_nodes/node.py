@@ -538,9 +538,8 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            pub = self._out_pubs[topic]
-            if self._sign is not None:
-                self._sign(f"/{self.robot}/{topic}", msg)       # the simulator takes only the run's commands
-            pub.publish(msg)                            # checked: the schema made it
+            # In-process to the simulator if it is on our bus, else (and for observers) over
+            # DDS, signed: the simulator takes only the run's commands. Checked: the schema made it.
+            self._transport.output(f"/{self.robot}/{topic}", msg, self._out_pubs[topic], self._sign)
         # Observers only (ros2 topic echo, the bringup status line, a recorder).
         self._transport.drive_in_control(ev.tick, drive, competence)

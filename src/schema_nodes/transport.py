@@ -46,6 +46,11 @@ class LocalBus:
     ``sources``: the in-process input sources (the simulator, see :meth:`add_source`); an
     observer may join their own taps (``source.taps``, ``source.tapped_types()``).
 
+    Commands: a source may take actuator outputs (cmd_vel) in-process too
+    (:meth:`take_commands`); an actuator on this bus then hands its message over instead
+    of a DDS write, and writes it to DDS as well while anyone else subscribes. Why: the
+    DDS hop of cmd_vel (write, take, deserialise) cost ~0.2 ms per tick.
+
     The clock: with ``local_inputs``, a source that offers ``/clock`` (CLOCK_TOPIC) sets
     the ROS clocks of the nodes on this bus in-process (:meth:`set_clock`) and each node's
     own ``/clock`` subscription (made by ``use_sim_time``) is removed. Why: one DDS
@@ -68,6 +73,7 @@ class LocalBus:
         self.input_topics = None
         self._inputs = {}                  # topic -> [(node, callable(msg))]
         self._clocks = {}                  # (robot, schema) -> the node's ROS clock (set_clock)
+        self._commands = {}                # actuator output topic -> (callable(msg), its DDS readers)
         self.taps = []
         self.sources = []
 
@@ -77,11 +83,9 @@ class LocalBus:
 
     def register(self, node) -> None:
         """Add a SchemaNode."""
-        key = (node.robot, node.schema.name)
-        self.nodes[key] = node
-        self._clocks[key] = node.get_clock()
+        self.nodes[(node.robot, node.schema.name)] = node
         if self.input_topics is not None and CLOCK_TOPIC in self.input_topics:
-            _drop_clock_subscription(node)        # a node added later (a revived one)
+            self._take_clock(node)                # a node added later (a revived one)
         self._act_listeners.clear()
         self._sup_listeners.clear()
 
@@ -136,7 +140,27 @@ class LocalBus:
         for node in list(self.nodes.values()):
             node.subscribe_missing_inputs()
             if CLOCK_TOPIC in topics:
-                _drop_clock_subscription(node)
+                self._take_clock(node)
+
+    def _take_clock(self, node) -> None:
+        """``node``'s clock is set by :meth:`set_clock` from now on, not by its own
+        ``/clock`` subscription (removed; if ``use_sim_time`` is set false, its clock reads
+        wall time as usual, and set true again, rclpy subscribes to ``/clock`` anew)."""
+        self._clocks[(node.robot, node.schema.name)] = node.get_clock()
+        for sub in list(node.subscriptions):
+            if sub.topic_name == CLOCK_TOPIC:
+                node.destroy_subscription(sub)
+
+    def take_commands(self, takers: dict, readers: int = 0) -> None:
+        """An in-process source takes actuator outputs: ``{absolute topic: callable(msg)}``;
+        ``readers``: its own DDS subscriptions on each of those topics (a DDS write is
+        still needed when the topic has more)."""
+        for topic, fn in takers.items():
+            self._commands[topic] = (fn, int(readers))
+
+    def command_taker(self, topic: str):
+        """(callable(msg), its DDS readers) taking actuator output ``topic`` in-process, or None."""
+        return self._commands.get(topic)
 
     def set_clock(self, stamp) -> None:
         """Simulated time ``stamp`` (a builtin_interfaces/Time) on every node's clock: what
@@ -187,15 +211,6 @@ class LocalBus:
                     traceback.print_exc()
         finally:
             self._draining = False
-
-
-def _drop_clock_subscription(node) -> None:
-    """Remove ``node``'s ``/clock`` subscriptions: its clock is set in-process instead
-    (LocalBus.set_clock). If ``use_sim_time`` is set false, the node's clock reads wall
-    time as usual; set true again, rclpy subscribes to ``/clock`` anew."""
-    for sub in list(node.subscriptions):
-        if sub.topic_name == CLOCK_TOPIC:
-            node.destroy_subscription(sub)
 
 
 class CountedPublisher:
@@ -311,3 +326,16 @@ class Transport:
     def ack(self, text: str) -> None:
         """A trial ack (always written: the simulator waits for it)."""
         self._send(self._out["ack"], str, text)
+
+    def output(self, topic: str, msg, pub, sign=None) -> None:
+        """An actuator's output ``msg`` on ``topic`` (absolute; ``pub`` its publisher):
+        in-process to the taker on our bus (the simulator) if there is one, and over DDS
+        if anyone else may read it; ``sign(topic, msg)`` stamps it as the run's before a
+        DDS write."""
+        taker = self.bus.command_taker(topic) if self.bus is not None else None
+        if taker is None or pub.get_subscription_count() > taker[1]:
+            if sign is not None:
+                sign(topic, msg)
+            pub.publish(msg)
+        if taker is not None:
+            taker[0](msg)
