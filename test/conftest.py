@@ -38,8 +38,11 @@ def pytest_configure(config):
 # Compile (or load) the simulator's numba kernels once here, before any test starts a
 # simulator process: on a fresh checkout the first compile takes seconds, and a process
 # that pays it while a test waits for its first message would look hung. Later processes
-# load the kernels from the cache (src/khepera_sim/__pycache__).
+# load the kernels from the cache (src/khepera_sim/__pycache__). The same for the camera
+# classifier's kernel (paper_trees/vision.py), compiled on a schema's first image.
 import khepera_sim.raycast  # noqa: E402,F401
+import paper_trees.vision  # noqa: E402
+paper_trees.vision._classify_kernel()
 
 
 _DOMAINS = itertools.count()

@@ -186,6 +186,47 @@ def test_vision_fast_paths_are_bit_identical_to_plain_numpy():
                 ref = (px[run["start"]:min(run["start"] + 2, run["end"] + 1)] if at_start else
                        px[max(run["end"] - 1, run["start"]):run["end"] + 1]).mean(axis=0)
                 assert np.array_equal(vision._edge_colour(px, run, at_start), ref)
+                assert vision._edge_colour_row(px.tolist(), run, at_start) == tuple(ref.tolist())
+
+
+def test_compiled_classification_is_the_numpy_one_bit_for_bit():
+    world, camera, images = _world_and_images(60)
+    pal = vision.palette(world, 3.0)
+    rng = np.random.default_rng(21)
+    images += [rng.integers(0, 256, size=(1, 120, 3)).astype(np.uint8) for _ in range(300)]
+    images += [np.full((1, 120, 3), v, dtype=np.uint8) for v in (0, 1, 128, 255)]
+    assert vision._classify_kernel() is not None
+    for image in images:
+        p = np.asarray(image, dtype=float).reshape(-1, 3)
+        dot = p @ pal.colours.T
+        got, ref = pal._classify(image), pal._classify_numpy(p, dot, np.add.reduce(p * p, axis=1))
+        for a, b in zip(got, ref):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _reference_edge_u(pixels, last_left, first_right, colour_left, colour_right):
+    # edge_u in numpy, as it was written before edge_u_rows (a 3-vector dot per pixel).
+    u = float(last_left)
+    d = colour_right - colour_left
+    dd = float(d @ d)
+    for j in range(last_left, first_right + 1):
+        u += 1.0 - vision._mix_of(pixels[j], colour_left, d, dd)
+    return min(max(u, last_left + 0.0), first_right + 1.0)
+
+
+def test_edges_in_python_floats_are_the_numpy_edges():
+    rng = np.random.default_rng(8)
+    shades = (1.0, 0.85, 0.7, 0.92, 0.55, 1 / 3)
+    for _ in range(4000):
+        px = rng.integers(0, 256, size=(12, 3)).astype(float)
+        a = int(rng.integers(0, 9))
+        b = a + int(rng.integers(1, 3))
+        left = rng.integers(0, 256, size=3) * shades[int(rng.integers(0, 6))]        # inexact colours too
+        right = (px[b] + px[min(b + 1, 11)]) / 2 if rng.random() < 0.5 else rng.integers(0, 256, size=3) * 0.85
+        ref = _reference_edge_u(px, a, b, left, right)
+        assert vision.edge_u(px, a, b, left, right) == ref
+        assert vision.edge_u_rows(px.tolist(), a, b, tuple(left.tolist()), tuple(right.tolist())) == ref
+    assert vision.edge_u(px, 2, 3, px[2], px[2]) == _reference_edge_u(px, 2, 3, px[2], px[2])   # dd = 0
 
 
 def test_run_colours_of_non_integer_pixels_fall_back_to_means():

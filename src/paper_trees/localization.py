@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, edge_u,
-                                    landmark_label, palette)
+                                    edge_u_rows, landmark_label, palette)
 
 _TWO_PI = 2.0 * math.pi
 
@@ -231,6 +231,7 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
     # where numpy scalars cost more than the work.
     cls_list = cls.tolist()
     kwall_list = kwall.tolist()
+    rows = px.tolist()                  # edge_u_rows: the same edges in Python floats
     starts = np.flatnonzero(np.diff(cls) != 0) + 1
     bounds = [0] + starts.tolist() + [n]
     runs_of: dict = {}
@@ -242,6 +243,9 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
             continue
         k_lm = K[:, j]
         col = pal.colours[j]
+        # The edge colours (numpy products, as before), as (r, g, b) floats.
+        grey_l, grey_r = tuple((wall_grey * lm["s_left"]).tolist()), tuple((wall_grey * lm["s_right"]).tolist())
+        col_l, col_r = tuple((col * lm["s_left"]).tolist()), tuple((col * lm["s_right"]).tolist())
         # The corner is a brightness step only if the two walls' shading levels are 6 sigmas
         # of the pixel noise in k apart (k noise: noise_sd / |colour|); closer levels, as in
         # a world whose adjacent walls are lit alike, fake steps anywhere in the panel.
@@ -261,16 +265,16 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
             if has_left:
                 i = _grey_neighbour(cls_list, kwall_list, wall_idx, s, -1, lm["s_left"], tol, n)
                 if i is not None:
-                    u = edge_u(px, i, s, wall_grey * lm["s_left"], col * lm["s_left"])
+                    u = edge_u_rows(rows, i, s, grey_l, col_l)
                     feats.append((u, lm["left_end"], "left_end", lm["name"]))
             if has_right:
                 i = _grey_neighbour(cls_list, kwall_list, wall_idx, e, +1, lm["s_right"], tol, n)
                 if i is not None:
-                    u = edge_u(px, e, i, col * lm["s_right"], wall_grey * lm["s_right"])
+                    u = edge_u_rows(rows, e, i, col_r, grey_r)
                     feats.append((u, lm["right_end"], "right_end", lm["name"]))
             if distinct and has_left and has_right and lm["corner"] is not None:
                 c = s + m
-                u = edge_u(px, c - 1, c, col * lm["s_left"], col * lm["s_right"])
+                u = edge_u_rows(rows, c - 1, c, col_l, col_r)
                 feats.append((u, lm["corner"], "corner", lm["name"]))
     if geo.plain_corners:
         feats.extend(_plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n))

@@ -190,10 +190,27 @@ class Palette:
         return result
 
     def _classify(self, image):
+        rgb8 = np.asarray(image).dtype == np.uint8
         p = np.asarray(image, dtype=float).reshape(-1, 3)
         dot = p @ self.colours.T                      # (W, K)
+        pp = np.add.reduce(p * p, axis=1)              # = .sum(axis=1), minus the wrapper
+        kernel = _classify_kernel() if rgb8 else None
+        if kernel is not None and dot.flags.c_contiguous:
+            # The same arithmetic per pixel and class, compiled (one call instead of ~25);
+            # for rgb8 images (finite pixels: no NaN to order in the argmin).
+            n = len(p)
+            k = np.empty_like(dot)
+            cls = np.empty(n, dtype=np.int64)
+            kk = np.empty(n)
+            kernel(dot, pp, self.cc, self.kmin, self.kmax, self.priority, self._disc,
+                   np.ascontiguousarray(self._disc_levels), self._disc_tol, self._thr0, k, cls, kk)
+            return cls, kk, k, p
+        return self._classify_numpy(p, dot, pp)
+
+    def _classify_numpy(self, p, dot, pp):
+        """:meth:`_classify` after the matrix product, in numpy (the kernel's reference)."""
         k = dot / self.cc
-        pp = np.add.reduce(p * p, axis=1)[:, None]     # = .sum(axis=1), minus the wrapper
+        pp = pp[:, None]
         # Orthogonal residual |p - k* C|^2 = |p|^2 - (p.C)^2 / |C|^2.
         r2 = np.maximum(pp - dot * k, 0.0)
         ok = (k >= self.kmin) & (k <= self.kmax)
@@ -212,6 +229,66 @@ class Palette:
         kk = k[w, cls]
         cls = np.where(ok.any(axis=1), cls, -1)   # the minimum is finite iff any class fits
         return cls, kk, k, p
+
+
+def _classify_loop(dot, pp, cc, kmin, kmax, priority, disc, disc_levels, disc_tol, thr0, k_out, cls_out, kk_out):
+    """Palette._classify_numpy as one loop over pixels and classes (compiled by numba, see
+    _classify_kernel): every float operation is the numpy code's, in its order - a
+    division, products, differences, a square root, comparisons, minima - so the result
+    is bit-identical (test/test_stack_speedups.py)."""
+    n, m = dot.shape
+    nd = disc.shape[0]
+    nl = disc_levels.shape[1]
+    for i in range(n):
+        thr = thr0 + 0.06 * np.sqrt(pp[i])
+        thr2 = thr * thr
+        best = -1
+        best_cost = np.inf
+        for j in range(m):
+            kj = dot[i, j] / cc[j]
+            k_out[i, j] = kj
+        for j in range(m):
+            kj = k_out[i, j]
+            r2 = pp[i] - dot[i, j] * kj
+            if not r2 >= 0.0:          # np.maximum(r2, 0.0), which keeps a NaN
+                r2 = r2 if r2 != r2 else 0.0
+            ok = kj >= kmin[j] and kj <= kmax[j]
+            if ok:
+                for d in range(nd):
+                    if disc[d] == j:
+                        near = np.inf
+                        for lv in range(nl):
+                            dk = abs(kj - disc_levels[d, lv])
+                            if dk < near:
+                                near = dk
+                        ok = near <= disc_tol[d]
+                        break
+            if ok and r2 <= thr2:
+                cost = r2 + priority[j]
+                if best < 0 or cost < best_cost:      # argmin: the first of equal costs
+                    best = j
+                    best_cost = cost
+        cls_out[i] = best
+        kk_out[i] = k_out[i, best if best >= 0 else 0]
+
+
+_KERNEL: list = []
+
+
+def _classify_kernel():
+    """The compiled _classify_loop (numba, cached on disk; compiled or loaded on the first
+    classification only, so processes that never look at an image do not import numba),
+    or None where numba is missing."""
+    if not _KERNEL:
+        try:
+            from numba import njit
+        except ImportError:            # pragma: no cover - numba is a dependency
+            _KERNEL.append(None)
+        else:
+            sig = ("void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1],"
+                   " int64[::1], float64[:, ::1], float64[::1], float64, float64[:, ::1], int64[::1], float64[::1])")
+            _KERNEL.append(njit(sig, cache=True, nogil=True, error_model="numpy")(_classify_loop))
+    return _KERNEL[0]
 
 
 _PALETTES: dict = {}
@@ -285,11 +362,34 @@ def edge_u(pixels, last_left: int, first_right: int, colour_left, colour_right) 
     mixture fraction of the right colour: pure pixels put the edge on the pixel border,
     a mixed (area-sampled) pixel moves it inside that pixel by its mixture fraction.
     """
+    rows = pixels[last_left:first_right + 1]
+    rows = rows.tolist() if isinstance(rows, np.ndarray) else [list(map(float, r)) for r in rows]
+    return edge_u_rows(rows, last_left, first_right, _floats3(colour_left), _floats3(colour_right), last_left)
+
+
+def _floats3(colour):
+    a, b, c = colour.tolist() if isinstance(colour, np.ndarray) else colour
+    return float(a), float(b), float(c)
+
+
+def edge_u_rows(rows, last_left: int, first_right: int, colour_left, colour_right, first_row: int = 0) -> float:
+    """:func:`edge_u` from the pixels as Python lists (``rows[j - first_row]`` is pixel j's
+    [r, g, b]) and the colours as (r, g, b) floats: the same arithmetic in Python floats
+    (differences, a 3-term dot product summed left to right as numpy's, one division),
+    without ~10 numpy calls on 3-vectors per edge."""
+    l0, l1, l2 = colour_left
+    d0, d1, d2 = colour_right[0] - l0, colour_right[1] - l1, colour_right[2] - l2
+    dd = d0 * d0 + d1 * d1 + d2 * d2
     u = float(last_left)
-    d = colour_right - colour_left      # the same for every pixel of the edge
-    dd = float(d @ d)
     for j in range(last_left, first_right + 1):
-        u += 1.0 - _mix_of(pixels[j], colour_left, d, dd)
+        if dd < 1e-9:
+            t = 0.5
+        else:
+            p0, p1, p2 = rows[j - first_row]
+            t = ((p0 - l0) * d0 + (p1 - l1) * d1 + (p2 - l2) * d2) / dd
+            # The snap of _mix_of: near-pure pixels put the edge on the pixel border.
+            t = 0.0 if t < 0.3 else (1.0 if t > 0.7 else t)
+        u += 1.0 - t
     return min(max(u, last_left + 0.0), first_right + 1.0)
 
 
@@ -358,6 +458,7 @@ def _run_colours(px, segments, keep):
 
 def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
     cls_list = cls.tolist()
+    rows = px.tolist()
     segments = _segments(cls)
     keep = [cls_list[a] >= 0 for a, _ in segments]
     raw = [seg for seg, k_ in zip(segments, keep) if k_]
@@ -371,19 +472,31 @@ def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
     for a, b in zip(runs, runs[1:]):
         gap = b["start"] - a["end"] - 1
         if gap <= max_gap:
-            u = edge_u(px, a["end"], b["start"], _edge_colour(px, a, False), _edge_colour(px, b, True))
+            u = edge_u_rows(rows, a["end"], b["start"], _edge_colour_row(rows, a, False),
+                            _edge_colour_row(rows, b, True))
             a["end_u"] = u
             b["start_u"] = u
     out = []
+    half_fov = fov / 2.0
     for r in runs:
         if r["end"] - r["start"] + 1 < min_pixels:
             continue
         r["clipped_left"] = r["start"] == 0
         r["clipped_right"] = r["end"] == width - 1
-        r["bearing"] = float(bearing_of_u(0.5 * (r["start_u"] + r["end_u"]), width, fov))
+        # bearing_of_u of a scalar, written out
+        r["bearing"] = half_fov - float(0.5 * (r["start_u"] + r["end_u"])) * fov / width
         r["width"] = float((r["end_u"] - r["start_u"]) * fov / width)
         out.append(r)
     return out
+
+
+def _edge_colour_row(rows, run, at_start: bool):
+    """:func:`_edge_colour` from the pixels as lists: the same sums and divisions per channel."""
+    s, e = run["start"], run["end"]
+    if s == e:
+        return tuple(c / 1 for c in rows[s])
+    a, b = (rows[s], rows[s + 1]) if at_start else (rows[e - 1], rows[e])
+    return (a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2
 
 
 def _edge_colour(px, run, at_start: bool):
