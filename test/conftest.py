@@ -2,6 +2,7 @@
 import itertools
 import os
 
+import numpy as np
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -39,10 +40,13 @@ def pytest_configure(config):
 # simulator process: on a fresh checkout the first compile takes seconds, and a process
 # that pays it while a test waits for its first message would look hung. Later processes
 # load the kernels from the cache (src/khepera_sim/__pycache__). The same for the camera
-# classifier's kernel (paper_trees/vision.py), compiled on a schema's first image.
+# classifier's and the resection's kernels (paper_trees/vision.py, localization.py),
+# compiled on a schema's first image.
 import khepera_sim.raycast  # noqa: E402,F401
+import paper_trees.localization  # noqa: E402
 import paper_trees.vision  # noqa: E402
 paper_trees.vision._classify_kernel()
+paper_trees.localization._terms(np.zeros(3), np.zeros(3), np.ones((3, 2)))
 
 
 _DOMAINS = itertools.count()

@@ -229,6 +229,21 @@ def test_edges_in_python_floats_are_the_numpy_edges():
     assert vision.edge_u(px, 2, 3, px[2], px[2]) == _reference_edge_u(px, 2, 3, px[2], px[2])   # dd = 0
 
 
+def test_compiled_resection_terms_are_the_numpy_ones_bit_for_bit():
+    rng = np.random.default_rng(13)
+    for t in range(3000):
+        n = int(rng.integers(3, 13))
+        points = rng.uniform(-0.6, 0.6, size=(n, 2))
+        beta = rng.uniform(-1.1, 1.1, size=n)
+        pose = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-7.0, 7.0)])
+        if t % 50 == 0:
+            points[0] = pose[:2]                              # rho^2 below its floor
+        r, jac = localization._terms(pose, beta, points)
+        ref_r, d = localization._residuals(pose, beta, points)
+        ref_jac = localization._jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
+        assert r.tobytes() == ref_r.tobytes() and jac.tobytes() == ref_jac.tobytes()
+
+
 def test_run_colours_of_non_integer_pixels_fall_back_to_means():
     px = np.array([[0.5, 1.25, 2.0], [0.1, 0.2, 0.3], [7.0, 8.0, 9.0]])
     segments, keep = [(0, 1), (2, 2)], [True, True]

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, edge_u,
+from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, compiled, edge_u,
                                     edge_u_rows, landmark_label, palette)
 
 _TWO_PI = 2.0 * math.pi
@@ -241,6 +241,9 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
         j = pal.index.get(lm["label"])
         if j is None:
             continue
+        runs = runs_of.get(j)
+        if not runs:
+            continue
         k_lm = K[:, j]
         col = pal.colours[j]
         # The edge colours (numpy products, as before), as (r, g, b) floats.
@@ -250,7 +253,7 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
         # of the pixel noise in k apart (k noise: noise_sd / |colour|); closer levels, as in
         # a world whose adjacent walls are lit alike, fake steps anywhere in the panel.
         distinct = abs(lm["s_left"] - lm["s_right"]) > max(0.03, 6.0 * pal.noise_sd / math.sqrt(pal.cc[j]))
-        for s, e in runs_of.get(j, ()):
+        for s, e in runs:
             if distinct:
                 # Which wall each panel pixel lies on: the nearer of the two shading levels.
                 s_left, s_right = lm["s_left"], lm["s_right"]
@@ -345,24 +348,51 @@ def _jacobian(d, rho2):
     return J
 
 
+def _terms_loop(pose, beta, P, r_out, J_out):
+    """_residuals and _jacobian in one loop (compiled, see _terms): per point the same float
+    operations in numpy's order (atan2 is the C library's, as numpy's; the wrap is
+    Python's/numpy's floor modulo), so r and J are bit-identical."""
+    x, y, yaw = pose[0], pose[1], pose[2]
+    for i in range(P.shape[0]):
+        dx = P[i, 0] - x
+        dy = P[i, 1] - y
+        r_out[i] = (math.atan2(dy, dx) - yaw - beta[i] + math.pi) % _TWO_PI - math.pi
+        rho2 = dx * dx + dy * dy
+        if not rho2 >= 1e-12:          # np.maximum(rho2, 1e-12), which keeps a NaN
+            rho2 = rho2 if rho2 != rho2 else 1e-12
+        J_out[i, 0] = dy / rho2
+        J_out[i, 1] = -dx / rho2
+        J_out[i, 2] = -1.0
+
+
+def _terms(pose, beta, P):
+    """(residuals r (N,), Jacobian J (N, 3)) at ``pose``: one compiled call for the
+    ~20 numpy calls of _residuals, the rho^2 and _jacobian (their fallback)."""
+    kernel = compiled(_terms_loop, "void(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[:, ::1])")
+    if kernel is None:
+        r, d = _residuals(pose, beta, P)
+        return r, _jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
+    r, J = np.empty(len(P)), np.empty((len(P), 3))
+    kernel(pose, beta, P, r, J)
+    return r, J
+
+
 def resect(beta, P, iterations: int = 8):
     """Least-squares pose (x, y, yaw) from bearings `beta` (N,) to world points `P` (N, 2).
 
     Returns (pose (3,), residuals (N,), JtJ (3, 3)) or None if degenerate. Gauss-Newton on
     the wrapped angular residuals, started from the linear closed-form solution.
     """
-    beta = np.asarray(beta, dtype=float)
-    P = np.asarray(P, dtype=float)
+    beta = np.ascontiguousarray(beta, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
     try:
         pose = _linear_guess(beta, P)
     except np.linalg.LinAlgError:
         return None
     JtJ = None
     for _ in range(iterations):
-        r, d = _residuals(pose, beta, P)
-        rho2 = np.maximum(np.add.reduce(d * d, axis=1), 1e-12)
         # d/dx atan2(dy, dx) with dx = Px - x: +dy/rho^2; d/dy: -dx/rho^2; d/dyaw: -1.
-        J = _jacobian(d, rho2)
+        r, J = _terms(pose, beta, P)
         JtJ = J.T @ J
         try:
             step = np.linalg.solve(JtJ + _EPS_EYE, -J.T @ r)
@@ -371,9 +401,7 @@ def resect(beta, P, iterations: int = 8):
         pose = pose + step
         if abs(step[0]) + abs(step[1]) < 1e-7 and abs(step[2]) < 1e-7:
             break
-    r, d = _residuals(pose, beta, P)
-    rho2 = np.maximum(np.add.reduce(d * d, axis=1), 1e-12)
-    J = _jacobian(d, rho2)
+    r, J = _terms(pose, beta, P)
     pose[2] = _wrap(pose[2])
     return pose, r, J.T @ J
 

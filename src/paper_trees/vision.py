@@ -272,23 +272,28 @@ def _classify_loop(dot, pp, cc, kmin, kmax, priority, disc, disc_levels, disc_to
         kk_out[i] = k_out[i, best if best >= 0 else 0]
 
 
-_KERNEL: list = []
+_KERNELS: dict = {}
 
 
-def _classify_kernel():
-    """The compiled _classify_loop (numba, cached on disk; compiled or loaded on the first
-    classification only, so processes that never look at an image do not import numba),
-    or None where numba is missing."""
-    if not _KERNEL:
+def compiled(func, signature: str):
+    """``func`` compiled by numba for ``signature`` (cached on disk, so compiled once per
+    machine), made on the first call only: processes that never need it do not import
+    numba (~0.6 s). None where numba is missing (callers then run their numpy code)."""
+    if func not in _KERNELS:
         try:
             from numba import njit
         except ImportError:            # pragma: no cover - numba is a dependency
-            _KERNEL.append(None)
+            _KERNELS[func] = None
         else:
-            sig = ("void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1],"
-                   " int64[::1], float64[:, ::1], float64[::1], float64, float64[:, ::1], int64[::1], float64[::1])")
-            _KERNEL.append(njit(sig, cache=True, nogil=True, error_model="numpy")(_classify_loop))
-    return _KERNEL[0]
+            _KERNELS[func] = njit(signature, cache=True, nogil=True, error_model="numpy")(func)
+    return _KERNELS[func]
+
+
+def _classify_kernel():
+    """The compiled _classify_loop (see :func:`compiled`)."""
+    return compiled(_classify_loop, "void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1],"
+                                    " float64[::1], int64[::1], float64[:, ::1], float64[::1], float64,"
+                                    " float64[:, ::1], int64[::1], float64[::1])")
 
 
 _PALETTES: dict = {}
