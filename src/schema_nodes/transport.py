@@ -49,13 +49,15 @@ class LocalBus:
     Commands: a source may take actuator outputs (cmd_vel) in-process too
     (:meth:`take_commands`); an actuator on this bus then hands its message over instead
     of a DDS write, and writes it to DDS as well while anyone else subscribes. Why: the
-    DDS hop of cmd_vel (write, take, deserialise) cost ~0.2 ms per tick.
+    DDS hop of cmd_vel (a signed write, a take, a deserialisation and a signature check
+    per robot and tick) is the last DDS message of a tick in single hosting.
 
     The clock: with ``local_inputs``, a source that offers ``/clock`` (CLOCK_TOPIC) sets
     the ROS clocks of the nodes on this bus in-process (:meth:`set_clock`) and each node's
     own ``/clock`` subscription (made by ``use_sim_time``) is removed. Why: one DDS
-    delivery per node per tick (24 in a foraging graph) cost about as much CPU as the
-    schemas' own work (measured 0.8-1.8 ms per tick). The nodes keep ``use_sim_time``
+    delivery per node per tick (23 in a foraging graph) cost 0.8-1.8 ms of process CPU per
+    tick (a 120 s foraging trial on a loaded 2-core machine, 2026-12-20), as much as the
+    schemas' own work. The nodes keep ``use_sim_time``
     true and read the same simulated time; ``/clock`` is still written to DDS for anyone
     else who subscribes.
     """
