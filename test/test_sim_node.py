@@ -288,9 +288,10 @@ def test_single_hosting_writes_sensor_topics_to_dds_only_for_subscribers():
     for msg, (t, _, x, y, yaw) in zip(box["pose"], poses):
         assert (msg.pose.position.x, msg.pose.position.y) == (x, y)
         assert msg.pose.orientation.z == pytest.approx(math.sin(yaw / 2))
-    # unobserved sensor topics are not written; /clock (not delivered in-process) is
+    # unobserved sensor topics are not written, nor /clock: the schema nodes' clocks are
+    # set in-process and nobody else subscribes to it
     assert "/khepera1/ir_0" not in written and "/khepera1/camera/image_raw" not in written
-    assert written["/clock"] == ticks
+    assert "/clock" not in written
 
 
 def test_markers_the_scenery_sometimes_the_robots_and_feeder_always():
