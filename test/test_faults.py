@@ -181,6 +181,73 @@ def test_a_source_gone_later_is_waited_for_before_its_tick():
     assert not [e for e in p.on_activation("a", 10, 1.0, 0.0) if isinstance(e, Evaluate)]
 
 
+# ------------------------------------------------------------------ nodes that left the ROS graph
+
+def test_a_source_that_left_the_graph_is_gone_from_the_first_tick_it_did_not_report_and_degraded():
+    from schema_nodes.tick import Degraded
+    p = TickProtocol(_spec(providers={"b": PRECEDING}))
+    p.reset(1)
+    assert not [e for e in p.on_activation("a", 1, 1.0, 0.0) if isinstance(e, Evaluate)]
+    p.on_activation("b", 1, 1.0, 0.0)                 # b reported tick 1 (its percept is asked)
+    p.on_activation("a", 2, 1.0, 0.0)
+    acts = p.left("b", 0.0)                          # ... then left, its answer for 1 never came
+    assert [(d.tick, "b left the ROS graph" in d.reason) for d in acts if isinstance(d, Degraded)] == [(1, True)]
+    evs = [e for e in acts if isinstance(e, Evaluate)]
+    assert [(e.tick, e.levels, e.percepts) for e in evs] == [(1, {"a": 1.0, "b": 1.0}, {"b": None}),
+                                                             (2, {"a": 1.0, "b": 0.0}, {"b": None})]
+    assert p.left("b", 0.0) == []                    # reported once
+    assert not [a for a in p.poll(1e6) if not isinstance(a, Log)]
+
+
+def test_a_source_that_left_after_reporting_is_gone_from_its_next_tick():
+    from schema_nodes.tick import Degraded
+    p = TickProtocol(_spec())
+    p.reset(1)
+    p.on_activation("b", 1, 0.5, 0.0)
+    p.on_activation("b", 2, 0.5, 0.0)                # b reported 1 and 2, a only 1 so far
+    p.on_activation("a", 1, 1.0, 0.0)
+    assert [d.tick for d in p.left("b", 0.0) if isinstance(d, Degraded)] == [3]
+    assert [e.levels for e in p.on_activation("a", 2, 1.0, 0.0) if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 0.5}]
+    assert [e.levels for e in p.on_activation("a", 3, 1.0, 0.0) if isinstance(e, Evaluate)] == [{"a": 1.0, "b": 0.0}]
+    assert TickProtocol(_spec()).left("b", 0.0) == []   # before any trial: nothing is due
+
+
+def test_ticks_whose_every_source_is_gone_are_settled_as_the_clock_starts_them():
+    p = TickProtocol(_spec(sources={"a": 1.0}))
+    p.reset(1)
+    assert p.started(5, 0.0) == [] and not p.has_gone    # a live source: its reports open ticks
+    assert [e.tick for e in p.on_activation("a", 1, 1.0, 0.0) if isinstance(e, Evaluate)] == [1]
+    p.gone("a", 2, 0.0)                                  # no report of a will open tick 2 now
+    assert p.has_gone
+    evs = [e for e in p.started(4, 0.0) if isinstance(e, Evaluate)]
+    assert [(e.tick, e.run, e.levels) for e in evs] == [(t, True, {"a": 0.0}) for t in (2, 3, 4)]  # threshold 0
+    assert p.started(4, 0.0) == [] and p.last_done == 4  # nothing beyond the clock's tick
+    p.reset(10)
+    assert p.started(12, 0.0) == [] and p.last_done == 9  # a new trial starts healthy
+
+
+def test_departure_watch_looks_only_at_a_due_tick_that_stands_still():
+    from schema_nodes.departures import LOOK_AFTER, DepartureWatch
+    w = DepartureWatch({"/r/b": "b", "/r/c": "c"})
+    assert not w.due(None, 5, 0.0)                   # no trial
+    assert not w.due(4, 4, 0.0)                      # tick 4 settled, 5 not started
+    assert not w.due(4, 5, 0.0)                      # 5 started: the wait begins
+    assert not w.due(4, 5, LOOK_AFTER / 2)
+    assert w.due(4, 5, LOOK_AFTER)
+    assert not w.due(5, 6, LOOK_AFTER + 0.1)         # progress: a new wait
+
+
+def test_departure_watch_names_a_node_seen_before_and_missing_twice():
+    from schema_nodes.departures import DepartureWatch
+    w = DepartureWatch({"/r/b": "b", "/r/c": "c"})
+    w.saw(["/r/b", "/r/x"])                          # c never seen (not yet discovered)
+    assert w.look(["/r/x"]) == []                    # b missing once: its last reports may be queued
+    assert w.look(["/r/b"]) == []                    # back: not gone
+    assert w.look([]) == []
+    assert w.look([]) == ["b"]                       # missing twice in a row; c was never seen
+    assert not DepartureWatch({})                    # nothing remote to watch
+
+
 def test_a_last_resort_timeout_reports_the_tick_as_degraded():
     from schema_nodes.tick import Degraded
     p = TickProtocol(_spec())

@@ -220,6 +220,54 @@ def test_unanswered_percept_service_and_silent_source_time_out(capfd):
     assert err.count("percept service of side_memory did not answer") == 1      # logged once
 
 
+def test_a_source_in_its_own_process_that_leaves_the_graph_is_gone_not_waited_for(tmp_path, capfd):
+    """Mixed hosting: obstacle_sense runs on its own (``python -m schema_nodes.host``, as a
+    user's schema would), the rest in one process. When it stops, its node leaves the ROS
+    graph and the others count it as not firing from the first tick it did not report,
+    long before their last-resort timeouts (set to 10 minutes here); the tick is degraded."""
+    import subprocess
+    import sys
+    graph = toy_graph()
+    path = tmp_path / "toy.json"
+    path.write_text(json.dumps(graph.to_dict()))
+    child = subprocess.Popen([sys.executable, "-m", "schema_nodes.host", "--graph", str(path),
+                              "--only", "toy/obstacle_sense"], start_new_session=True,
+                             env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    nodes = {}
+    degraded = []
+
+    def driver(ctx):
+        nodes["d"] = LockstepDriver(ctx, "toy", [FREE] * 60, start_tick=START, command_timeout=600.0,
+                                    expected_acks=graph.schema_count())
+        return nodes["d"]
+
+    def listener(ctx):
+        node = Node("degraded_listener", context=ctx, start_parameter_services=False, enable_rosout=False)
+        node.create_subscription(String, "/sim/degraded", lambda m: degraded.append(json.loads(m.data)),
+                                 LOCKSTEP_QOS)
+        return node
+    only = [f"toy/{n}" for n in graph.schemas if n != "obstacle_sense"]
+    try:
+        with Host(graph, mode="single", extra_nodes=[listener, driver], only=only, silent_timeout=600.0,
+                  percept_timeout=300.0) as host:
+            assert host.spin_until(lambda: len(nodes["d"].commands) >= 10, 40), nodes["d"].acks
+            os.killpg(child.pid, signal.SIGTERM)             # it stops: its node leaves the graph
+            child.wait(30)
+            assert host.spin_until(lambda: nodes["d"].done, 40), nodes["d"].commands[-3:]
+            host.spin_until(lambda: len(degraded) >= 2, 5)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait(10)
+    assert nodes["d"].timeouts == 0 and len(nodes["d"].commands) == 60
+    # Its only receivers of every tick say so (turn_away asks it only when avoid_drive fires).
+    assert {(d["node"], "obstacle_sense left the ROS graph" in d["reason"]) for d in degraded} >= {
+        ("/toy/avoid_drive", True), ("/toy/side_memory", True)}
+    assert not [d for d in degraded if "silent" in d["reason"] or "unanswered" in d["reason"]]
+    err = capfd.readouterr().err
+    assert "obstacle_sense is gone from tick" in err
+
+
 def test_killing_a_child_stops_all_and_reports_failure():
     graph = toy_graph()
     nodes = {}

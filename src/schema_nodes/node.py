@@ -14,7 +14,8 @@ import weakref
 from functools import partial
 from typing import List, Optional
 
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -27,6 +28,7 @@ from .parameters import SchemaParameters
 from .runtoken import RunToken, TrialGate
 from .schema import freeze
 from .settle import SchemaCore, raised_at  # noqa: F401 - raised_at: part of this module's API
+from .departures import DepartureWatch
 from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
 from .transport import CountedPublisher, LocalBus, Outlet, Transport
 
@@ -107,7 +109,8 @@ def _frozen(answer: codec.Percept) -> codec.Percept:
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
-    Sources are waited for until they report or are announced dead (DEAD_TOPIC). Last
+    Sources are waited for until they report, are announced dead (DEAD_TOPIC) or, hosted
+    elsewhere, their node leaves the ROS graph (departures.DepartureWatch). Last
     resort for a live but stuck source: ``silent_timeout`` wall seconds a source may stay
     silent on a tick others reported before it counts as level 0; ``percept_timeout``:
     wall seconds a percept request may take before it counts as "did not fire". Either
@@ -152,6 +155,7 @@ class SchemaNode(Node):
         self._gate = TrialGate(run_token)    # only the run's own trials reset this node
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
+        self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
 
         # Outputs.
         self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS)
@@ -206,6 +210,10 @@ class SchemaNode(Node):
             if (graph.kind(n) == "drive" and name in graph.suppressors(n))
             or (graph.kind(n) == "actuator" and n in graph.descendants(name)))
         self._transport = self._make_transport()
+        # Remote schemas we wait for: gone once their node has left the ROS graph.
+        spec = self.spec
+        self._departures = DepartureWatch({f"/{self.robot}/{n}": n for n in {
+            *spec.sources, *spec.waits, *spec.suppressors, *spec.providers} if not local(n)})
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
@@ -375,7 +383,7 @@ class SchemaNode(Node):
             return                       # another trial's deaths (each trial starts healthy)
         for robot, schema, tick in entries:
             if robot == self.robot and schema != self.schema.name:
-                self._run(self.protocol.gone(schema, tick, time.monotonic()))
+                self._on_gone(self.protocol.gone(schema, tick, time.monotonic()))
 
     def _refresh_counts(self) -> None:
         for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
@@ -386,7 +394,44 @@ class SchemaNode(Node):
         self._refresh_counts()   # a safety net: matched events keep the counts up to date
         if self._ack_pending is not None:
             self._try_ack()
-        self._run(self.protocol.poll(time.monotonic()))
+        now = time.monotonic()
+        if self._departures:
+            self._watch_departures(now)
+        self._run(self.protocol.poll(now))
+
+    def _on_gone(self, actions) -> None:
+        """Carry out what a source's loss settled; from then on also follow the simulated
+        clock (a tick whose every source is gone gets no report that would open it)."""
+        self._run(actions)
+        if self.protocol.has_gone and self._clock_jumps is None:
+            self._clock_jumps = self.get_clock().create_jump_callback(
+                JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=False),
+                post_callback=self._on_clock)
+            self._on_clock(None)
+
+    def _on_clock(self, jump) -> None:
+        try:
+            tick = codec.tick_of(self.get_clock().now().nanoseconds)
+        except codec.CodecError:
+            return                                      # a hostile /clock: nothing started
+        self._run(self.protocol.started(tick, time.monotonic()))
+
+    def _graph_nodes(self) -> List[str]:
+        return [f"{ns.rstrip('/')}/{n}" for n, ns in self.get_node_names_and_namespaces()]
+
+    def _watch_departures(self, now: float) -> None:
+        """A due tick stands still: a remote source whose node left the ROS graph is gone
+        (TickProtocol.left; the tick is reported degraded), instead of waiting for the
+        silent timeout."""
+        if self._trial is None:
+            return
+        try:
+            clock_tick = codec.tick_of(self.get_clock().now().nanoseconds)
+        except codec.CodecError:
+            return                                      # a hostile /clock: nothing is due
+        if self._departures.due(self.protocol.last_done, clock_tick, now):
+            for schema in self._departures.look(self._graph_nodes()):
+                self._on_gone(self.protocol.left(schema, now))
 
     # ------------------------------------------------------------------ trial ack
     def matched(self) -> bool:
@@ -404,6 +449,12 @@ class SchemaNode(Node):
         for prov, client in self._percept_clients.items():
             if not client.service_is_ready():
                 return f"the percept service of {prov}"
+        if self._departures:
+            # By name too: a source that leaves the graph later is known to have been there.
+            present = set(self._graph_nodes())
+            missing = sorted(n for n in self._departures.watched if n not in present)
+            if missing:
+                return f"{', '.join(missing)} in the ROS graph"
         writers = [(p.pub, p.topic, self._readers.get(p, ()), 0)
                    for p in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub) if p is not None]
         writers += [(p, p.topic_name, (), 1) for p in self._out_pubs.values()]
@@ -434,6 +485,8 @@ class SchemaNode(Node):
     def _try_ack(self) -> None:
         waiting = self.unmatched()
         if waiting is None:
+            if self._departures:
+                self._departures.saw(self._graph_nodes())   # present now: missed later, gone
             self._transport.ack(self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
             self._ack_since = None
@@ -525,6 +578,9 @@ class SchemaNode(Node):
             del _LOCAL[self._local_key]
         if self._bus is not None:
             self._bus.unregister(self)
+        if self._clock_jumps is not None:
+            self._clock_jumps.unregister()
+            self._clock_jumps = None
         return super().destroy_node()
 
     def _actuate(self, ev: Evaluate, command) -> None:

@@ -8,8 +8,9 @@ evaluate as "not firing"; otherwise request the percepts it needs and evaluate o
 answered.
 
 A source is waited for until it reports or is known to be gone (:meth:`TickProtocol.gone`:
-a killed node, announced with the tick it died at): wall time never decides a healthy
-run. ``silent_timeout`` / ``percept_timeout`` are a last resort for a source that is alive
+a killed node, announced with the tick it died at; :meth:`TickProtocol.left`: a node that
+left the ROS graph): wall time never decides a healthy run. ``silent_timeout`` /
+``percept_timeout`` are a last resort for a source that is alive
 but stuck: it then counts as not firing and the tick is reported as degraded
 (:class:`Degraded`), so the run says it was changed.
 
@@ -310,6 +311,48 @@ class TickProtocol:
         out.append(Log(("gone", schema), f"{self.spec.name}: {schema} is gone from tick {tick}; "
                                           "counting it as not firing"))
         return self._advance(now, out)
+
+    def left(self, schema: str, now: float) -> List:
+        """Schema ``schema``'s node has left the ROS graph (it cannot report again): gone from
+        the first tick it has not reported to us, and that tick is degraded (nothing
+        announced the loss at a simulated time, so the trial was disturbed)."""
+        if schema in self._gone or self.last_done is None:
+            return []
+        tick = self.last_done + 1
+        while tick in self._buffers and self._reported(self._buffers[tick], schema):
+            tick += 1
+        out = self.gone(schema, tick, now)
+        if schema in self._gone:
+            out.insert(0, Degraded(tick, f"{self.spec.name}: {schema} left the ROS graph"))
+        return out
+
+    @property
+    def has_gone(self) -> bool:
+        """Whether some schema we wait for is gone in this trial."""
+        return bool(self._gone)
+
+    def started(self, tick: int, now: float) -> List:
+        """The simulator has begun ``tick`` (its clock says so). A tick whose every report
+        would come from gone schemas gets none, so nothing would open it: it is opened and
+        settled here (not firing), up to ``tick``. Returns actions."""
+        out: List = []
+        if not self._gone or self.last_done is None or self._inputs:
+            return out
+        names = self._sources | self._waits | self._suppressors
+        first = self.last_done + 1
+        for t in range(first, min(tick, self.last_done + MAX_AHEAD) + 1):
+            if t in self._buffers or not names or not all(self._is_gone(n, t) for n in names):
+                break
+            self._buffer(t, now)
+        return self._advance(now, out)
+
+    def _reported(self, buf: _TickBuffer, name: str) -> bool:
+        """Whether everything ``name`` owes us for ``buf``'s tick has arrived."""
+        if (name in self._sources and name not in buf.levels) or (name in self._waits and name not in buf.waits):
+            return False
+        if name in self._suppressors and name not in buf.reports:
+            return False
+        return not (buf.requesting and name in buf.pending)
 
     def _is_gone(self, name: str, tick: int) -> bool:
         """Whether report ``name`` (a source, "suppression:<drive>" or a provider) cannot come."""
