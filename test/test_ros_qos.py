@@ -89,3 +89,60 @@ def test_a_default_publisher_is_matched_by_the_graph(bringup, topic, mtype):
             f"{topic}: {node.count_subscribers(topic)} subscriber(s) in the graph, none matched a default publisher"
     finally:
         node.destroy_publisher(pub)
+
+
+def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
+    """In one process the schema nodes hand each other reports in-process, yet the ROS graph
+    (`ros2 topic info`, `ros2 node info`) shows every activation and suppression edge as a
+    subscription and every percept edge as a get_percept client; a default-QoS publisher on a
+    schema topic is matched, and its report is refused with a log line, not dropped unseen."""
+    from experiment_harness import runconfig
+    from schema_nodes.tick import ProtocolSpec
+    strategy = "approach_general_feeder_position"
+    graph = runconfig.build_graphs("foraging", strategy, runconfig.load("foraging"))[0]
+    log = tmp_path / "bringup.log"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_DOMAIN_ID=str(int(os.environ["ROS_DOMAIN_ID"]) + 1))
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging", "--strategy",
+                                 strategy, "--rate", "1.0", "--duration", "600", "--quiet"], env=env,
+                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("graph_inspector", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        clock = []
+        node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec), DEFAULT_QOS)
+        assert spin_until(ex, lambda: clock and clock[-1] >= 2, 90), "the run did not start"
+        r = graph.robot
+        missing = []
+        for name in graph.schemas:
+            spec = ProtocolSpec.from_graph(graph, name)
+            subs = {topic for topic, _ in node.get_subscriber_names_and_types_by_node(name, "/" + r)}
+            for src in {*spec.sources, *spec.waits}:
+                if f"/{r}/{src}/activation" not in subs:
+                    missing.append(f"{name} <- {src} activation")
+            if spec.suppressors and f"/{r}/suppression" not in subs:
+                missing.append(f"{name} <- suppression")
+            clients = {srv for srv, _ in node.get_client_names_and_types_by_node(name, "/" + r)}
+            missing += [f"{name} <- {p} get_percept" for p in spec.providers if f"/{r}/{p}/get_percept" not in clients]
+        assert not missing, missing
+        topic = f"/{r}/obstacle_sense/activation"
+        pub = node.create_publisher(String, topic, DEFAULT_QOS)
+        assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 30)
+        tick = round((clock[-1] + 1) / TICK_S)
+        pub.publish(String(data=json.dumps({"tick": tick, "sender": "obstacle_sense", "level": 1.0})))
+        assert spin_until(ex, lambda: "refusing a report of obstacle_sense" in log.read_text(), 30), log.read_text()
+        assert proc.poll() is None                       # the run goes on
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

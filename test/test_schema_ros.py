@@ -137,11 +137,17 @@ def test_same_commands_in_one_process_and_one_process_per_node():
 
 @pytest.mark.parametrize("local_bus", [False, True])
 def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
-    """Over DDS (local_bus=False; per-node and per-layer hosting work this way) garbage is
-    logged and ignored; on the in-process bus the receivers do not listen to DDS at all."""
+    """Garbage is logged and ignored, over DDS (local_bus=False; per-node and per-layer
+    hosting work this way) and in one process, whose nodes subscribe to each other's topics
+    too. There a well-formed report from outside for a schema hosted in the process is
+    refused and logged (its reports come in-process): the trajectory stays the same."""
     garbage = ["not json", '{"tick": 6}', '{"tick": -1, "sender": "x", "level": 1}',
                '{"tick": 6, "sender": "obstacle_sense", "level": NaN}', "x" * 200000,
-               '{"tick": 6, "sender": "intruder", "level": 1.0}']
+               '{"tick": 6, "sender": "intruder", "level": 1.0}',
+               '{"tick": 6, "sender": "nobody", "active": true, "suppresses": []}']
+    if local_bus:
+        garbage += ['{"tick": 7, "sender": "obstacle_sense", "level": 1.0}',
+                    '{"tick": 7, "sender": "avoid_drive", "active": true, "suppresses": ["move_drive"]}']
 
     def rogue(ctx):
         node = Node("rogue", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -163,12 +169,16 @@ def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
     nodes = run_toy("single", extra=[rogue], local_bus=local_bus)
     assert commands(nodes["driver"]) == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     err = capfd.readouterr().err
-    if local_bus:
-        return
     assert "ignoring malformed message on /toy/obstacle_sense/activation" in err
     assert "ignoring malformed suppression message" in err
     assert "ignoring activation from 'intruder'" in err
-    assert "ignoring malformed message on /toy/ir_sensor/percept" in err
+    assert "ignoring a suppression report from 'nobody': not a drive of toy" in err
+    if local_bus:       # percepts are read in-process (and by get_percept): no percept-topic reader
+        assert "refusing a report of obstacle_sense for tick 7 on /toy/obstacle_sense/activation " \
+               "from outside this process" in err
+        assert "refusing a report of avoid_drive for tick 7 on /toy/suppression" in err
+    else:
+        assert "ignoring malformed message on /toy/ir_sensor/percept" in err
 
 
 def test_unanswered_percept_service_and_silent_source_time_out(capfd):

@@ -10,8 +10,8 @@ from schema_nodes.transport import LocalBus, Outlet, Transport
 class FakePub:
     """Stands for a CountedPublisher: a subscription count, and what was written."""
 
-    def __init__(self, topic, count=0, dds_count=None):
-        self.topic, self.count = topic, count
+    def __init__(self, topic, count=0, dds_count=None, local=0):
+        self.topic, self.count, self.local = topic, count, local
         self._dds_count = count if dds_count is None else dds_count
         self.written, self.refreshed = [], 0
 
@@ -86,3 +86,23 @@ def test_without_a_bus_the_percept_topic_asks_dds_at_each_write():
     transport = Transport("r", "sense", {"percept": Outlet(pub, ask=True)}, None)
     transport.percept(lambda: "{}")
     assert pub.refreshed == 1 and pub.written == ["{}"]
+
+
+def test_in_process_subscribers_do_not_count_as_readers_and_own_writes_are_recognised():
+    """The nodes of a bus subscribe to each other over DDS too (an honest ROS graph): those
+    subscriptions hear every report in-process already, so only a reader beyond them makes
+    a DDS write, and that write, coming back to them, is known as the bus's own."""
+    bus = LocalBus({("r", "drive_a"), ("r", "go")})
+    _receiver(bus, "r", "go", sources=("drive_a",))
+    pub = FakePub("/r/activation", count=1, local=1)           # matched: only go's subscription
+    transport = Transport("r", "drive_a", {"activation": Outlet(pub)}, bus)
+    transport.activation(3, 1.0)
+    assert pub.written == []
+    pub.count = 2                                              # ros2 topic echo joins
+    transport.activation(4, 0.5)
+    assert len(pub.written) == 1 and bus.own("/r/activation", pub.written[0])
+    assert not bus.own("/r/activation", pub.written[0].replace("0.5", "0.25"))   # an outsider's text
+    assert not bus.own("/r/other", pub.written[0])
+    for k in range(2 * LocalBus.RECENT):                       # remembered: the latest writes only
+        bus.wrote("/r/activation", f"text {k}")
+    assert not bus.own("/r/activation", pub.written[0]) and bus.own("/r/activation", f"text {2 * LocalBus.RECENT - 1}")

@@ -157,13 +157,19 @@ class SchemaNode(Node):
         self._dead = False
         self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
 
-        # Outputs.
-        self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS)
+        # Outputs. ``local``: the subscriptions of nodes on our bus, which hear us in-process.
+        others = {n: ProtocolSpec.from_graph(graph, n) for n in graph.schemas if n != name}
+        self._local_sources = {n for n in (*self.spec.sources, *self.spec.waits, *self.spec.suppressors) if local(n)}
+        local_readers = sum(1 for n, sp in others.items() if local(n) and (name in sp.sources or name in sp.waits))
+        self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS,
+                                         local=local_readers)
         self._percept_pub = CountedPublisher(self, String, percept_topic(self.robot, name), LOCKSTEP_QOS)
         self._service = self.create_service(Trigger, percept_service(self.robot, name), self._on_get_percept)
         self._supp_pub = None
         if self.kind == "drive":
-            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
+            supp_readers = sum(1 for n, sp in [(name, self.spec), *others.items()] if local(n) and sp.suppressors)
+            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS,
+                                              local=supp_readers)
             self._suppresses = graph.suppresses(name)
         self._out_pubs = {}
         self._dic_pub = None
@@ -175,13 +181,12 @@ class SchemaNode(Node):
             self._drives_of = {c: sorted(d for d in graph.ancestors(c) if graph.kind(d) == "drive")
                                for c in graph.sources(name)}
 
-        # Inputs (sources on the same local bus deliver directly, not over DDS).
+        # Inputs. Sources on our bus deliver in-process; we subscribe to their topics as well,
+        # so that the ROS graph shows the edge and a message from outside is heard (refused).
         for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
-            if local(src):
-                continue
             self._subs.append(self.create_subscription(
                 String, activation_topic(self.robot, src), partial(self._on_activation, src), LOCKSTEP_QOS))
-        if any(not local(d) for d in self.spec.suppressors):
+        if self.spec.suppressors:
             self._subs.append(self.create_subscription(
                 String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
         self._input_subs = {}
@@ -282,25 +287,47 @@ class SchemaNode(Node):
 
     # ------------------------------------------------------------------ callbacks (dispatch only)
     def _on_activation(self, source: str, msg: String) -> None:
+        topic = activation_topic(self.robot, source)
+        if self._local_sources and source in self._local_sources and self._bus.own(topic, msg.data):
+            return                                   # our bus's own write: heard in-process
         try:
             act = codec.decode_activation(msg.data)
         except codec.CodecError as err:
-            self._log.warn(("bad", source), f"{self.schema.name}: ignoring malformed message on "
-                                            f"{activation_topic(self.robot, source)}: {err}")
+            self._log.warn(("bad", source), f"{self.schema.name}: ignoring malformed message on {topic}: {err}")
             return
         if act.sender != source:
             self._log.warn(("sender", source), f"{self.schema.name}: ignoring activation from '{act.sender}' "
                                                f"on the topic of '{source}'")
             return
+        if source in self._local_sources:
+            self._refuse_outside(topic, source, act.tick)
+            return
         self._run(self.protocol.on_activation(source, act.tick, act.level, time.monotonic()))
 
     def _on_suppression(self, msg: String) -> None:
+        topic = f"/{self.robot}/suppression"
+        if self._local_sources and self._bus.own(topic, msg.data):
+            return
         try:
             sup = codec.decode_suppression(msg.data)
         except codec.CodecError as err:
             self._log.warn("bad-suppression", f"{self.schema.name}: ignoring malformed suppression message: {err}")
             return
+        if sup.sender not in self.graph.schemas or self.graph.kind(sup.sender) != "drive":
+            self._log.warn(("supp-sender", sup.sender), f"{self.schema.name}: ignoring a suppression report "
+                                                        f"from '{sup.sender}': not a drive of {self.robot}")
+            return
+        if sup.sender in self._local_sources:
+            self._refuse_outside(topic, sup.sender, sup.tick)
+            return
         self._run(self.protocol.on_suppression(sup.sender, sup.tick, sup.active, sup.suppresses, time.monotonic()))
+
+    def _refuse_outside(self, topic: str, source: str, tick: int) -> None:
+        """A well-formed report of ``source`` from outside this process, although ``source``
+        is hosted here (its reports come in-process): refused, and said why."""
+        self._log.warn(("outside", topic, source), f"{self.schema.name}: refusing a report of {source} for tick "
+                                                   f"{tick} on {topic} from outside this process "
+                                                   f"({self.protocol.refusal(source, tick)})")
 
     def _on_input(self, key: str, msg) -> None:
         try:

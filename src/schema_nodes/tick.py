@@ -326,6 +326,19 @@ class TickProtocol:
             out.insert(0, Degraded(tick, f"{self.spec.name}: {schema} left the ROS graph"))
         return out
 
+    def refusal(self, sender: str, tick: int) -> str:
+        """Why a report of ``sender`` for ``tick`` that did not come by its route is refused,
+        in words: stale, far future, a duplicate, or else that the sender reports in-process."""
+        if (self.last_done is not None and tick <= self.last_done) or \
+                (self.start_tick is not None and tick < self.start_tick):
+            return f"stale: tick {self.last_done} is settled"
+        if self.last_done is not None and tick > self.last_done + MAX_AHEAD:
+            return f"more than {MAX_AHEAD} ticks ahead of tick {self.last_done}"
+        buf = self._buffers.get(tick)
+        if buf is not None and (sender in buf.levels or sender in buf.waits or sender in buf.reports):
+            return f"a duplicate: {sender} reported tick {tick} already"
+        return f"{sender} is hosted in this process and reports in-process"
+
     @property
     def has_gone(self) -> bool:
         """Whether some schema we wait for is gone in this trial."""

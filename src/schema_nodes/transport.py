@@ -7,7 +7,8 @@ route that has a reader, in this order: the receivers hosted on the same
 report's JSON, when a reader outside may listen: another process, ``ros2 topic echo``) and
 the bus's recorder taps (the same JSON, without a DDS write). The JSON is made only if
 DDS or a tap takes it. What a node receives comes back through its ``hear_*`` methods
-(in-process) or its subscriptions (DDS).
+(in-process) or its subscriptions (DDS); nodes on one bus subscribe to each other too (the
+ROS graph shows every edge), and recognise their own writes coming back (LocalBus.own).
 """
 import traceback
 import weakref
@@ -56,6 +57,7 @@ class LocalBus:
         self._inputs = {}                  # topic -> [(node, callable(msg))]
         self.taps = []
         self.sources = []
+        self._written = {}                 # topic -> {text: None}: our latest DDS writes
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -140,6 +142,25 @@ class LocalBus:
                                         if r == robot and name in n.spec.suppressors]
         return self._sup_listeners[key]
 
+    # The nodes on this bus also subscribe to each other's topics over DDS, so that the ROS
+    # graph shows every edge and outside messages are heard; a DDS write of ours comes back
+    # to them and is recognised by its text (it was delivered in-process already).
+    RECENT = 256                       # writes remembered per topic
+
+    def wrote(self, topic: str, text: str) -> None:
+        """A node on this bus wrote ``text`` to DDS on ``topic``."""
+        recent = self._written.get(topic)
+        if recent is None:
+            recent = self._written[topic] = {}
+        recent[text] = None
+        if len(recent) > self.RECENT:
+            del recent[next(iter(recent))]
+
+    def own(self, topic: str, text: str) -> bool:
+        """Whether ``text`` on ``topic`` is one of our own recent DDS writes coming back."""
+        recent = self._written.get(topic)
+        return recent is not None and text in recent
+
     def post(self, fn, *args) -> None:
         """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
         self._queue.append((fn, args))
@@ -168,10 +189,11 @@ class CountedPublisher:
     messages published once it is matched, as before.
     """
 
-    __slots__ = ("pub", "count", "topic", "__weakref__")
+    __slots__ = ("pub", "count", "topic", "local", "__weakref__")
 
-    def __init__(self, node: Node, msg_type, topic: str, qos):
+    def __init__(self, node: Node, msg_type, topic: str, qos, local: int = 0):
         self.count = 0
+        self.local = local                # subscriptions of nodes on our bus (hear us in-process)
         self.topic = topic                # absolute; Publisher.topic_name costs ~1.5 us a call
         ref = weakref.ref(self)
 
@@ -211,10 +233,11 @@ class Outlet:
         self.pub, self.always, self.ask = pub, always, ask
 
     def dds(self) -> bool:
-        """Whether a DDS write of the next report can reach a reader (a write costs ~50 us)."""
+        """Whether a DDS write of the next report can reach a reader that did not hear it
+        in-process already (a write costs ~50 us)."""
         if self.always:
             return True
-        return (self.pub.refresh() if self.ask else self.pub.count) > 0
+        return (self.pub.refresh() if self.ask else self.pub.count) > self.pub.local
 
 
 class Transport:
@@ -239,6 +262,8 @@ class Transport:
             text = encode(*args)
             if dds:
                 outlet.pub.publish(String(data=text))
+                if self.bus is not None:
+                    self.bus.wrote(outlet.pub.topic, text)
             for tap in taps:
                 tap(outlet.pub.topic, text)
 
