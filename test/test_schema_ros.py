@@ -128,7 +128,8 @@ def test_same_commands_in_one_process_and_one_process_per_node():
     single = run_toy("single")["driver"]
     per_node = run_toy("per-node")["driver"]
     per_layer = run_toy("per-layer")["driver"]
-    assert commands(single) == commands(per_node) == commands(per_layer) \
+    by_service = run_toy("per-node", percept_topics=False)["driver"]     # every percept by get_percept
+    assert commands(single) == commands(per_node) == commands(per_layer) == commands(by_service) \
         == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     assert [t for t, _, _ in single.commands] == [t for t, _, _ in per_node.commands]
     assert [(d.drive, d.competence) for d in single.drive_in_control] == \

@@ -17,8 +17,10 @@ def _script(ticks: int):
     return [near if k % 7 == 3 else FREE for k in range(ticks)]
 
 
-def measure(mode: str, ticks: int = 400, warmup: int = 20, timeout: float = 120.0) -> dict:
-    """Run ``ticks`` lockstep ticks of the bench graph in ``mode``; returns rtf and ms per tick."""
+def measure(mode: str, ticks: int = 400, warmup: int = 20, timeout: float = 120.0,
+            percept_topics: bool = True) -> dict:
+    """Run ``ticks`` lockstep ticks of the bench graph in ``mode``; returns rtf and ms per tick.
+    ``percept_topics=False``: every percept through get_percept (no percept-topic reads)."""
     graph = bench_graph()
     holder = {}
 
@@ -27,7 +29,8 @@ def measure(mode: str, ticks: int = 400, warmup: int = 20, timeout: float = 120.
                                      expected_acks=graph.schema_count(), command_timeout=10.0)
         return holder["d"]
 
-    with Host(graph, mode=mode, extra_nodes=[driver], child_log=open(os.devnull, "w")) as host:
+    with Host(graph, mode=mode, extra_nodes=[driver], child_log=open(os.devnull, "w"),
+              percept_topics=percept_topics) as host:
         d = holder["d"]
         if not host.spin_until(lambda: len(d.commands) >= warmup, timeout):
             raise RuntimeError(f"{mode}: graph did not start ({len(d.acks)} acks, {len(d.commands)} ticks)")
@@ -43,8 +46,14 @@ def measure(mode: str, ticks: int = 400, warmup: int = 20, timeout: float = 120.
 
 
 def run() -> dict:
-    """{"single": {"rtf", "ms_per_tick"}, "per_node": {"rtf", "ms_per_tick"}}."""
-    return {"single": measure("single", ticks=1000), "per_node": measure("per-node", ticks=300)}
+    """{"single", "per_node", "per_node_percept_service": {"rtf", "ms_per_tick"}, ...}: the last
+    reads every percept through get_percept; ``percept_topic_gain`` = its ms per tick over
+    per_node's (what the percept-topic shortcut saves across processes)."""
+    out = {"single": measure("single", ticks=1000), "per_node": measure("per-node", ticks=300),
+           "per_node_percept_service": measure("per-node", ticks=300, percept_topics=False)}
+    out["percept_topic_gain"] = round(out["per_node_percept_service"]["ms_per_tick"]
+                                      / out["per_node"]["ms_per_tick"], 2)
+    return out
 
 
 if __name__ == "__main__":

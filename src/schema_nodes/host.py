@@ -25,6 +25,8 @@ def main(argv=None) -> int:
     parser.add_argument("--only", default="", help="comma-separated robot/schema (or schema) names; default all")
     parser.add_argument("--silent-timeout", type=float, default=30.0)
     parser.add_argument("--percept-timeout", type=float, default=20.0)
+    parser.add_argument("--percept-service", action="store_true",
+                        help="read every percept through get_percept (no percept-topic shortcut)")
     args = parser.parse_args(argv)
     with open(args.graph) as handle:
         data = json.load(handle)
@@ -52,7 +54,8 @@ def main(argv=None) -> int:
         for name in graph.schemas:
             if not wanted or name in wanted or f"{graph.robot}/{name}" in wanted:
                 node = SchemaNode(graph, name, context=context, silent_timeout=args.silent_timeout,
-                                  percept_timeout=args.percept_timeout, local_bus=bus, run_token=token)
+                                  percept_timeout=args.percept_timeout, local_bus=bus, run_token=token,
+                                  percept_topics=not args.percept_service)
                 nodes.append(node)
                 executor.add_node(node)
     if not nodes:

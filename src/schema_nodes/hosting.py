@@ -197,14 +197,17 @@ class Host:
     sensor inputs it does not deliver are subscribed over DDS. ``run_token``
     (:class:`~schema_nodes.runtoken.RunToken`): the run's token, handed to every schema node
     (children get it in their environment): they then take only the run's trials and sign
-    their acks and wheel commands. Use as a context manager or call :meth:`shutdown`.
+    their acks and wheel commands. ``percept_topics``: a fired direct source's percept is read
+    from its percept topic (default) instead of a ``get_percept`` call (see
+    ProtocolSpec.from_graph; ``bench.py graph`` measures both). Use as a context manager or
+    call :meth:`shutdown`.
     """
 
     def __init__(self, graphs, mode: str = "single", extra_nodes: Iterable[Callable] = (), executor=None,
                  context=None, silent_timeout: float = 30.0, percept_timeout: float = 20.0,
                  child_log=None, install_signal_handlers: bool = False, only: Optional[Iterable[str]] = None,
                  local_bus: bool = True, isolate: Iterable = (), local_inputs: bool = False,
-                 run_token=None):
+                 run_token=None, percept_topics: bool = True):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         if not silent_timeout > percept_timeout > 0:
@@ -216,6 +219,7 @@ class Host:
             graph.validate()
         self.mode = mode
         self._timeouts = (silent_timeout, percept_timeout)
+        self._percept_topics = percept_topics
         self._isolate = list(isolate)
         self.run_token = run_token
         self._doomed: list = []          # killed nodes to destroy outside their callback
@@ -240,7 +244,7 @@ class Host:
                             continue      # hosted elsewhere (or deliberately absent)
                         self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
                                              percept_timeout=percept_timeout, local_bus=self.bus,
-                                             run_token=run_token))
+                                             run_token=run_token, percept_topics=percept_topics))
             else:
                 self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
             for factory in extra_nodes:
@@ -271,7 +275,7 @@ class Host:
         for name, members in groups(self.graphs, mode, self._isolate).items():
             argv = [sys.executable, "-m", "schema_nodes.host", "--graph", self._graph_file,
                     "--only", ",".join(members), "--silent-timeout", str(silent_timeout),
-                    "--percept-timeout", str(percept_timeout)]
+                    "--percept-timeout", str(percept_timeout)] + ([] if self._percept_topics else ["--percept-service"])
             self.supervisor.start(name, argv, log=child_log)
 
     # ------------------------------------------------------------------ counts
@@ -312,7 +316,8 @@ class Host:
         if self.bus is not None:
             self.bus.hosted.add((robot, schema))
         self._add(SchemaNode(graph, schema, context=self.context, silent_timeout=self._timeouts[0],
-                             percept_timeout=self._timeouts[1], local_bus=self.bus, run_token=self.run_token))
+                             percept_timeout=self._timeouts[1], local_bus=self.bus, run_token=self.run_token,
+                             percept_topics=self._percept_topics))
 
     def _reap(self) -> None:
         while self._doomed:

@@ -158,7 +158,9 @@ class SchemaNode(Node):
         self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
 
         # Outputs. ``local``: the subscriptions of nodes on our bus, which hear us in-process.
-        others = {n: ProtocolSpec.from_graph(graph, n) for n in graph.schemas if n != name}
+        # The other schemas' specs (every node of a run reads percept topics alike).
+        others = {n: ProtocolSpec.from_graph(graph, n, percept_topics=percept_topics)
+                  for n in graph.schemas if n != name}
         self._local_sources = {n for n in (*self.spec.sources, *self.spec.waits, *self.spec.suppressors) if local(n)}
         local_readers = sum(1 for n, sp in others.items() if local(n) and (name in sp.sources or name in sp.waits))
         self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS,
@@ -206,7 +208,7 @@ class SchemaNode(Node):
         self.create_subscription(String, "/sim/trial", self._on_trial, LATCHED_QOS)
         self.create_subscription(String, DEAD_TOPIC, self._on_dead, LATCHED_QOS)
         self._degraded_pub = self.create_publisher(String, DEGRADED_TOPIC, LOCKSTEP_QOS)
-        self._readers = self._lockstep_readers(graph, name, local)
+        self._readers = self._lockstep_readers(others, local)
         self._listeners = len(self._readers[self._act_pub])    # remote subscribers to expect
         # Whether a schema in another process waits for this drive's suppression reports:
         # then they are always written (as when the subscription count was asked each tick).
@@ -248,11 +250,13 @@ class SchemaNode(Node):
     def schema(self, schema) -> None:
         self.core.schema = schema
 
-    def _lockstep_readers(self, graph, name: str, local) -> dict:
+    def _lockstep_readers(self, others: dict, local) -> dict:
         """{publisher: names of the remote nodes that need its messages}: a trial is acked
         only once each writer has matched them (the streams are volatile: a reader the writer
-        has not matched yet would miss a message, and no history replays it)."""
-        specs = {n: ProtocolSpec.from_graph(graph, n) for n in graph.schemas if n != name and not local(n)}
+        has not matched yet would miss a message, and no history replays it). ``others``:
+        the other schemas' ProtocolSpecs."""
+        name = self.schema.name
+        specs = {n: sp for n, sp in others.items() if not local(n)}
         node_name = f"/{self.robot}/{{}}".format
         readers = {self._act_pub: {node_name(n) for n, sp in specs.items() if name in sp.sources or name in sp.waits},
                    self._percept_pub: {node_name(n) for n, sp in specs.items() if name in sp.topic_providers}}
