@@ -2,6 +2,7 @@
 from another process, a default subscriber hears fresh clock, percepts and activations
 (no replayed history), and a default publisher on a schema topic and on cmd_vel is
 matched by the graph's subscribers. QoS profiles: docs/interfaces.md, "QoS"."""
+import contextlib
 import json
 import os
 import signal
@@ -25,31 +26,40 @@ DEFAULT_QOS = 10          # rclpy's default: reliable, volatile, keep last 10 (a
 TICK_S = 0.064
 
 
-@pytest.fixture(scope="module")
-def bringup():
-    """random_wandering in per-node hosting (every schema edge is a DDS subscription), real time."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging",
-                             "--strategy", "random_wandering", "--hosting", "per-node", "--rate", "1.0",
-                             "--duration", "600", "--quiet"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+@contextlib.contextmanager
+def run_with_user(args, name, domain=None, out=subprocess.DEVNULL):
+    """``bringup.py foraging ARGS`` (real time, 600 s) and, in this process, a default-QoS
+    user node ``name`` on its domain; yields (process, node, executor); stops both."""
+    domain = int(os.environ["ROS_DOMAIN_ID"]) if domain is None else domain
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging", *args,
+                             "--rate", "1.0", "--duration", "600", "--quiet"], env=env, stdout=out,
+                            stderr=subprocess.STDOUT if out is not subprocess.DEVNULL else subprocess.DEVNULL,
+                            start_new_session=True)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("default_qos_user", context=ctx)
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(name, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        yield node, ex
+        yield proc, node, ex
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
         os.killpg(proc.pid, signal.SIGTERM)
         try:
-            proc.wait(30)
+            proc.wait(60)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+@pytest.fixture(scope="module")
+def bringup():
+    """random_wandering in per-node hosting (every schema edge is a DDS subscription), real time."""
+    with run_with_user(["--strategy", "random_wandering", "--hosting", "per-node"], "default_qos_user") as (_, node, ex):
+        yield node, ex
 
 
 def spin_until(ex, cond, timeout):
@@ -101,18 +111,8 @@ def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
     strategy = "approach_general_feeder_position"
     graph = runconfig.build_graphs("foraging", strategy, runconfig.load("foraging"))[0]
     log = tmp_path / "bringup.log"
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(int(os.environ["ROS_DOMAIN_ID"]) + 1))
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging", "--strategy",
-                                 strategy, "--rate", "1.0", "--duration", "600", "--quiet"], env=env,
-                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = rclpy.create_node("graph_inspector", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    try:
+    with open(log, "w") as out, run_with_user(["--strategy", strategy], "graph_inspector", out=out,
+                                              domain=int(os.environ["ROS_DOMAIN_ID"]) + 1) as (proc, node, ex):
         clock = []
         node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec), DEFAULT_QOS)
         assert spin_until(ex, lambda: clock and clock[-1] >= 2, 90), "the run did not start"
@@ -136,13 +136,3 @@ def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
         pub.publish(String(data=json.dumps({"tick": tick, "sender": "obstacle_sense", "level": 1.0})))
         assert spin_until(ex, lambda: "refusing a report of obstacle_sense" in log.read_text(), 30), log.read_text()
         assert proc.poll() is None                       # the run goes on
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
