@@ -292,7 +292,7 @@ class SchemaNode(Node):
     # ------------------------------------------------------------------ callbacks (dispatch only)
     def _on_activation(self, source: str, msg: String) -> None:
         topic = activation_topic(self.robot, source)
-        if self._local_sources and source in self._local_sources and self._bus.own(topic, msg.data):
+        if source in self._local_sources and self._bus.own(topic, msg.data):
             return                                   # our bus's own write: heard in-process
         try:
             act = codec.decode_activation(msg.data)
@@ -441,11 +441,16 @@ class SchemaNode(Node):
             self._on_clock(None)
 
     def _on_clock(self, jump) -> None:
+        tick = self._clock_tick()
+        if tick is not None:
+            self._run(self.protocol.started(tick, time.monotonic()))
+
+    def _clock_tick(self) -> Optional[int]:
+        """The tick the simulated clock is at (None for a hostile /clock: nothing started)."""
         try:
-            tick = codec.tick_of(self.get_clock().now().nanoseconds)
+            return codec.tick_of(self.get_clock().now().nanoseconds)
         except codec.CodecError:
-            return                                      # a hostile /clock: nothing started
-        self._run(self.protocol.started(tick, time.monotonic()))
+            return None
 
     def _graph_nodes(self) -> List[str]:
         return [f"{ns.rstrip('/')}/{n}" for n, ns in self.get_node_names_and_namespaces()]
@@ -454,12 +459,9 @@ class SchemaNode(Node):
         """A due tick stands still: a remote source whose node left the ROS graph is gone
         (TickProtocol.left; the tick is reported degraded), instead of waiting for the
         silent timeout."""
-        if self._trial is None:
+        clock_tick = self._clock_tick()
+        if self._trial is None or clock_tick is None:
             return
-        try:
-            clock_tick = codec.tick_of(self.get_clock().now().nanoseconds)
-        except codec.CodecError:
-            return                                      # a hostile /clock: nothing is due
         if self._departures.due(self.protocol.last_done, clock_tick, now):
             for schema in self._departures.look(self._graph_nodes()):
                 self._on_gone(self.protocol.left(schema, now))
@@ -516,8 +518,8 @@ class SchemaNode(Node):
     def _try_ack(self) -> None:
         waiting = self.unmatched()
         if waiting is None:
-            if self._departures:
-                self._departures.saw(self._graph_nodes())   # present now: missed later, gone
+            # unmatched() found every watched node in the graph: missed later, it is gone.
+            self._departures.saw(self._departures.watched)
             self._transport.ack(self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
             self._ack_since = None
