@@ -64,8 +64,8 @@ def test_a_recording_that_runs_out_of_room_keeps_the_summary_and_a_repairable_ba
     proc = bringup("foraging", "--rate", "max", "--duration", "120", "--quiet", "--seed", "4",
                    "--record", str(bag), "--summary", str(summary), preexec_fn=_file_size_limit(3_000_000))
     assert proc.returncode == 1, proc.stderr[-3000:]
-    assert "Traceback" not in proc.stderr
-    [line] = [x for x in proc.stderr.splitlines() if x.startswith("bringup:")]
+    # one line, and no executor's "Exception in ... callback" report before it
+    [line] = [x for x in proc.stderr.splitlines() if x.strip()]
     assert line.startswith(f"bringup: --record {bag}: File too large; recording stopped") and "--reindex" in line
     assert "(recording failed)" in proc.stdout and "trajectory sha256" in proc.stdout
     result = json.loads(summary.read_text())

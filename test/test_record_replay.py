@@ -91,3 +91,21 @@ def test_replay_reports_identical_then_the_first_divergent_tick(recorded):
     assert "diverged at tick" in changed.stdout
     bad = run("replay.py", bag, "--set", "params:move.sped=0.1")
     assert bad.returncode == 2 and "no field 'sped'" in bad.stderr
+
+
+def test_a_replay_whose_bag_runs_out_of_room_says_so_in_one_line(recorded, tmp_path):
+    import resource
+    import signal
+
+    def limit():   # files may not grow past 200 kB: EFBIG, as a full disk gives ENOSPC
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+    bag, _, _ = recorded
+    keep = tmp_path / "replayed"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.run([sys.executable, os.path.join(SCRIPTS, "replay.py"), bag, "--keep", str(keep)],
+                          capture_output=True, text=True, timeout=240, env=env, cwd=REPO, preexec_fn=limit)
+    assert proc.returncode == 3, proc.stdout + proc.stderr[-2000:]
+    assert [line for line in proc.stderr.splitlines() if line.strip()] == [
+        f"replay: {keep}: File too large; the replay's bag could not be written"], proc.stderr
+    assert "identical" not in proc.stdout and "diverged" not in proc.stdout

@@ -303,6 +303,33 @@ def test_record_script_clean_shutdown(context, tmp_path, sig):
 
 
 @pytest.mark.timeout(240)
+def test_record_script_on_a_full_disk_stops_with_one_line_and_a_repairable_bag(context, tmp_path):
+    import resource
+
+    def limit():   # files may not grow past 300 kB: EFBIG, as a full disk gives ENOSPC
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([sys.executable, str(RECORD), "-o", str(bag), "--all", "--set", "seed=3"],
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=limit)
+    try:
+        _external_run(context, ticks=3000, stop_after=2000)   # far more than 300 kB of messages
+        out, err = proc.communicate(timeout=120)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 1, out + err
+    assert [line for line in err.splitlines() if line.strip()] == [
+        f"record.py: {bag}: File too large; recording stopped. The bag holds what was flushed before: "
+        f"`python scripts/record.py --reindex {bag}` makes it a complete bag once there is room"], err
+    assert "closed" in out
+    rep = subprocess.run([sys.executable, str(RECORD), "--reindex", str(bag)], env=_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    assert _bag_counts(bag)["/run/config"] == 1
+
+
+@pytest.mark.timeout(240)
 def test_record_script_sigterm_mid_run_leaves_readable_bag(context, tmp_path):
     bag = tmp_path / "bag"
     proc = _start_recorder(bag)

@@ -359,6 +359,7 @@ class Recorder(Node):
         self._lock = threading.Lock()
         self._close_requested = False
         self.closed = False
+        self.error = None                  # the first OSError of a write (a full disk): writing stopped
         self._sim_now = 0
         self.counts = {}                   # topic -> messages written
         self._conns = {}                   # topic -> Connection
@@ -422,9 +423,9 @@ class Recorder(Node):
         self._attach_buses()
         self._discover()
         self._discovery_timer = self.create_timer(discovery_period, self._discover)
-        self._flush_timer = self.create_timer(flush_period, self.flush)
+        self._flush_timer = self.create_timer(flush_period, self._guarded(self.flush))
         if take == "poll":
-            self._drain_timer = self.create_timer(drain_period, self.drain)
+            self._drain_timer = self.create_timer(drain_period, self._guarded(self.drain))
 
     # ----------------------------------------------------------------- subscriptions
     @property
@@ -662,11 +663,24 @@ class Recorder(Node):
             single = pubs is not None and len(pubs) == 1
             self._taps.append([name, sub, cls, conn, stamped, single, 0, conn.id])
             return
-        write = self._write
+        write = self._guarded(self._write)
 
         def callback(data, _topic=name, _conn=conn, _stamped=stamped):
             write(_topic, _conn, _stamped, data)
         self._subs[name] = self.create_subscription(cls, name, callback, qos, raw=True)
+
+    def _guarded(self, write):
+        """``write`` for an executor callback: an OSError (a full disk, a file size limit)
+        stops the recording and is kept in :attr:`error` for the run to report in one line,
+        instead of coming out of the executor as a logged traceback."""
+        def guarded(*args):
+            if self.error is not None:
+                return
+            try:
+                write(*args)
+            except OSError as err:
+                self.error = err
+        return guarded
 
     def _add_connection(self, name, msgtype, offered):
         msgdef, rihs01, _ = type_info(msgtype)

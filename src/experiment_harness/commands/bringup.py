@@ -151,8 +151,12 @@ def main(argv=None) -> int:
               + (f", faults {' '.join(f.spec for f in faults)}" if faults else ""), flush=True)
         show = None if line is None else (lambda s: line.show(status_text(s, monitor["node"])))
         stop["raise"] = False
-        summary = session.run_trial(on_progress=show, stop_when=lambda: stop["by"] is not None)
-        if stop["by"] is not None:
+        failed = (lambda: recorder["node"].error is not None) if args.record else (lambda: False)
+        summary = session.run_trial(on_progress=show, stop_when=lambda: stop["by"] is not None or failed())
+        if args.record and recorder["node"].error is not None:
+            # the recorder's write failed (a full disk): stop here, keep the summary
+            record_error, reason, status = recorder["node"].error, "recording failed", 1
+        elif stop["by"] is not None:
             reason = f"stopped by {stop['by']}"
     except Stop as stopped:
         reason = f"stopped by {stopped}"
@@ -179,7 +183,8 @@ def main(argv=None) -> int:
             summary["end"] = reason
             summary["drive_ticks"] = {r: dict(c) for r, c in monitor["node"].ticks.items()} if monitor else {}
         if recorder.get("node") is not None:  # before the nodes go: the bag is complete and readable
-            record_error = recording_setup.close(recorder["node"]) or record_error
+            close_error = recording_setup.close(recorder["node"])
+            record_error = record_error or close_error
             if record_error is not None:
                 reason, status = "recording failed", 1
         if session is not None and session.sim is not None:

@@ -166,12 +166,16 @@ def main(argv=None):
           f"into {args.output} ({args.storage}); Ctrl-C to stop", flush=True)
     deadline = time.monotonic() + args.duration if args.duration else None
     try:
-        while stop["signal"] is None:
+        while stop["signal"] is None and rec.error is None:
             executor.spin_once(timeout_sec=0.1)
             if deadline and time.monotonic() > deadline:
                 break
     finally:
-        rec.close()
+        error = rec.error
+        try:
+            rec.close()
+        except OSError as err:       # the footer did not fit either: the bag keeps its flushed chunks
+            error = error or err
         total = sum(rec.counts.values())
         print(f"record.py: closed {args.output}: {total} messages on "
               f"{len(rec.counts)} topics", flush=True)
@@ -181,6 +185,11 @@ def main(argv=None):
         executor.shutdown()
         rec.destroy_node()
         rclpy.try_shutdown()
+    if error is not None:
+        print(f"record.py: {args.output}: {error.strerror or error}; recording stopped. The bag holds what "
+              f"was flushed before: `python scripts/record.py --reindex {args.output}` makes it a complete "
+              f"bag once there is room", file=sys.stderr)
+        return 1
     return 0
 
 

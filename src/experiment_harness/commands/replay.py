@@ -8,7 +8,8 @@ The bag (from `bringup.py --record`) carries the configuration files, tree, stra
 seed, duration and faults. `--set ROLE:field.path=value` changes one value of a recorded
 file (roles: world, robot, params, and params0... for the files of the trees a tree is
 built on). Exit status 0 when identical, 1 when the runs diverge (the first diverging
-tick is printed), 2 for a bag or option that cannot be used.
+tick is printed), 2 for a bag or option that cannot be used, 3 when the replay's own bag
+could not be written (a full disk: nothing to compare).
 """
 import argparse
 import os
@@ -65,10 +66,15 @@ def main(argv=None) -> int:
                           duration=float(info["duration"]), seed=int(info["seed"]),
                           extra_nodes=[make_recorder], faults=faults)
         try:
-            session.run_trial()
+            session.run_trial(stop_when=lambda: box["rec"].error is not None)
         finally:
-            box["rec"].close()
+            error = recording_setup.close(box["rec"])
             session.close()
+        error = box["rec"].error or error
+        if error is not None:   # a full disk: the replay's bag is incomplete, nothing to compare
+            print(f"replay: {out}: {error.strerror or error}; the replay's bag could not be written",
+                  file=sys.stderr)
+            return 3
         replayed = load_run(out)
         diverged = replay.first_divergence(recorded, replayed)
         rec_hash, new_hash = replay.trajectory_hash(recorded), replay.trajectory_hash(replayed)
