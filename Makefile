@@ -24,8 +24,9 @@ run: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
 
 test: $(STAMP)
-	# Two workers (2 cores); each test module runs on a ROS domain of its own (test/conftest.py).
-	$(ROS_ENV) $(PY) -m pytest -n 2 $(ARGS)
+	# Two workers (2 cores); each test module runs on a ROS domain of its own (test/conftest.py);
+	# loadgroup keeps test/test_determinism.py's busy loops on one worker.
+	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup --durations=15 $(ARGS)
 
 bench: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bench.py all

@@ -20,7 +20,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.timeout(900)
+# One worker runs both trees (pytest-xdist --dist loadgroup): one pair of busy loops, not one per worker.
+pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group("busy_cores")]
 STRATEGIES = {"foraging": "approach_general_feeder_position", "conflict": "stylized_hierarchy_formation"}
 HOSTING = {"foraging": ("single", "per-layer", "per-node"), "conflict": ("single", "per-layer")}
 SEED = 4
