@@ -238,6 +238,21 @@ def test_a_start_that_times_out_names_the_nodes_it_did_not_hear(harness):
     assert "/k/a" not in entry["reason"]
 
 
+@pytest.mark.parametrize("harness", [{"expected_nodes": ["/k/a", "/k/b", "/k/c", "/k/d"],
+                                      "robot_overrides": {"start_timeout": 6.0}}], indirect=True)
+def test_start_timeout_counts_from_the_last_ack_so_a_slow_start_is_waited_for(harness):
+    """Acks 2.5 s apart: 7.5 s in all, longer than start_timeout, but never 6 s without one."""
+    h = harness
+    assert h.spin_until(lambda: h.trials)
+    for node in ("/k/a", "/k/b", "/k/c"):
+        h.ack.publish(String(data=json.dumps({"trial": 0, "node": node})))
+        h.spin_for(2.5)
+    assert not h.clock                                   # still waiting, not degraded
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "/k/d"})))
+    assert h.spin_until(lambda: h.saw_tick(0))
+    assert h.sim.degraded == []
+
+
 @pytest.mark.parametrize("harness", [{"duration": 0.64}], indirect=True)
 def test_duration_ends_the_trial(harness):
     h = harness

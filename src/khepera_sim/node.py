@@ -169,6 +169,7 @@ class KheperaSimNode(Node):
         self._reported = set()     # robots with a bad_command event this trial
         self._tick_wall = 0.0
         self._ack_deadline = 0.0
+        self._start_progress = None       # (acks, readers matched) at the last look (a trial start)
         self._pace_t0 = 0.0
         self._pace_k0 = 0
         self._local = None         # attach_local_inputs: the sink, if it takes any topic
@@ -334,6 +335,7 @@ class KheperaSimNode(Node):
         self._acks = set()
         if self.expected_acks > 0 or self._readers:
             self._state = "acks"
+            self._start_progress = None
             self._ack_deadline = time.monotonic() + self.start_timeout
             self._try_begin()
         else:
@@ -633,6 +635,8 @@ class KheperaSimNode(Node):
             self._advance()
         elif self._state == "acks" and len(self._acks) >= self.expected_acks and self._readers_matched():
             self._begin()
+        elif self._state == "acks" and self._start_progressed():
+            self._ack_deadline = now + self.start_timeout
         elif self._state == "acks" and now > self._ack_deadline:
             missing = self._start_missing()
             self.get_logger().warning(
@@ -642,6 +646,17 @@ class KheperaSimNode(Node):
                                   "reason": f"{len(self._acks)}/{self.expected_acks} acks after start_timeout "
                                             f"{self.start_timeout:g} s ({missing})"})
             self._begin()
+
+    def _start_progressed(self) -> bool:
+        """True when a trial start has come closer since the last look (another ack, another
+        lockstep reader matched): start_timeout counts from the last progress, so a start
+        that a busy machine only slows down is waited for, and only a stuck one gives up."""
+        progress = (len(self._acks), sum(have for _, have, _ in self._unmatched_readers()))
+        if progress == self._start_progress:
+            return False
+        first = self._start_progress is None
+        self._start_progress = progress
+        return not first
 
     def _start_missing(self) -> str:
         """What a trial start still waits for, in words."""

@@ -12,7 +12,7 @@ collision_bias: 8.7e-19
 # Last resorts, never reached in a healthy run (a killed actuator is announced, not waited
 # out); reaching one marks the trial degraded in its summary (docs/interfaces.md).
 command_timeout: 30.0       # [wall s] no cmd_vel for a tick this long -> zero command + event
-start_timeout: 120.0        # [wall s] longest wait for expected_acks before a trial starts
+start_timeout: 120.0        # [wall s] longest wait without progress (no new ack or reader) before a trial starts
 watchdog_period: 0.05       # [wall s] how often the node checks the two timeouts above
 
 body:
