@@ -176,6 +176,10 @@ def _floor_figures(floors, singles, base) -> dict:
 HOSTING_TARGETS = {"per-node": 10.0, "per-layer": 15.0}
 
 
+def _sig(x: float, digits: int = 4) -> float:
+    """``x`` rounded to ``digits`` significant digits."""
+    return float(f"{x:.{digits}g}")
+
 def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: int = 1) -> dict:
     """A multi-process hosting beside single hosting: ``repeats`` rounds of one trial in each,
     seconds apart (this machine's speed drifts between minutes). ``rtf_*``: simulated s /
@@ -193,9 +197,10 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
     best = max(multi["rtf"] for _, multi in rounds)
     return {"hosting": hosting, "duration": duration, "repeats": repeats,
             "loadavg": [round(x, 2) for x in os.getloadavg()],
-            "rtf_single": round(max(single["rtf"] for single, _ in rounds), 2),
-            f"rtf_{key}": round(best, 2),
-            f"rtf_{key}_rounds": [round(multi["rtf"], 2) for _, multi in rounds],
+            # four significant digits: a loaded machine's 0.2x keeps the ratio's precision
+            "rtf_single": _sig(max(single["rtf"] for single, _ in rounds)),
+            f"rtf_{key}": _sig(best),
+            f"rtf_{key}_rounds": [_sig(multi["rtf"]) for _, multi in rounds],
             "ms_per_tick_single": round(1e3 * min(single["wall_tick"] for single, _ in rounds), 3),
             f"ms_per_tick_{key}": round(1e3 * min(multi["wall_tick"] for _, multi in rounds), 3),
             "single_over": round(ratios[len(ratios) // 2], 2),
