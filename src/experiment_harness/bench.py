@@ -180,6 +180,7 @@ def _sig(x: float, digits: int = 4) -> float:
     """``x`` rounded to ``digits`` significant digits."""
     return float(f"{x:.{digits}g}")
 
+
 def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: int = 1) -> dict:
     """A multi-process hosting beside single hosting: ``repeats`` rounds of one trial in each,
     seconds apart (this machine's speed drifts between minutes). ``rtf_*``: simulated s /

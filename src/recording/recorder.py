@@ -360,6 +360,7 @@ class Recorder(Node):
         self._close_requested = False
         self.closed = False
         self.error = None                  # the first OSError of a write (a full disk): writing stopped
+        self._write_now = self._guarded(self._write)   # a write from an executor or bus callback
         self._sim_now = 0
         self.counts = {}                   # topic -> messages written
         self._conns = {}                   # topic -> Connection
@@ -616,7 +617,7 @@ class Recorder(Node):
         if self._poll:
             self._pending.append((_now_ns(), entry, data))
         else:                                  # callback mode: written at once, like DDS samples
-            self._write(topic, entry[3], entry[4], data)
+            self._write_now(topic, entry[3], entry[4], data)
 
     def _subscribe(self, name, msgtype, pubs):
         tappable = msgtype == _TAPPED_TYPE or self._raw_types.get(name) == msgtype
@@ -663,7 +664,7 @@ class Recorder(Node):
             single = pubs is not None and len(pubs) == 1
             self._taps.append([name, sub, cls, conn, stamped, single, 0, conn.id])
             return
-        write = self._guarded(self._write)
+        write = self._write_now
 
         def callback(data, _topic=name, _conn=conn, _stamped=stamped):
             write(_topic, _conn, _stamped, data)
