@@ -144,12 +144,28 @@ def test_evaluate_writes_the_summary_table_horizons_and_figures(tmp_path):
     assert "| 6 |" in (out / "horizons.md").read_text()
     for figure in ("feeding_rates.png", "paths.png"):
         assert (out / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The same evaluation in the plain loop (no ROS): the same trials, values and paths.
+    plain = tmp_path / "plain"
+    proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate.py"), "foraging", "--hosting", "plain",
+                           "--trials", "2", "--duration", "12", "--seed", "5", "--out", str(plain)],
+                          capture_output=True, text=True, timeout=550, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ran = {"hosting", "wall_time", "rtf"}
+
+    def results(directory, name):
+        return {(t["strategy"], t["seed"]): {k: v for k, v in t.get("summary", t).items() if k not in ran}
+                for t in map(json.loads, (directory / name).read_text().splitlines())}
+    assert results(plain, "trials.jsonl") == results(out, "trials.jsonl")
+    assert results(plain, "poses.jsonl") == results(out, "poses.jsonl")
+    assert [s["values"] for s in json.loads((plain / "summary.json").read_text())["strategies"]] == \
+        [s["values"] for s in summary["strategies"]]
 
 
 @pytest.mark.parametrize("args, message", [
     (["conflict", "--horizons", "60"], "applies to trees whose metric is a count per trial"),
     (["foraging", "--duration", "60", "--horizons", "30,90"], "longer than the trials"),
     (["foraging", "--horizons", "ten"], "positive number of seconds"),
+    (["foraging", "--hosting", "plain", "--fault", "kill:ir_sensor@1"], "no nodes to fail"),
 ])
 def test_evaluate_refuses_horizons_it_cannot_cut(args, message):
     proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate.py"), *args],

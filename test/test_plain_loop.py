@@ -29,11 +29,18 @@ def _single_hosting(tree: str, cfg: dict) -> dict:
 @pytest.mark.parametrize("tree", sorted(STRATEGIES))
 def test_plain_loop_has_single_hostings_trajectory(tree):
     cfg = runconfig.load(tree)
-    plain = PlainTrial(tree, STRATEGIES[tree], cfg, duration=DURATION, seed=SEED).run()
+    trial = PlainTrial(tree, STRATEGIES[tree], cfg, duration=DURATION, seed=SEED)
+    plain = trial.run()
     hosted = _single_hosting(tree, cfg)
     assert hosted["degraded"] is False and hosted["command_timeouts"] == 0
     assert plain["sim_time"] == pytest.approx(hosted["sim_time"])
     assert plain["trajectory_sha256"] == hosted["trajectory_sha256"]
+    # evaluate.py --hosting plain reports it as a Session would: every field alike but how
+    # it ran (survival time and censoring too, for the conflict tree)
+    summary = trial.summary()
+    ran = {"hosting", "wall_time", "rtf"}
+    assert summary["hosting"] == "plain" and set(summary) == set(hosted)
+    assert {k: v for k, v in summary.items() if k not in ran} == {k: v for k, v in hosted.items() if k not in ran}
     # Another seed is another trajectory: the hash compares something.
     other = PlainTrial(tree, STRATEGIES[tree], cfg, duration=DURATION, seed=SEED + 1).run()
     assert other["trajectory_sha256"] != plain["trajectory_sha256"]

@@ -68,6 +68,8 @@ def worker(argv=None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     cfg = runconfig.load(args.tree, world_file=args.world, params_file=args.params)
+    if args.hosting == "plain":
+        return _plain_worker(args, cfg)
     try:
         for strategy, seeds in worker_runs(args):
             session = Session(args.tree, strategy, cfg, hosting=args.hosting, rate="max",
@@ -87,6 +89,23 @@ def worker(argv=None) -> int:
                     print(json.dumps(line), flush=True)
             finally:
                 session.close()
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+def _plain_worker(args, cfg) -> int:
+    """The worker's trials in the plain loop (experiment_harness.floor.PlainTrial): no ROS,
+    the trajectories single hosting gives (test/test_evaluation.py), one fresh world per trial."""
+    from .floor import PlainTrial
+    try:
+        for strategy, seeds in worker_runs(args):
+            for seed in seeds:
+                trial = PlainTrial(args.tree, strategy, cfg, duration=args.duration, seed=seed, record_poses=True)
+                trial.run()
+                poses = [p for k, p in enumerate(trial.poses) if k % POSE_EVERY == 0]
+                print(json.dumps({"strategy": strategy, "seed": seed, "summary": trial.summary(), "poses": poses}),
+                      flush=True)
     except KeyboardInterrupt:
         return 130
     return 0

@@ -18,6 +18,7 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from sensor_msgs.msg import BatteryState, Image, Range
 
 from khepera_sim.config import load_config
+from khepera_sim.control import REFUSED_KINDS
 from khepera_sim.world import World
 from schema_nodes.plain import PlainGraph
 
@@ -94,10 +95,17 @@ def _wheels(msg) -> tuple:
 
 
 class PlainTrial:
-    """``tree``/``strategy`` with ``cfg`` (runconfig.load) for ``duration`` simulated s from ``seed``."""
+    """``tree``/``strategy`` with ``cfg`` (runconfig.load) for ``duration`` simulated s from ``seed``.
 
-    def __init__(self, tree: str, strategy: str, cfg: dict, *, duration: float = 120.0, seed: int = 0):
+    ``record_poses``: keep (t, robot, x, y, yaw) of every live robot per tick in ``poses``,
+    as a Session does for the evaluation's path figures."""
+
+    def __init__(self, tree: str, strategy: str, cfg: dict, *, duration: float = 120.0, seed: int = 0,
+                 record_poses: bool = False):
         spec = load_tree(tree)
+        self.tree, self.strategy, self.cfg, self.spec = tree, strategy, cfg, spec
+        self.poses: list = []
+        self._record_poses = record_poses
         files = cfg["files"]
         config = load_config(runconfig.abs_path(files["world"]["path"]), runconfig.abs_path(files["robot"]["path"]),
                              cfg.get("robot_overrides") or None)
@@ -129,6 +137,11 @@ class PlainTrial:
                 out = self.graphs[name].step(world.tick, self._messages[name].fill(reading, stamp))
                 cmd = out.get(f"/{name}/cmd_vel")
                 commands[name] = (0.0, 0.0) if cmd is None else _wheels(cmd)
+            if self._record_poses:           # the pose the tick was sensed at, as a Session keeps it
+                for robot in world.robots:
+                    if robot.alive:
+                        x, y, yaw = robot.pose
+                        self.poses.append((world.time, robot.name, x, y, yaw))
             world.step(commands)
             self.ticks += 1
             if world.time >= self.duration - 1e-9 or not world.live_robots():
@@ -137,7 +150,36 @@ class PlainTrial:
                 break
         wall = time.perf_counter() - wall0
         stats = world.stats()
+        self._wall = wall
         return {"sim_time": stats["trial_time"], "wall_time": wall, "rtf": stats["trial_time"] / wall,
                 "ticks": self.ticks, "ms_per_tick": 1e3 * wall / self.ticks,
                 "trajectory_sha256": world.trajectory_sha256(), "feedings": stats["feedings"],
                 "alive": stats["alive"]}
+
+    def summary(self) -> dict:
+        """After :meth:`run`: the trial's results in the form of Session.summary (the
+        --summary JSON), hosting "plain"; nothing from outside can reach a plain loop, and
+        no wall-clock timeout exists in it (never disturbed, never degraded)."""
+        stats = self.world.stats()
+        wall, sim_time = self._wall, stats["trial_time"]
+        robots = list(stats["feedings"])
+        one = len(robots) == 1
+        summary = {
+            "tree": self.tree, "strategy": self.strategy, "seed": stats["seed"], "hosting": "plain",
+            "sim_time": sim_time, "wall_time": wall, "rtf": sim_time / wall if wall > 0 else math.inf,
+            "feedings": stats["feedings"][robots[0]] if one else stats["feedings"],
+            "alive": stats["alive"][robots[0]] if one else stats["alive"],
+            "trajectory_sha256": self.world.trajectory_sha256(),
+            "robots": {r: {"feedings": stats["feedings"][r], "feeding_times": stats["feeding_times"][r],
+                           "alive": stats["alive"][r], "death_time": stats["death_time"][r],
+                           "energy": stats["energy"][r], "injury": stats["injury"][r]} for r in robots},
+            "command_timeouts": 0, "disturbed": False,
+            "interference": {"refused": {kind: 0 for kind in REFUSED_KINDS}, "teleop_ticks": {}},
+            "degraded": False, "degraded_by": [], "faults": [],
+        }
+        if self.spec.metric == "survival_time":
+            weak = weakest_robot(self.cfg["world"], robots)
+            death = stats["death_time"][weak]
+            summary.update(weak_robot=weak, survival_time=sim_time if death is None else death,
+                           censored=death is None)
+        return summary

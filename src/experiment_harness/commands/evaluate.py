@@ -65,8 +65,11 @@ def make_parser() -> argparse.ArgumentParser:
                         help="continue the evaluation in --out: skip the trials its trials.jsonl holds "
                              "(same configuration only, see run.json)")
     parser.add_argument("--strategies", help="comma-separated subset (default: all, bottom-up)")
-    parser.add_argument("--hosting", choices=("single", "per-layer", "per-node"), default="single",
-                        help="how each worker hosts its schema nodes (default single)")
+    parser.add_argument("--hosting", choices=("single", "per-layer", "per-node", "plain"), default="single",
+                        help="how each worker hosts its schema nodes (default single); plain: no ROS at all, "
+                             "the schemas settled in a plain loop against the simulator's world, with the "
+                             "trajectories single hosting gives, about twice as fast (for screening; "
+                             "no --fault)")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="inject a fault into every trial (repeatable): kill:<schema>@<t>, blind:camera@<t>, "
                              "stuck:ir_<i>@<t>, noise:ir@<t>:x<k>")
@@ -94,6 +97,8 @@ def check_options(parser, args, settings) -> tuple[int, float]:
         parser.error("--worlds does not apply to --degradation")
     if args.resume and not args.out:
         parser.error("--resume needs the --out of the evaluation to continue")
+    if args.hosting == "plain" and (args.fault or args.degradation):
+        parser.error("--hosting plain has no nodes to fail: no --fault or --degradation with it")
     return trials, duration
 
 
