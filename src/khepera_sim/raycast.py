@@ -10,7 +10,9 @@ Why numba: a tick is 64 ms simulated and the target is >= 1000x real time, so se
 robots (252 rays x 15 objects, 240 noisy pixels, 12 IR readings) has a budget of a few
 tens of microseconds; numpy spends that on the overhead of its ~40 calls alone. The
 kernels are compiled once per machine (`cache=True`, eagerly from explicit signatures)
-and loaded from the cache by every later process.
+and loaded from the cache by every later process. Where numba finds no writable cache
+directory (a read-only install and an unwritable home; NUMBA_CACHE_DIR chooses one), they
+are compiled in memory, once per process, with a warning (`_njit`).
 
 Bit-identity with the former numpy implementation is deliberate: every float expression
 is written in the same order as before (no fused multiply-add, no fastmath), cos/sin are
@@ -26,9 +28,10 @@ contains the origin (a robot's own body) is never hit.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from numba import njit
+from numba import njit as _numba_njit
 
 # Object index of "nothing hit".
 MISS = -1
@@ -38,6 +41,26 @@ _CAST_SIG = ("void(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1],
 # error_model="numpy": x/0 gives inf/NaN as in numpy (a ray parallel to a segment), not an
 # exception; it also lets LLVM vectorise the inner loops over rays.
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+_IN_MEMORY: list = []     # kernels compiled without the cache
+
+
+def njit(signature, cache=True, **options):
+    """numba's njit(signature, cache=cache, **options), falling back to an in-memory compile
+    where no cache directory is writable (numba raises RuntimeError for cache=True then)."""
+    def decorate(func):
+        if cache:
+            try:
+                return _numba_njit(signature, cache=True, **options)(func)
+            except RuntimeError as err:
+                if not _IN_MEMORY:            # one warning for all the kernels
+                    warnings.warn(f"numba cannot cache the sensing kernels ({err}); compiling them in memory "
+                                  "(set NUMBA_CACHE_DIR to a writable directory to compile once)", RuntimeWarning,
+                                  stacklevel=2)
+                _IN_MEMORY.append(func.__name__)
+        return _numba_njit(signature, cache=False, **options)(func)
+    return decorate
 
 
 @njit(_CAST_SIG, **_JIT)

@@ -16,6 +16,7 @@ Edges between runs are given in u (sub-pixel where a boundary pixel is a colour 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -278,14 +279,22 @@ _KERNELS: dict = {}
 def compiled(func, signature: str):
     """``func`` compiled by numba for ``signature`` (cached on disk, so compiled once per
     machine), made on the first call only: processes that never need it do not import
-    numba (~0.6 s). None where numba is missing (callers then run their numpy code)."""
+    numba (~0.6 s). None where numba is missing (callers then run their numpy code). Where
+    no cache directory is writable it is compiled in memory, once per process, with a warning."""
     if func not in _KERNELS:
         try:
             from numba import njit
         except ImportError:            # pragma: no cover - numba is a dependency
             _KERNELS[func] = None
         else:
-            _KERNELS[func] = njit(signature, cache=True, nogil=True, error_model="numpy")(func)
+            options = dict(nogil=True, error_model="numpy")
+            try:
+                _KERNELS[func] = njit(signature, cache=True, **options)(func)
+            except RuntimeError as err:      # no writable cache directory (a read-only install)
+                warnings.warn(f"numba cannot cache {func.__name__} ({err}); compiling it in memory "
+                              "(set NUMBA_CACHE_DIR to a writable directory to compile once)", RuntimeWarning,
+                              stacklevel=2)
+                _KERNELS[func] = njit(signature, cache=False, **options)(func)
     return _KERNELS[func]
 
 
