@@ -40,12 +40,16 @@ def pytest_configure(config):
 # simulator process: on a fresh checkout the first compile takes seconds, and a process
 # that pays it while a test waits for its first message would look hung. Later processes
 # load the kernels from the cache (src/khepera_sim/__pycache__). The same for the camera
-# classifier's and the resection's kernels (paper_trees/vision.py, localization.py),
+# classifier's, the run table's, the panel split's and the resection's kernels (paper_trees/vision.py, localization.py),
 # compiled on a schema's first image.
 import khepera_sim.raycast  # noqa: E402,F401
 import paper_trees.localization  # noqa: E402
 import paper_trees.vision  # noqa: E402
 paper_trees.vision._classify_kernel()
+paper_trees.vision._run_table_kernel()
+_K = np.zeros((2, 2))
+_K.setflags(write=False)
+paper_trees.localization._panel_split_kernel(_K)
 paper_trees.localization._terms(np.zeros(3), np.zeros(3), np.ones((3, 2)))
 
 

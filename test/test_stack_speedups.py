@@ -244,6 +244,49 @@ def test_compiled_resection_terms_are_the_numpy_ones_bit_for_bit():
         assert r.tobytes() == ref_r.tobytes() and jac.tobytes() == ref_jac.tobytes()
 
 
+def test_compiled_run_table_is_the_python_runs_bit_for_bit():
+    world, camera, images = _world_and_images(80)
+    pal = vision.palette(world, 3.0)
+    rng = np.random.default_rng(17)
+    images += [rng.integers(0, 256, size=(1, 120, 3)).astype(np.uint8) for _ in range(100)]
+    assert vision._run_table_kernel() is not None
+    for image in images:
+        cls, kk, _, px = pal.classify(image)
+        for max_gap in (0, 1, 2):
+            got = vision._run_table(cls, px, max_gap)
+            ref = vision._runs_python(cls, px, max_gap)
+            assert list(zip(*got)) == ref
+            assert all(type(v) is float for v in got[3] + got[4])
+        # the finders read the table: the same answers as from the runs' dicts
+        runs = vision.colour_runs(image, world, camera)
+        feeders = [r for r in runs if r["label"] in (vision.FEEDER_FULL, vision.FEEDER_EMPTY)]
+        found = vision.find_feeder(image, world, camera)
+        assert (found is None) == (not feeders)
+        if feeders:
+            widest = max(feeders, key=lambda r: r["width"])
+            assert (found["bearing"], found["width"], found["full"], found["clipped"]) == (
+                widest["bearing"], widest["width"], widest["label"] == vision.FEEDER_FULL,
+                widest["clipped_left"] or widest["clipped_right"])
+        names = {r["label"][len("landmark:"):] for r in runs if r["label"].startswith("landmark:")}
+        assert set(vision.visible_landmarks(image, world, camera)) == names
+
+
+def test_compiled_panel_split_is_the_python_one():
+    world, camera, images = _world_and_images(40)
+    pal = vision.palette(world, 3.0)
+    rng = np.random.default_rng(19)
+    for image in images:
+        cls, _, K, _ = pal.classify(image)
+        split = localization._panel_split_kernel(K)
+        assert split is not None
+        for _ in range(30):
+            s = int(rng.integers(0, 120))
+            e = int(rng.integers(s, min(s + 40, 120)))
+            j = int(rng.integers(0, K.shape[1]))
+            levels = sorted(rng.choice([0.55, 0.7, 0.85, 1.0, float(K[s, j])], size=2, replace=False))
+            assert split(K, j, s, e, *levels) == localization._panel_split(K, j, s, e, *levels)
+
+
 def test_run_colours_of_non_integer_pixels_fall_back_to_means():
     px = np.array([[0.5, 1.25, 2.0], [0.1, 0.2, 0.3], [7.0, 8.0, 9.0]])
     segments, keep = [(0, 1), (2, 2)], [True, True]

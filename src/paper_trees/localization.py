@@ -194,6 +194,52 @@ def _best_split(side):
     return best_m, best_err
 
 
+def _panel_split(K, j, s, e, s_left, s_right):
+    """_best_split of the panel pixels s..e of class j: which wall each lies on, the nearer
+    of the two shading levels by its brightness K[i, j] (the reference of _panel_split_loop)."""
+    return _best_split([abs(k - s_right) < abs(k - s_left) for k in K[s:e + 1, j].tolist()])
+
+
+def _panel_split_loop(K, j, s, e, s_left, s_right):
+    """:func:`_panel_split` in one loop (compiled, see _panel_split_kernel): the same
+    differences, absolute values and comparisons, then _best_split's integer counts."""
+    n = e - s + 1
+    total = 0
+    for i in range(s, e + 1):
+        if abs(K[i, j] - s_right) < abs(K[i, j] - s_left):
+            total += 1
+    best_m, best_err = 0, n - total
+    right_before = 0
+    for m in range(1, n + 1):
+        k = K[s + m - 1, j]
+        if abs(k - s_right) < abs(k - s_left):
+            right_before += 1
+        err = right_before + (n - m) - (total - right_before)
+        if err < best_err:
+            best_m, best_err = m, err
+    return best_m, best_err
+
+
+def _panel_split_kernel(K):
+    """The compiled _panel_split_loop for K (the classification's read-only (W, classes)
+    float64 array), or None (then _panel_split runs)."""
+    if K.dtype != np.float64 or K.ndim != 2 or not K.flags.c_contiguous or K.flags.writeable:
+        return None
+    if _panel_split_loop not in _SPLIT:
+        try:
+            from numba import types
+        except ImportError:            # pragma: no cover - numba is a dependency
+            _SPLIT[_panel_split_loop] = None
+        else:
+            i64, f64 = types.int64, types.float64
+            _SPLIT[_panel_split_loop] = compiled(_panel_split_loop, types.UniTuple(i64, 2)(
+                types.Array(f64, 2, "C", readonly=True), i64, i64, i64, f64, f64))
+    return _SPLIT[_panel_split_loop]
+
+
+_SPLIT: dict = {}
+
+
 def _grey_neighbour(cls, kwall, wall_idx, j, step, expected, tol, n):
     """Index of the wall-grey pixel at `expected` shading next to a run end (pixel j,
     direction step = -1 left / +1 right), allowing one mixed/unknown pixel between; None if
@@ -237,28 +283,15 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
     runs_of: dict = {}
     for a, b in zip(bounds[:-1], bounds[1:]):
         runs_of.setdefault(cls_list[a], []).append((a, b - 1))
-    for lm in geo.landmarks:
-        j = pal.index.get(lm["label"])
-        if j is None:
-            continue
+    panel_split = _panel_split_kernel(K) or _panel_split
+    for lm, j, grey_l, grey_r, col_l, col_r, distinct in _landmark_constants(pal, geo):
         runs = runs_of.get(j)
         if not runs:
             continue
-        k_lm = K[:, j]
-        col = pal.colours[j]
-        # The edge colours (numpy products, as before), as (r, g, b) floats.
-        grey_l, grey_r = tuple((wall_grey * lm["s_left"]).tolist()), tuple((wall_grey * lm["s_right"]).tolist())
-        col_l, col_r = tuple((col * lm["s_left"]).tolist()), tuple((col * lm["s_right"]).tolist())
-        # The corner is a brightness step only if the two walls' shading levels are 6 sigmas
-        # of the pixel noise in k apart (k noise: noise_sd / |colour|); closer levels, as in
-        # a world whose adjacent walls are lit alike, fake steps anywhere in the panel.
-        distinct = abs(lm["s_left"] - lm["s_right"]) > max(0.03, 6.0 * pal.noise_sd / math.sqrt(pal.cc[j]))
         for s, e in runs:
             if distinct:
                 # Which wall each panel pixel lies on: the nearer of the two shading levels.
-                s_left, s_right = lm["s_left"], lm["s_right"]
-                side = [abs(k - s_right) < abs(k - s_left) for k in k_lm[s:e + 1].tolist()]
-                m, err = _best_split(side)
+                m, err = panel_split(K, j, s, e, lm["s_left"], lm["s_right"])
                 if err > max(1, (e - s + 1) // 5):
                     continue        # no clean left|right pattern: not a panel we understand
                 has_left, has_right = m > 0, m < (e - s + 1)
@@ -283,6 +316,37 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
         feats.extend(_plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n))
     feats.sort(key=lambda f: f[0])
     return feats
+
+
+_LANDMARK_CONSTANTS: dict = {}
+
+
+def _landmark_constants(pal: Palette, geo: LandmarkGeometry) -> list:
+    """Per landmark of ``geo`` that ``pal`` knows: (landmark, class index, the edge colours
+    grey left/right and panel left/right as (r, g, b) floats, distinct), made once per
+    palette and geometry (the same numpy products as per image before)."""
+    key = (id(pal), id(geo))
+    known = _LANDMARK_CONSTANTS.get(key)
+    if known is not None and known[0] is pal and known[1] is geo:
+        return known[2]
+    wall_grey = pal.colours[pal.index[WALL]]
+    out = []
+    for lm in geo.landmarks:
+        j = pal.index.get(lm["label"])
+        if j is None:
+            continue
+        col = pal.colours[j]
+        grey_l, grey_r = tuple((wall_grey * lm["s_left"]).tolist()), tuple((wall_grey * lm["s_right"]).tolist())
+        col_l, col_r = tuple((col * lm["s_left"]).tolist()), tuple((col * lm["s_right"]).tolist())
+        # The corner is a brightness step only if the two walls' shading levels are 6 sigmas
+        # of the pixel noise in k apart (k noise: noise_sd / |colour|); closer levels, as in
+        # a world whose adjacent walls are lit alike, fake steps anywhere in the panel.
+        distinct = abs(lm["s_left"] - lm["s_right"]) > max(0.03, 6.0 * pal.noise_sd / math.sqrt(pal.cc[j]))
+        out.append((lm, j, grey_l, grey_r, col_l, col_r, distinct))
+    if len(_LANDMARK_CONSTANTS) > 32:
+        _LANDMARK_CONSTANTS.clear()
+    _LANDMARK_CONSTANTS[key] = (pal, geo, out)       # holding both keeps their ids unique
+    return out
 
 
 def _plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n, need=2):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
+from types import MappingProxyType
 
 import numpy as np
 
@@ -55,6 +56,28 @@ def camera_params(camera, image=None):
     or an object with such attributes (e.g. khepera_sim.camera.CameraModel). If `image` is
     given its width wins (the image is what was actually seen).
     """
+    if type(camera) is MappingProxyType:
+        # A schema's read-only camera parameter, the same object every tick: read it once.
+        known = _CAMERAS.get(id(camera))
+        if known is None or known[0] is not camera:
+            if len(_CAMERAS) > 32:
+                _CAMERAS.clear()
+            known = _CAMERAS[id(camera)] = (camera,) + _camera_fields(camera)   # holding it keeps its id
+        width, fov, noise = known[1:]
+    else:
+        width, fov, noise = _camera_fields(camera)
+    if image is not None:
+        width = np.asarray(image).reshape(-1, 3).shape[0]
+    if width is None or fov is None:
+        raise ValueError(f"camera description needs a width and a field of view, got {camera!r}")
+    return int(width), float(fov), float(noise)
+
+
+_CAMERAS: dict = {}
+
+
+def _camera_fields(camera):
+    """(width or None, fov or None, noise_sd) of a camera description (see camera_params)."""
     width = fov = None
     noise = DEFAULT_NOISE_SD
     if isinstance(camera, Mapping):
@@ -74,11 +97,7 @@ def camera_params(camera, image=None):
         width = getattr(camera, "pixels", getattr(camera, "width", None))
         fov = getattr(camera, "fov", None)
         noise = getattr(camera, "noise_sd", noise)
-    if image is not None:
-        width = np.asarray(image).reshape(-1, 3).shape[0]
-    if width is None or fov is None:
-        raise ValueError(f"camera description needs a width and a field of view, got {camera!r}")
-    return int(width), float(fov), float(noise)
+    return width, fov, noise
 
 
 def column_bearings(width: int, fov: float) -> np.ndarray:
@@ -168,6 +187,11 @@ class Palette:
         self._disc_tol = self.level_tol[self._disc]
         self._thr0 = 4.0 * self.noise_sd * 1.4143
         self.index = {lab: j for j, lab in enumerate(labels)}
+        # For the finders that read the run table: feeder classes (-> full?), landmark names.
+        self.feeder_classes = {j: lab == FEEDER_FULL for j, lab in enumerate(labels)
+                               if lab in (FEEDER_FULL, FEEDER_EMPTY)}
+        self.landmark_names = {j: lab[len("landmark:"):] for j, lab in enumerate(labels)
+                               if lab.startswith("landmark:")}
 
     def classify(self, image):
         """Per-pixel class index (-1 = unknown) and brightness factor k* of that class.
@@ -471,36 +495,23 @@ def _run_colours(px, segments, keep):
 
 
 def _runs_from(cls, k, px, pal, width, fov, min_pixels=1, max_gap=1):
-    cls_list = cls.tolist()
-    rows = px.tolist()
+    starts, ends, classes, start_us, end_us = _run_table(cls, px, max_gap)
     segments = _segments(cls)
+    cls_list = cls.tolist()
     keep = [cls_list[a] >= 0 for a, _ in segments]
-    raw = [seg for seg, k_ in zip(segments, keep) if k_]
     k_list = k.tolist()
-    runs = []
-    for (s, e), colour in zip(raw, _run_colours(px, segments, keep)):
-        runs.append({"label": pal.labels[cls_list[s]], "start": s, "end": e,
-                     "colour": colour, "brightness": _median(k_list[s:e + 1]),
-                     "start_u": float(s), "end_u": float(e + 1)})
-    # Sub-pixel edges between neighbouring runs (adjacent or one mixed pixel apart).
-    for a, b in zip(runs, runs[1:]):
-        gap = b["start"] - a["end"] - 1
-        if gap <= max_gap:
-            u = edge_u_rows(rows, a["end"], b["start"], _edge_colour_row(rows, a, False),
-                            _edge_colour_row(rows, b, True))
-            a["end_u"] = u
-            b["start_u"] = u
     out = []
     half_fov = fov / 2.0
-    for r in runs:
-        if r["end"] - r["start"] + 1 < min_pixels:
+    labels = pal.labels
+    for s, e, c, su, eu, colour in zip(starts, ends, classes, start_us, end_us, _run_colours(px, segments, keep)):
+        if e - s + 1 < min_pixels:
             continue
-        r["clipped_left"] = r["start"] == 0
-        r["clipped_right"] = r["end"] == width - 1
-        # bearing_of_u of a scalar, written out
-        r["bearing"] = half_fov - float(0.5 * (r["start_u"] + r["end_u"])) * fov / width
-        r["width"] = float((r["end_u"] - r["start_u"]) * fov / width)
-        out.append(r)
+        out.append({"label": labels[c], "start": s, "end": e, "colour": colour,
+                    "brightness": _median(k_list[s:e + 1]), "start_u": su, "end_u": eu,
+                    "clipped_left": s == 0, "clipped_right": e == width - 1,
+                    # bearing_of_u of a scalar, written out
+                    "bearing": half_fov - float(0.5 * (su + eu)) * fov / width,
+                    "width": float((eu - su) * fov / width)})
     return out
 
 
@@ -524,6 +535,133 @@ def _edge_colour(px, run, at_start: bool):
     return (px[e - 1] + px[e]) / 2
 
 
+def _run_table_loop(cls, px, max_gap, ints, us):
+    """The runs of classified pixels and their sub-pixel edges, as _runs_from finds them, in
+    one loop (compiled by numba, see _run_table): ints[r] = (start, end, class), us[r] =
+    (start_u, end_u); returns the number of runs. The edge arithmetic is edge_u_rows' and
+    _edge_colour_row's, operation by operation (no fused multiply-add, no reordering), so
+    the edges are bit-identical (test/test_stack_speedups.py)."""
+    n = cls.shape[0]
+    m = 0
+    i = 0
+    while i < n:
+        c = cls[i]
+        j = i
+        while j + 1 < n and cls[j + 1] == c:
+            j += 1
+        if c >= 0:
+            ints[m, 0] = i
+            ints[m, 1] = j
+            ints[m, 2] = c
+            us[m, 0] = float(i)
+            us[m, 1] = float(j + 1)
+            m += 1
+        i = j + 1
+    for r in range(m - 1):
+        a_s, a_e = ints[r, 0], ints[r, 1]
+        b_s, b_e = ints[r + 1, 0], ints[r + 1, 1]
+        if b_s - a_e - 1 > max_gap:
+            continue
+        # The left run's colour at its end, the right run's at its start (_edge_colour_row).
+        if a_s == a_e:
+            l0, l1, l2 = px[a_e, 0] / 1, px[a_e, 1] / 1, px[a_e, 2] / 1
+        else:
+            l0 = (px[a_e - 1, 0] + px[a_e, 0]) / 2
+            l1 = (px[a_e - 1, 1] + px[a_e, 1]) / 2
+            l2 = (px[a_e - 1, 2] + px[a_e, 2]) / 2
+        if b_s == b_e:
+            r0, r1, r2 = px[b_s, 0] / 1, px[b_s, 1] / 1, px[b_s, 2] / 1
+        else:
+            r0 = (px[b_s, 0] + px[b_s + 1, 0]) / 2
+            r1 = (px[b_s, 1] + px[b_s + 1, 1]) / 2
+            r2 = (px[b_s, 2] + px[b_s + 1, 2]) / 2
+        # edge_u_rows(rows, a_e, b_s, left, right)
+        d0, d1, d2 = r0 - l0, r1 - l1, r2 - l2
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        u = float(a_e)
+        for j in range(a_e, b_s + 1):
+            if dd < 1e-9:
+                t = 0.5
+            else:
+                t = ((px[j, 0] - l0) * d0 + (px[j, 1] - l1) * d1 + (px[j, 2] - l2) * d2) / dd
+                t = 0.0 if t < 0.3 else (1.0 if t > 0.7 else t)
+            u += 1.0 - t
+        u = min(max(u, a_e + 0.0), b_s + 1.0)
+        us[r, 1] = u
+        us[r + 1, 0] = u
+    return m
+
+
+def _run_table_kernel():
+    """The compiled _run_table_loop (see :func:`compiled`); it reads the classification's
+    read-only arrays as they are."""
+    if _run_table_loop not in _KERNELS:
+        try:
+            from numba import types
+        except ImportError:            # pragma: no cover - numba is a dependency
+            _KERNELS[_run_table_loop] = None
+            return None
+        ro = dict(readonly=True)
+        compiled(_run_table_loop, types.int64(types.Array(types.int64, 1, "C", **ro),
+                                              types.Array(types.float64, 2, "C", **ro), types.int64,
+                                              types.Array(types.int64, 2, "C"), types.Array(types.float64, 2, "C")))
+    return _KERNELS[_run_table_loop]
+
+
+def _run_table(cls, px, max_gap: int = 1):
+    """(starts, ends, classes, start_us, end_us) of the runs, as Python lists."""
+    kernel = _run_table_kernel()
+    if kernel is None or cls.dtype != np.int64 or px.dtype != np.float64 or not (
+            cls.flags.c_contiguous and px.flags.c_contiguous) or px.ndim != 2 or px.shape[1:] != (3,):
+        runs = _runs_python(cls, px, max_gap)
+        return ([r[0] for r in runs], [r[1] for r in runs], [r[2] for r in runs],
+                [r[3] for r in runs], [r[4] for r in runs])
+    n = len(cls)
+    ints, us = np.empty((n, 3), dtype=np.int64), np.empty((n, 2))
+    if cls.flags.writeable or px.flags.writeable:
+        cls, px = _read_only(cls), _read_only(px)
+    m = kernel(cls, px, max_gap, ints, us)
+    starts, ends, classes = ints[:m].T.tolist()
+    start_us, end_us = us[:m].T.tolist()
+    return starts, ends, classes, start_us, end_us
+
+
+def _read_only(a):
+    view = a.view()
+    view.setflags(write=False)
+    return view
+
+
+def _runs_python(cls, px, max_gap):
+    """_run_table_loop in Python: [(start, end, class, start_u, end_u)] (its reference)."""
+    rows = px.tolist()
+    runs = [[s, e, int(cls[s]), float(s), float(e + 1)] for s, e in _segments(cls) if cls[s] >= 0]
+    for a, b in zip(runs, runs[1:]):
+        if b[0] - a[1] - 1 <= max_gap:
+            u = edge_u_rows(rows, a[1], b[0], _edge_colour_row(rows, {"start": a[0], "end": a[1]}, False),
+                            _edge_colour_row(rows, {"start": b[0], "end": b[1]}, True))
+            a[4] = u
+            b[3] = u
+    return [tuple(r) for r in runs]
+
+
+def _table(image, world, camera):
+    """(width, fov, palette, run table) of ``image``; the table is memoised beside the
+    classification (the feeder and landmark finders read the same image each tick)."""
+    width, fov, noise = camera_params(camera, image)
+    pal = palette(world, noise)
+    cls, _, _, px = pal.classify(image)
+    key = ("table", id(cls))
+    hit = pal._memo.get(key)
+    if hit is not None and hit[0] is cls:
+        return width, fov, pal, hit[1]
+    table = _run_table(cls, px)
+    if len(pal._memo) >= 8:
+        pal._memo.pop(next(iter(pal._memo)))
+    pal._memo[key] = (cls, table)          # holding cls keeps its id unique
+    return width, fov, pal, table
+
+
 # ---------------------------------------------------------------- object finders
 
 def _distance_from_width(radius: float, width: float):
@@ -542,14 +680,21 @@ def find_feeder(image, world: dict, camera):
     angular width and the feeder radius; it is an over-estimate when the feeder is cut by
     the image border ("clipped") or partly occluded.
     """
-    runs = [r for r in colour_runs(image, world, camera) if r["label"] in (FEEDER_FULL, FEEDER_EMPTY)]
-    if not runs:
+    # The runs of colour_runs, read from its run table (no dicts for the other runs).
+    width, fov, pal, (starts, ends, classes, start_us, end_us) = _table(image, world, camera)
+    feeder = pal.feeder_classes
+    best = None
+    for s, e, c, su, eu in zip(starts, ends, classes, start_us, end_us):
+        if c in feeder:
+            w = float((eu - su) * fov / width)
+            if best is None or w > best[0]:          # max(): the first of the widest
+                best = (w, s, e, c, su, eu)
+    if best is None:
         return None
-    r = max(runs, key=lambda r: r["width"])
-    return {"bearing": r["bearing"], "width": r["width"],
-            "distance_estimate": _distance_from_width(float(world["feeder"]["radius"]), r["width"]),
-            "full": r["label"] == FEEDER_FULL,
-            "clipped": bool(r["clipped_left"] or r["clipped_right"])}
+    w, s, e, c, su, eu = best
+    return {"bearing": fov / 2.0 - float(0.5 * (su + eu)) * fov / width, "width": w,
+            "distance_estimate": _distance_from_width(float(world["feeder"]["radius"]), w),
+            "full": feeder[c], "clipped": bool(s == 0 or e == width - 1)}
 
 
 def _robot_entry(world, colour):
@@ -596,16 +741,17 @@ def visible_landmarks(image, world: dict, camera):
     A panel split by an occluder is reported as the span from its first to its last run
     (the panel lies behind the occluder), bearing = centre of that span.
     """
-    width, fov, _ = camera_params(camera, image)
+    width, fov, pal, (starts, ends, classes, start_us, end_us) = _table(image, world, camera)
+    names = pal.landmark_names
     spans: dict = {}
-    for r in colour_runs(image, world, camera):
-        if not r["label"].startswith("landmark:"):
+    for s_, e_, c, su, eu in zip(starts, ends, classes, start_us, end_us):
+        name = names.get(c)
+        if name is None:
             continue
-        name = r["label"][len("landmark:"):]
-        s = spans.setdefault(name, [r["start_u"], r["end_u"], False])
-        s[0] = min(s[0], r["start_u"])
-        s[1] = max(s[1], r["end_u"])
-        s[2] = s[2] or r["clipped_left"] or r["clipped_right"]
+        s = spans.setdefault(name, [su, eu, False])
+        s[0] = min(s[0], su)
+        s[1] = max(s[1], eu)
+        s[2] = s[2] or s_ == 0 or e_ == width - 1
     return {name: {"bearing": float(bearing_of_u(0.5 * (a + b), width, fov)),
                    "width": float((b - a) * fov / width), "clipped": bool(c)}
             for name, (a, b, c) in spans.items()}
