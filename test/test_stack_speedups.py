@@ -24,7 +24,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from schema_nodes import codec
-from schema_nodes.schema import Context, NotSure, freeze, freeze_json, thaw
+from schema_nodes.schema import Context, Memory, NotSure, freeze, freeze_json, thaw
+from schema_nodes.settle import SchemaCore
+from schema_nodes.tick import Evaluate
 from paper_trees import localization
 
 # ----------------------------------------------------------------------------- freeze
@@ -53,6 +55,54 @@ def test_freeze_json_agrees_with_json_dumps(value):
     assert len(text) <= bound
     assert frozen == freeze(value)
     assert json.dumps(thaw(frozen), separators=(",", ":")) == text
+
+
+_SCRIPT: list = []
+
+
+class _ScriptedMemory(Memory):
+    """Returns _SCRIPT[tick] as its new state."""
+
+    def evaluate(self, ctx, state):
+        return _SCRIPT[ctx.tick]
+
+
+def _old_memory_answers(values, name):
+    """SchemaCore._remember as it was: a json.dumps/json.loads copy, the text made at once."""
+    state, frozen_state, out = None, None, []
+    for tick, result in enumerate(values):
+        previous, before, fired, text = (max(tick - 1, 0), frozen_state), state, True, None
+        try:
+            if result is None:
+                fired = False
+            elif isinstance(result, str) and result == Memory.FORGET:
+                state, fired = None, False
+            else:
+                state = json.loads(json.dumps(result, allow_nan=False))
+            if state is not None:
+                text = codec.encode_percept(tick, name, fired, state, (previous[0], before), plain=True)
+        except (codec.CodecError, TypeError, ValueError):
+            fired, text = False, None
+        if state is not before:
+            frozen_state = freeze(state)
+        answer = codec.Percept(tick, name, fired, frozen_state if state is not None else None, previous)
+        if text is None:
+            text = codec.encode_percept(answer.tick, answer.sender, answer.fired, answer.percept, answer.previous)
+        out.append((fired, repr(state), answer, text))
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(_data, st.none(), st.just(Memory.FORGET), st.just({"big": 10 ** 30})), max_size=6))
+def test_a_memory_settles_and_encodes_as_with_a_json_copy(values):
+    _SCRIPT[:] = values
+    core = SchemaCore(_ScriptedMemory("m"), "robot", {}, lambda m: None, lambda k, m: None)
+    core.reset(0)
+    got = []
+    for tick in range(len(values)):
+        out = core.settle(Evaluate(tick, True, 1.0, {}, {}, {}, False, {}))
+        got.append((out.fired, repr(core.state), core.answer, core.answer_text()))
+    assert got == _old_memory_answers(values, "m")
 
 
 def test_freeze_json_refuses_what_json_refuses_or_cannot_bound():
@@ -87,6 +137,24 @@ def test_context_takes_frozen_percepts_and_views_as_they_are():
     assert ctx.percept("p") == {"a": (1,)} and ctx.percept("p") is not plain
     with pytest.raises(TypeError):
         ctx.percept("p")["b"] = 1
+
+
+def test_the_frameworks_context_is_the_keyword_one():
+    warn = print
+    percepts = {"p": freeze({"a": [1, 2]}), "q": None}
+    for tick, start in ((0, 0), (7, 3), (10 ** 9 + 1, 5)):
+        args = dict(tick=tick, start_tick=start, level=2, levels=MappingProxyType({"s": 1.0}),
+                    weights=MappingProxyType({"s": 0.5}), params=freeze({"k": 1}), robot="r", name="n",
+                    percepts=percepts, inputs=MappingProxyType({"x": 1}), warn=warn)
+        ref = Context(**args, percepts_frozen=True)
+        for ctx in (Context.settled(*args.values()), Context.settled(*{**args, "levels": {"s": 1.0}}.values())):
+            assert type(ctx) is Context
+            for key in Context.__slots__:
+                a, b = getattr(ctx, key), getattr(ref, key)
+                assert a == b and type(a) is type(b), key
+            assert ctx.percept("p") is percepts["p"] and ctx.stamp == codec.stamp_s(tick)
+            with pytest.raises(AttributeError):
+                ctx.tick = 1
 
 
 # ----------------------------------------------------------------------------- image_of

@@ -38,6 +38,11 @@ class PlainGraph:
         self.order = self._settling_order()
         self._actuators = [n for n in self.order if graph.kind(n) == "actuator"]
         self._suppresses = {d: tuple(graph.suppresses(d)) for d in graph.names("drive")}
+        self._memories = [(n, c) for n, c in self._cores.items() if c.kind == "memory"]
+        # Per schema in settling order: what its evaluation reads of its spec.
+        self._plan = [(name, self._specs[name], self._cores[name], self._specs[name].kind,
+                       tuple(self._specs[name].sources.items()), self._inputs[name],
+                       self._suppresses.get(name)) for name in self.order]
         self.reset(0)
 
     def _settling_order(self) -> List[str]:
@@ -67,39 +72,37 @@ class PlainGraph:
     def step(self, tick: int, messages) -> dict:
         """Settle ``tick`` for every schema; the actuators' messages for it."""
         cores = self._cores
-        before = {n: c.answer for n, c in cores.items() if c.kind == "memory"}   # states at the end of tick-1
+        before = {n: c.answer for n, c in self._memories}   # states at the end of tick-1
         levels_of, reports, results = {}, {}, {}
-        for name in self.order:
-            sp = self._specs[name]
-            out = cores[name].settle(self._evaluation(tick, sp, levels_of, reports, messages, before))
+        percepts_of = self._percepts
+        for name, sp, core, kind, weights, inputs_of, suppresses in self._plan:
+            # What the tick protocol would hand the node of this schema for `tick`.
+            inputs, suppressed = {}, False
+            levels = {s: levels_of[s] for s, _ in weights}
+            if kind == "sensor":
+                inputs = {key: messages.get(topic) for key, topic in inputs_of}
+                run = all(v is not None for v in inputs.values())
+                level = 1.0 if run else 0.0
+            else:
+                level = 0                 # summed in the sources' order, as the protocol does
+                for s, weight in weights:
+                    level += weight * levels[s]
+                suppressors = sp.suppressors
+                if suppressors:
+                    suppressed = kind == "drive" and any(reports[d][0] and name in reports[d][1] for d in suppressors)
+                run = not suppressed and level >= sp.threshold
+            percepts = percepts_of(sp, levels, before) if run else {}
+            out = core.settle(Evaluate(tick, run, level, levels, percepts, inputs, suppressed,
+                                       {d: reports[d] for d in sp.suppressors} if sp.suppressors else _NO_REPORTS))
             levels_of[name] = out.level
             results[name] = out.result
-            if sp.kind == "drive":
-                reports[name] = (out.fired, self._suppresses[name])
+            if kind == "drive":
+                reports[name] = (out.fired, suppresses)
         commands = {}
         for name in self._actuators:
             for topic, msg in cores[name].schema.messages(results[name], tick).items():
                 commands[f"/{self.robot}/{topic}"] = msg
         return commands
-
-    def _evaluation(self, tick, sp, levels_of, reports, messages, before) -> Evaluate:
-        """What the tick protocol would hand the node of ``sp`` for ``tick``."""
-        inputs, suppressed = {}, False
-        levels = {s: levels_of[s] for s in sp.sources}
-        if sp.kind == "sensor":
-            inputs = {key: messages.get(topic) for key, topic in self._inputs[sp.name]}
-            run = all(v is not None for v in inputs.values())
-            level = 1.0 if run else 0.0
-        else:
-            level = 0                 # summed in the sources' order, as the protocol does
-            for s, weight in sp.sources.items():
-                level += weight * levels[s]
-            suppressed = sp.kind == "drive" and any(
-                reports[d][0] and sp.name in reports[d][1] for d in sp.suppressors)
-            run = not suppressed and level >= sp.threshold
-        percepts = self._percepts(sp, levels, before) if run else {}
-        return Evaluate(tick, run, level, levels, percepts, inputs, suppressed,
-                        {d: reports[d] for d in sp.suppressors} if sp.suppressors else _NO_REPORTS)
 
     def _percepts(self, sp, levels, before) -> dict:
         """The percepts ``sp``'s schema reads this tick (the double-buffering rules of tick.py)."""

@@ -196,6 +196,35 @@ class Context:
                                                    {k: freeze(v) for k, v in (percepts or {}).items()}))
         setter(self, "_sealed", True)
 
+    @classmethod
+    def settled(cls, tick: int, start_tick: int, level: float, levels, weights, params, robot: str, name: str,
+                percepts, inputs, warn) -> "Context":
+        """The framework's context of a settled tick: ``Context(tick=..., ...,
+        percepts_frozen=True)`` with ``levels``, ``weights`` and ``inputs`` already mapping
+        proxies (anything else goes through the constructor), built without its keyword
+        handling (once per schema and tick)."""
+        if not (type(levels) is MappingProxyType and type(weights) is MappingProxyType
+                and type(inputs) is MappingProxyType and type(params) is MappingProxyType and warn is not None):
+            return cls(tick=tick, start_tick=start_tick, level=level, levels=levels, weights=weights, params=params,
+                       robot=robot, name=name, percepts=percepts, inputs=inputs, warn=warn, percepts_frozen=True)
+        self = object.__new__(cls)
+        setter = object.__setattr__
+        tick = int(tick)
+        setter(self, "tick", tick)
+        setter(self, "stamp", tick * codec.TICK_NS / 1e9)                 # codec.stamp_s(tick)
+        setter(self, "time", (tick - int(start_tick)) * codec.TICK_S)
+        setter(self, "level", float(level))
+        setter(self, "levels", levels)
+        setter(self, "weights", weights)
+        setter(self, "params", params)
+        setter(self, "robot", robot)
+        setter(self, "name", name)
+        setter(self, "inputs", inputs)
+        setter(self, "warn", warn)
+        setter(self, "_percepts", MappingProxyType(dict(percepts or {})))
+        setter(self, "_sealed", True)
+        return self
+
     def __setattr__(self, key, value):
         raise SchemaStateError(f"the tick context is read-only (tried to set {key!r})")
 

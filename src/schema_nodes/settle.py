@@ -20,6 +20,34 @@ from .schema import Context, Memory, NotSure, freeze, freeze_json, kind_of
 _ENVELOPE = 120
 
 
+# Integers json.dumps writes without its digit limit, and JSON readers take exactly.
+_INT_LIMIT = 1 << 63
+
+
+def _json_copy(value):
+    """(json.loads(json.dumps(value)), freeze of that, a bound of its JSON length) for plain
+    JSON data whose mapping keys are all strings and whose ints fit 64 bits; NotSure for
+    anything else (json.dumps would turn other keys into strings, or refuse the value)."""
+    frozen, bound = freeze_json(value)
+    return _thaw_checked(frozen), frozen, bound
+
+
+def _thaw_checked(frozen):
+    t = type(frozen)
+    if t is MappingProxyType:
+        out = {}
+        for k, v in frozen.items():
+            if type(k) is not str:
+                raise NotSure()
+            out[k] = _thaw_checked(v)
+        return out
+    if t is tuple:
+        return [_thaw_checked(v) for v in frozen]
+    if t is int and not -_INT_LIMIT <= frozen < _INT_LIMIT:
+        raise NotSure()
+    return frozen
+
+
 def raised_at(err: BaseException) -> str:
     """'file:line' where user code raised (the innermost frame of the traceback)."""
     frames = traceback.extract_tb(err.__traceback__)
@@ -45,6 +73,7 @@ class SchemaCore:
 
     def __init__(self, schema, robot: str, weights, warn, log):
         self.schema = schema
+        self._name = schema.name          # a schema is frozen: its name never changes
         self.kind = kind_of(schema)
         self.robot = robot
         self._weights = MappingProxyType(dict(weights))
@@ -54,7 +83,7 @@ class SchemaCore:
 
     @property
     def name(self) -> str:
-        return self.schema.name
+        return self._name
 
     def reset(self, start_tick: Optional[int]) -> None:
         """A new trial starting at ``start_tick`` (None: before the first): no answer, no state."""
@@ -65,9 +94,10 @@ class SchemaCore:
         self.settled = before
         self.fired = False
         previous = (max(before - 1, 0), None) if self.kind == "memory" else None
-        self.answer = codec.Percept(max(before, 0), self.name, False, None, previous)
+        self.answer = codec.Percept(max(before, 0), self._name, False, None, previous)
         self._text = None
-        self._plain = None                # (tick, value) checked JSON data, encoded on demand
+        self._plain = None                # (tick, fired, value, previous) checked JSON data, encoded on demand
+        self._state_bound = None          # memory only: freeze_json's length bound of the state, if known
 
     def answer_text(self) -> str:
         """The answer as JSON (what get_percept and the percept topic send)."""
@@ -75,7 +105,8 @@ class SchemaCore:
             if self._plain is not None:
                 # The plain value the schema returned (checked JSON data) encodes to the
                 # same text as its frozen copy, without the encoder's hook per mapping.
-                self._text = codec.encode_percept(self._plain[0], self.name, True, self._plain[1], plain=True)
+                tick, fired, value, previous = self._plain
+                self._text = codec.encode_percept(tick, self._name, fired, value, previous, plain=True)
             else:
                 a = self.answer       # frozen values: the codec encodes them as they are
                 self._text = codec.encode_percept(a.tick, a.sender, a.fired, a.percept, a.previous)
@@ -94,16 +125,15 @@ class SchemaCore:
 
     def _run(self, ev):
         # The protocol hands over the settled tick's own dicts: views, not copies.
-        ctx = Context(tick=ev.tick, start_tick=self.start_tick, level=ev.level,
-                      levels=MappingProxyType(ev.levels), weights=self._weights,
-                      params=self.schema.params, robot=self.robot, name=self.name, percepts=ev.percepts,
-                      inputs=MappingProxyType(ev.inputs), warn=self._warn, percepts_frozen=True)
+        ctx = Context.settled(ev.tick, self.start_tick, ev.level, MappingProxyType(ev.levels), self._weights,
+                              self.schema.params, self.robot, self._name, ev.percepts,
+                              MappingProxyType(ev.inputs), self._warn)
         try:
             if self.kind == "memory":
                 return self.schema.evaluate(ctx, self.state)
             return self.schema.evaluate(ctx)
         except Exception as err:  # noqa: BLE001 - user code must not stop the tick
-            self._log(("raised", self.name), f"{self.name}: evaluate() raised {type(err).__name__}: {err} "
+            self._log(("raised", self._name), f"{self._name}: evaluate() raised {type(err).__name__}: {err} "
                                              f"at {raised_at(err)}; treating as not firing")
             return None
 
@@ -123,7 +153,7 @@ class SchemaCore:
             except (codec.CodecError, TypeError, ValueError) as err:
                 self._unjson(err)
                 fired, frozen, self._text = False, None, None
-        self.answer = codec.Percept(tick, self.name, fired, frozen, None)
+        self.answer = codec.Percept(tick, self._name, fired, frozen, None)
         return fired
 
     def _freeze_checked(self, tick: int, fired: bool, value):
@@ -135,12 +165,12 @@ class SchemaCore:
         except NotSure:
             pass
         else:
-            if bound + _ENVELOPE + 12 * len(self.name) <= codec.MAX_PERCEPT_CHARS:
+            if bound + _ENVELOPE + 12 * len(self._name) <= codec.MAX_PERCEPT_CHARS:
                 if fired:
-                    self._plain = (tick, value)
+                    self._plain = (tick, True, value, None)
                 return frozen
         # Encoding checks the percept is JSON-able and not too large.
-        self._text = codec.encode_percept(tick, self.name, fired, value)
+        self._text = codec.encode_percept(tick, self._name, fired, value)
         return freeze(value)
 
     def _remember(self, tick: int, result) -> bool:
@@ -148,29 +178,42 @@ class SchemaCore:
         clears it); it fires iff it returned a new state. Its answer holds the state at the
         end of this tick and, for readers it does not precede, the one before."""
         previous = (max(tick - 1, 0), self._state_frozen)      # tick 0: the initial state
-        before = self.state
+        before, before_bound = self.state, self._state_bound
         fired = True
+        frozen = None
         self._text = None
         self._plain = None
         try:
             if result is None:
                 fired = False
             elif isinstance(result, str) and result == Memory.FORGET:
-                self.state, fired = None, False
+                self.state, fired, self._state_bound = None, False, None
             else:
-                self.state = json.loads(json.dumps(result, allow_nan=False))   # own copy, JSON-able
+                try:
+                    # Plain JSON data with string keys: its own copy is exactly
+                    # json.loads(json.dumps(result)), made in one walk with its frozen form.
+                    self.state, frozen, self._state_bound = _json_copy(result)
+                except NotSure:
+                    self._state_bound = None
+                    self.state = json.loads(json.dumps(result, allow_nan=False))   # own copy, JSON-able
             if self.state is not None:
-                # Encoding checks the state is not too large (json.loads made it: plain).
-                self._text = codec.encode_percept(tick, self.name, fired, self.state,
-                                                  (previous[0], before), plain=True)
+                bound = self._state_bound
+                if (bound is not None and (before is None or before_bound is not None)
+                        and bound + (before_bound or 4) + 2 * _ENVELOPE + 12 * len(self._name) <= codec.MAX_PERCEPT_CHARS):
+                    # Certainly not too large: its JSON is made only if someone asks.
+                    self._plain = (tick, fired, self.state, (previous[0], before))
+                else:
+                    # Encoding checks the state is not too large (json.loads made it: plain).
+                    self._text = codec.encode_percept(tick, self._name, fired, self.state,
+                                                      (previous[0], before), plain=True)
         except (codec.CodecError, TypeError, ValueError) as err:
             self._unjson(err)
-            fired, self._text = False, None
+            fired, self._text, self._plain = False, None, None
         if self.state is not before:
-            self._state_frozen = freeze(self.state)
-        self.answer = codec.Percept(tick, self.name, fired,
+            self._state_frozen = freeze(self.state) if frozen is None else frozen
+        self.answer = codec.Percept(tick, self._name, fired,
                                     self._state_frozen if self.state is not None else None, previous)
         return fired
 
     def _unjson(self, err) -> None:
-        self._log(("unjson", self.name), f"{self.name}: percept is not JSON-able ({err}); treating as not firing")
+        self._log(("unjson", self._name), f"{self._name}: percept is not JSON-able ({err}); treating as not firing")
