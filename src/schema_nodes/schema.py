@@ -104,8 +104,20 @@ def _freeze_json(value):
                 bound += 7
             else:
                 raise NotSure()
-            out[k], b = _freeze_json(v)
-            bound += b
+            vt = type(v)
+            # The leaves inline (the same bounds as the calls below would give).
+            if vt is float and v == v and v != _INF and v != -_INF:
+                out[k] = v
+                bound += 25
+            elif vt is str:
+                out[k] = v
+                bound += 12 * len(v) + 2
+            elif vt is bool or v is None:
+                out[k] = v
+                bound += 5
+            else:
+                out[k], b = _freeze_json(v)
+                bound += b
         return MappingProxyType(out), bound
     if t is list or t is tuple:
         n = len(value)
@@ -121,6 +133,12 @@ def _freeze_json(value):
             if vt is int:
                 items.append(v)
                 bound += v.bit_length() // 3 + 3
+            elif vt is float and v == v and v != _INF and v != -_INF:
+                items.append(v)
+                bound += 25
+            elif vt is bool or v is None:
+                items.append(v)
+                bound += 5
             elif vt is tuple and _LEAF_INTS.issuperset(map(type, v)):
                 items.append(v)                      # e.g. (r, g, b): ints only, read-only
                 bound += 2 + len(v) * (max(map(int.bit_length, v), default=0) // 3 + 4)
