@@ -463,7 +463,8 @@ def resect(beta, P, iterations: int = 8):
         except np.linalg.LinAlgError:
             return None
         pose = pose + step
-        if abs(step[0]) + abs(step[1]) < 1e-7 and abs(step[2]) < 1e-7:
+        s0, s1, s2 = step.tolist()      # Python floats: the same abs and sum, no numpy scalars
+        if abs(s0) + abs(s1) < 1e-7 and abs(s2) < 1e-7:
             break
     r, J = _terms(pose, beta, P)
     pose[2] = _wrap(pose[2])
