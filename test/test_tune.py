@@ -65,18 +65,22 @@ def test_tune_reports_and_resumes(tmp_path):
     before = open(config).read()
     common = ["--strategy", STRATEGY, "--params", "low_energy.threshold=1.5:1.9,move.speed=0.08:0.14",
               "--trials", "2", "--holdout", "1", "--duration", "8", "--seed", "4", "--out", str(out)]
-    first = _tune(*common, "--budget", "1")
+    # The search in the plain loop, resumed in single hosting: the same trials either way.
+    first = _tune(*common, "--hosting", "plain", "--budget", "1")
     assert first.returncode == 0, first.stderr[-3000:]
     assert "(the predecessor) on the search seeds" in first.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["completed"] == 1 and report["best"]["trial"] == 0
     first_params = report["best"]["params"]
+    first_held = report["held_back"]
 
     again = _tune(*common, "--budget", "2")                       # resumes: one more candidate
     assert again.returncode == 0, again.stderr[-3000:]
     assert "resuming" in again.stderr and "(the predecessor) on the search seeds" not in again.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["completed"] == 2 and report["budget"] == 2
+    for fixed in ("approach_visible_feeder_position (predecessor)", f"{STRATEGY} (foraging.yaml)"):
+        assert report["held_back"][fixed] == first_held[fixed]     # plain loop and single hosting alike
     assert report["settings"]["strategy"] == STRATEGY and report["settings"]["predecessor"] == \
         "approach_visible_feeder_position"
     assert report["held_back_seeds"] == [6]                         # after the search seeds 4, 5

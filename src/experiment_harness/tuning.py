@@ -92,12 +92,16 @@ class Search:
     """One tuning run: the settings, the Optuna study on disk and the evaluations it needs."""
 
     def __init__(self, tree: str, strategy: str, ranges: dict, budget: int, worlds: list, trials: int,
-                 holdout: int, duration: float, seed: int, jobs: int, out: str, backend=None, log=print):
+                 holdout: int, duration: float, seed: int, jobs: int, out: str, backend=None, log=print,
+                 hosting: str = "single"):
         if budget < 1:
             raise TuneError(f"--budget must be at least 1, got {budget}")
         self.tree, self.strategy, self.ranges, self.budget = tree, strategy, ranges, budget
         self.worlds, self.trials, self.holdout, self.duration = worlds, trials, holdout, duration
         self.seed, self.jobs, self.out, self.backend, self.log = seed, jobs, out, backend, log
+        # Not in settings(): every hosting gives the same trials (test/test_evaluation.py), so a
+        # study searched in the plain loop may be resumed in single hosting and the other way.
+        self.hosting = hosting
         module_tree = load_tree(tree)
         self.predecessor = module_tree.predecessor(strategy)
         if self.predecessor is None:
@@ -148,8 +152,8 @@ class Search:
         values: dict = {s: {} for s in strategies}
         for i, world in enumerate(self.worlds):
             ev = Evaluation(self.tree, strategies, trials, self.duration, seed, min(self.jobs, trials), world,
-                            os.path.join(self.out, "runs", label, f"world{i}"), backend=self.backend,
-                            params_file=params_file)
+                            os.path.join(self.out, "runs", label, f"world{i}"), hosting=self.hosting,
+                            backend=self.backend, params_file=params_file)
             try:
                 ev.start()
                 failed = ev.collect()

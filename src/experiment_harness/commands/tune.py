@@ -41,6 +41,9 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=seconds, help="simulated seconds per trial (default: experiment_harness/experiments.yaml)")
     parser.add_argument("--seed", type=int, default=0, help="first search seed (held-back seeds follow the search's)")
     parser.add_argument("--jobs", type=positive_int, default=2, help="parallel jobs per evaluation (default 2)")
+    parser.add_argument("--hosting", choices=("single", "per-layer", "per-node", "plain"), default="single",
+                        help="how the trials host their schemas (default single); plain: no ROS, the same "
+                             "trials in about half the time (evaluate.py --hosting plain)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local", help="where the jobs run")
     parser.add_argument("--address", metavar="HOST:PORT", help="--backend ray: join this cluster")
     parser.add_argument("--out", metavar="DIR", help="study and report directory (default runs/tune-<tree>-<strategy>)")
@@ -66,7 +69,7 @@ def main(argv=None) -> int:
         backend = backends.make(args.backend, args.address, args.jobs)
         search = tuning.Search(args.tree, strategy, ranges, args.budget, worlds, args.trials,
                                args.holdout or args.trials, duration, args.seed, args.jobs, out, backend=backend,
-                               log=lambda text: tqdm.write(text, file=sys.stderr))
+                               log=lambda text: tqdm.write(text, file=sys.stderr), hosting=args.hosting)
     except (UnknownTree, TreeError, runconfig.ConfigError, tuning.TuneError, backends.BackendError) as err:
         print(f"tune: {err}", file=sys.stderr)
         return 2
