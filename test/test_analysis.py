@@ -11,6 +11,9 @@ import pytest
 
 from khepera_sim.config import DEFAULT_WORLD
 
+# One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
+pytestmark = pytest.mark.xdist_group('analysis_bag')
+
 ROOT = Path(__file__).resolve().parents[1]
 TICK = 64_000_000
 

@@ -18,6 +18,10 @@ EVALUATE = os.path.join(REPO, "scripts", "evaluate.py")
 NAMES = TREE.names()
 # summary.json of one world: today's fields, nothing renamed.
 SUMMARY_FIELDS = {"tree", "metric", "unit", "strategies", "duration"}
+PLAIN = ("--hosting", "plain")
+# The tests of one `across` evaluation run on one pytest-xdist worker (--dist loadgroup): the
+# module fixture is then made once, not once per worker.
+ACROSS = pytest.mark.xdist_group("across_worlds")
 ENTRY_FIELDS = {"name", "predecessor", "n", "mean", "std", "values", "vs_predecessor", "paper", "seeds", "rtf_mean"}
 
 
@@ -53,16 +57,18 @@ def world_variants(directory):
 
 @pytest.fixture(scope="module")
 def across(tmp_path_factory):
-    """2 worlds x 4 strategies x 2 trials x 10 s, 2 jobs."""
+    """2 worlds x 4 strategies x 2 trials x 10 s, 2 jobs, in the plain loop: what is tested here
+    is the harness across worlds; the same trials in ROS hosting are test_evaluation.py's."""
     root = tmp_path_factory.mktemp("worlds")
     worlds = world_variants(root / "worlds")
     out = root / "out"
     proc = evaluate("foraging", "--worlds", str(root / "worlds"), "--trials", "2", "--duration", "10",
-                    "--seed", "3", "--jobs", "2", "--out", str(out))
+                    "--seed", "3", "--jobs", "2", "--out", str(out), *PLAIN)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, worlds, root / "worlds", proc
 
 
+@ACROSS
 @pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_each_world_has_its_own_outputs_with_todays_fields(across):
     out, worlds, _, _ = across
@@ -89,6 +95,7 @@ def test_each_world_has_its_own_outputs_with_todays_fields(across):
     assert runs[0] != runs[1]
 
 
+@ACROSS
 @pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_worlds_json_counts_the_worlds_where_each_step_holds(across):
     out, worlds, directory, _ = across
@@ -130,18 +137,19 @@ def test_worlds_json_counts_the_worlds_where_each_step_holds(across):
     assert (out / "worlds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@ACROSS
 @pytest.mark.timeout(1200)  # minutes of trials on a busy 2-core machine
 def test_rerun_is_refused_without_resume_and_resume_runs_nothing_twice(across):
     out, worlds, directory, _ = across
     again = evaluate("foraging", "--worlds", str(directory), "--trials", "2", "--duration", "10",
-                     "--seed", "3", "--out", str(out))
+                     "--seed", "3", "--out", str(out), *PLAIN)
     assert again.returncode == 2 and "--resume" in again.stderr and "Traceback" not in again.stderr
     before = (out / worlds[0] / "trials.jsonl").read_text()
     other = evaluate("foraging", "--worlds", str(directory), "--trials", "2", "--duration", "11",
-                     "--seed", "3", "--out", str(out), "--resume")
+                     "--seed", "3", "--out", str(out), "--resume", *PLAIN)
     assert other.returncode == 2 and "duration is 11.0, was 10.0" in other.stderr
     resumed = evaluate("foraging", "--worlds", str(directory), "--trials", "2", "--duration", "10",
-                       "--seed", "3", "--out", str(out), "--resume")
+                       "--seed", "3", "--out", str(out), "--resume", *PLAIN)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "0 trials (8 resumed from trials.jsonl)" in resumed.stdout
     assert (out / worlds[0] / "trials.jsonl").read_text() == before

@@ -14,7 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # Building and installing into a fresh venv takes a while on a busy machine (build isolation
 # fetches setuptools); the module fixture is counted in the first test.
-pytestmark = pytest.mark.timeout(900)
+# One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
+pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group('installed_package')]
 
 PLUGIN_TREE = '''\
 from strategy_trees import Layer, Strategy, StrategyTree

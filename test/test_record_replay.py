@@ -6,6 +6,9 @@ import sys
 
 import pytest
 
+# One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
+pytestmark = pytest.mark.xdist_group('recorded_run')
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = os.path.join(REPO, "scripts")
 DURATION = 12.0

@@ -21,7 +21,8 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.timeout(150)
+# One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
+pytestmark = [pytest.mark.timeout(150), pytest.mark.xdist_group('qos_bringup')]
 DEFAULT_QOS = 10          # rclpy's default: reliable, volatile, keep last 10 (as ros2 topic pub/echo)
 TICK_S = 0.064
 

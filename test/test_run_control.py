@@ -29,6 +29,9 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from schema_nodes.runtoken import RunToken, TrialGate, base_frame  # noqa: E402
 
+# One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
+pytestmark = pytest.mark.xdist_group('run_control_baseline')
+
 ROOT = Path(__file__).resolve().parents[1]
 SEED, DURATION = 3, 6.0
 
