@@ -51,21 +51,25 @@ def test_low_energy_threshold_follows_energy_model_arena_and_speed():
     points = {"a": (0.5, 0.5), "b": (-0.5, -0.5)}
     cfg = {"world": world_with(points, side=1.0), "robot": robot()}
     threshold = TREE.derive_params(cfg)["low_energy"]["threshold"]
-    # Two round trips across the 1.0 m arena's diagonal at 0.12 m/s, 0.025 energy per second.
-    expected = 2.0 * (2.0 * math.sqrt(2.0) / 0.12) * (0.0016 / 0.064)
-    assert threshold == pytest.approx(expected)
-    # Faster decay or a larger arena: the robot turns back sooner (a higher threshold) ...
+    # A quarter of the 1.0 m arena's boundary (4 m) at 0.12 m/s, 0.025 energy per second,
+    # spent from the energy after a feeding (2.0).
+    spent = 0.25 * (4.0 / 0.12) * (0.0016 / 0.064)
+    assert threshold == pytest.approx(2.0 - spent)
+    # Faster decay: the same time costs more energy, the sense fires at a lower level.
     faster = TREE.derive_params({"world": world_with(points, 1.0), "robot": robot(0.0024)})
-    assert faster["low_energy"]["threshold"] == pytest.approx(1.5 * expected)
-    # ... but never above the energy after a feeding.
-    large = TREE.derive_params({"world": world_with(points, 3.0), "robot": robot()})
-    assert large["low_energy"]["threshold"] == 2.0
-    # A faster robot reaches the feeder with less energy.
-    small = {"world": world_with(points, 0.5), "robot": robot()}
-    assert TREE.derive_params(small)["low_energy"]["threshold"] == pytest.approx(0.5 * expected)
-    slow = {"world": world_with(points, 0.5), "robot": robot(),
+    assert faster["low_energy"]["threshold"] == pytest.approx(2.0 - 1.5 * spent)
+    # A larger arena (a longer lap) or a slower robot: the robot explores on longer.
+    large = TREE.derive_params({"world": world_with(points, 2.0), "robot": robot()})
+    assert large["low_energy"]["threshold"] == pytest.approx(2.0 - 2.0 * spent)
+    slow = {"world": world_with(points, 1.0), "robot": robot(),
             "params": {"structured_exploration": {"speed": 0.06}}}
-    assert TREE.derive_params(slow)["low_energy"]["threshold"] == pytest.approx(expected)
+    assert TREE.derive_params(slow)["low_energy"]["threshold"] == pytest.approx(2.0 - 2.0 * spent)
+    # A rectangle: its boundary, not its longer side, decides.
+    rect = {"world": {**world_with(points), "arena": {"size": [2.0, 1.0]}}, "robot": robot()}
+    assert TREE.derive_params(rect)["low_energy"]["threshold"] == pytest.approx(2.0 - 1.5 * spent)
+    # Never below zero (a lap longer than a full charge lasts: the sense never fires).
+    huge = TREE.derive_params({"world": world_with(points, 1.0), "robot": robot(0.05)})
+    assert huge["low_energy"]["threshold"] == 0.0
 
 
 def test_nothing_derived_reads_the_feeder_position_or_refill_time():

@@ -138,7 +138,7 @@ def test_exploration_targets_follow_the_square_clockwise():
 def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     drive = foraging.ApproachVisibleFeederPositionDrive(
         "approach_visible_feeder_position_drive", threshold=3.0,
-        params={"speed": 0.1, "visible_margin": 0.1, "landmark_radius": 0.35,
+        params={"speed": 0.1, "visible_margin": 0.1, "landmark_radius": 0.35, "recall": 3.0, "arrived": 0.15,
                 "camera": cfg["robot"]["camera"], "world": cfg["world"]})
     levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
     memory = {"x": -0.55, "y": 0.55}
@@ -158,6 +158,62 @@ def test_visible_feeder_drive_needs_the_remembered_position_in_view(cfg):
     # A position far from every landmark is in view only with a fix.
     centre = {**base, "feeder_position_memory": {"x": 0.0, "y": 0.1}, "position_sense": unfixed}
     assert drive.evaluate(ctx_for(drive, centre, levels)) is None
+
+
+def test_a_feeding_without_a_fix_imprints_the_feeder_sighted_with_one():
+    from schema_nodes.codec import TICK_S
+    from paper_trees.shared import FeederPositionMemory, FeederSightingMemory
+    sighting = FeederSightingMemory("feeder_sighting_memory")
+    pose = {"x": 0.1, "y": -0.2, "yaw": math.pi / 2}
+    seen = sighting.evaluate(ctx_for(sighting, {"full_feeder_sense": {"bearing": 0.0, "distance": 0.5},
+                                                "position_sense": {"pose": pose, "landmarks": {}}}, tick=100), None)
+    assert seen["x"] == pytest.approx(0.1) and seen["y"] == pytest.approx(0.3) and seen["time"] == 100 * TICK_S
+    # Without a fix (or without the feeder in view) the last sighting is kept.
+    blind = {"full_feeder_sense": {"bearing": 0.0, "distance": 0.3}, "position_sense": {"pose": None, "landmarks": {}}}
+    assert sighting.evaluate(ctx_for(sighting, blind, tick=110), seen) == seen
+    memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0})
+    feeding = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": {"pose": None, "landmarks": {}},
+               "feeder_sighting_memory": seen}
+    assert memory.evaluate(ctx_for(memory, feeding, tick=150), None) == {"x": seen["x"], "y": seen["y"]}
+    # A sighting older than `recall` belongs to another approach: nothing imprinted.
+    assert memory.evaluate(ctx_for(memory, feeding, tick=100 + int(6.0 / TICK_S)), None) is None
+    # A fix in the feeding tick wins; no feeding, no change.
+    fixed = {**feeding, "position_sense": {"pose": pose, "landmarks": {}}}
+    assert memory.evaluate(ctx_for(memory, fixed, tick=150), None) == {"x": 0.1, "y": -0.2}
+    idle = {**fixed, "energy_sensor": {"energy": 1.5, "charging": False}}
+    assert memory.evaluate(ctx_for(memory, idle, tick=150), {"x": 1.0, "y": 1.0}) == {"x": 1.0, "y": 1.0}
+
+
+def test_visible_approach_without_a_fix_sees_the_position_relative_to_the_landmarks(cfg):
+    from schema_nodes.codec import TICK_S
+    params = {"speed": 0.1, "visible_margin": 0.1, "landmark_radius": 0.35, "recall": 3.0, "arrived": 0.15,
+              "camera": cfg["robot"]["camera"], "world": cfg["world"]}
+    view = foraging.FeederViewMemory("feeder_view_memory", params={k: v for k, v in params.items() if k != "speed"})
+    drive = foraging.ApproachVisibleFeederPositionDrive("approach_visible_feeder_position_drive", threshold=3.0,
+                                                        params=params)
+    feeder = {"x": 0.0, "y": 0.1}          # far from every landmark of the default map
+    fixed = {"pose": {"x": 0.0, "y": -0.5, "yaw": math.pi / 2},
+             "landmarks": {"north_east": {"bearing": -0.6, "width": 0.1}}}
+    state = view.evaluate(ctx_for(view, {"position_sense": fixed, "feeder_position_memory": feeder}, tick=100), None)
+    assert state["offsets"] == {"north_east": pytest.approx(0.6)} and state["seen"] == state["time"] == 100 * TICK_S
+    levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
+    base = {"low_energy_sense": {"energy": 1.0}, "feeder_position_memory": feeder, "feeder_view_memory": state}
+    # No fix a moment later: the position is 0.6 rad left of the panel, wherever that is now.
+    unfixed = {"pose": None, "landmarks": {"north_east": {"bearing": -0.4, "width": 0.1}}}
+    order = drive.evaluate(ctx_for(drive, {**base, "position_sense": unfixed}, levels, tick=110))
+    assert order == {"bearing": pytest.approx(0.2), "speed": 0.1}
+    # No landmark of the last fix in view: straight on for `recall` seconds, then not any more.
+    bare = {"pose": None, "landmarks": {}}
+    assert drive.evaluate(ctx_for(drive, {**base, "position_sense": bare}, levels, tick=110)) == \
+        {"bearing": 0.0, "speed": 0.1}
+    late = 100 + int(3.5 / TICK_S)
+    assert drive.evaluate(ctx_for(drive, {**base, "position_sense": bare}, levels, tick=late)) is None
+    # ... nor after an obstacle turned the robot away: the exploration takes over.
+    blocked = {**base, "position_sense": bare, "obstacle_memory": {"time": 105 * TICK_S, "turn": 1.0}}
+    assert drive.evaluate(ctx_for(drive, blocked, levels, tick=110)) is None
+    # Not low on energy: nothing.
+    assert drive.evaluate(ctx_for(drive, {**base, "low_energy_sense": None, "position_sense": unfixed},
+                                  levels, tick=110)) is None
 
 
 def test_malformed_tree_params_are_refused_naming_file_and_field(tmp_path):

@@ -16,6 +16,7 @@ from . import localization
 from .shared import (
     ApproachObject,
     FeederPositionMemory,
+    FeederSightingMemory,
     FullFeederSense,
     LowEnergySense,
     MoveForward,
@@ -26,6 +27,7 @@ from .shared import (
     TurnMemory,
     TurnToward,
     bearing_from,
+    wrap,
 )
 from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 
@@ -66,9 +68,9 @@ def boundary_sequence(world) -> list[str]:
 # Rules of the derived parameters (docs/parameters.md gives each its reason).
 # The exploration's corners count as reached this fraction of the arena's shorter side away.
 REACH_FRACTION = 0.25
-# The low-energy sense fires with this many times the energy of a round trip across the
-# arena's diagonal left: paths are no straight lines (turns to find landmarks, obstacles).
-RETURN_MARGIN = 2.0
+# The low-energy sense fires once this fraction of an exploration lap (the arena's
+# boundary at the exploration's speed) has been spent since a full charge.
+RETURN_AFTER = 0.25
 # A feeder narrower than this many camera pixels is not trusted: its two edge pixels are
 # mixed with the background, and fewer than two pure pixels cannot tell full from empty.
 FEEDER_MIN_PIXELS = 4.0
@@ -101,11 +103,14 @@ def derive_params(cfg: dict) -> dict:
 
 
 def low_energy_threshold(robot, width, height, speed) -> float:
-    """Energy for RETURN_MARGIN round trips across the arena's diagonal at `speed`, at most
-    the energy after a feeding (then the sense fires at once: no time to explore on)."""
+    """The energy left RETURN_AFTER of an exploration lap (the boundary, 2 (width + height),
+    at `speed`) after a full charge: the robot is then about a quarter lap past the feeder
+    it fed at, far enough not to be at it any more, near enough to be back well before the
+    lap would bring it there (a return across the arena costs far less than the energy
+    left, in every arena the robot can explore: a lap at most 80 s)."""
     per_second = robot["energy"]["decay_per_tick"] / robot["tick_period"]
-    round_trip = 2.0 * math.hypot(width, height) / speed
-    return min(float(robot["energy"]["max"]), RETURN_MARGIN * round_trip * per_second)
+    lap = 2.0 * (width + height) / speed
+    return max(0.0, float(robot["energy"]["max"]) - RETURN_AFTER * lap * per_second)
 
 
 def follow_avoidance(robot, speed, max_turn) -> float:
@@ -162,32 +167,97 @@ class ApproachVisibleFeederPositionDrive(Drive):
 
     A location is defined by the visible landmarks (paper 5.2): with a position fix, the
     position is in view when its bearing lies in the field of view; without one (most
-    headings give no fix), a position near a landmark is in view where that landmark is.
+    headings give no fix), the position is in view where the feeder view memory put it
+    relative to a landmark still in view, or, near a landmark, where that landmark is.
+    Once in view, the approach goes on straight ahead for `recall` seconds when the
+    landmarks stop giving a bearing (no fix, no landmark of the last fix in view), unless
+    an obstacle turned the robot away since: then the exploration takes over.
     """
 
     # landmark_radius: derived from the arena (derive_params).
     defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None,
-                "camera": None, "world": None}
+                "recall": 3.0, "camera": None, "world": None}
 
     def evaluate(self, ctx):
+        feeder = ctx.percept("feeder_position_memory")
+        if not (ctx.percept("low_energy_sense") and feeder):
+            return None
+        p = ctx.params
+        bearing = visible_bearing(ctx.percept("position_sense"), feeder, ctx.percept("feeder_view_memory"),
+                                  ctx.time, p)
+        if bearing is not None:
+            return {"bearing": bearing, "speed": p["speed"]}
+        view = ctx.percept("feeder_view_memory")
+        position = ctx.percept("position_sense")
+        blocked = ctx.percept("obstacle_memory")
+        if (view and view.get("seen") is not None and ctx.time - view["seen"] <= p["recall"]
+                and not (position and position["pose"])
+                and not (blocked and blocked["time"] >= view["seen"])):
+            return {"bearing": 0.0, "speed": p["speed"]}
+        return None
+
+
+def visible_bearing(position, feeder, view, now, p):
+    """The remembered position's bearing when it is in view, else None (the drive's rule)."""
+    if not position:
+        return None
+    pose = position["pose"]
+    half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
+    if not pose:
+        bearing = unfixed_bearing(position["landmarks"], view, now, p["recall"],
+                                  landmark_near(p["world"], feeder, p["landmark_radius"]))
+        return bearing if bearing is not None and abs(bearing) <= half_fov else None
+    bearing = bearing_from(pose, feeder["x"], feeder["y"])
+    # Standing at the position counts as seeing it: the robot stays there (turning on
+    # the spot) until the feeder shows up full, instead of exploring on.
+    here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
+    return bearing if abs(bearing) <= half_fov or here else None
+
+
+def unfixed_bearing(landmarks, view, now, recall, near):
+    """Without a fix: the remembered position's bearing from the landmarks in view.
+
+    The view memory's offset from a landmark still in view (the one closest to the
+    position in bearing), if the memory's fix is at most `recall` s old; else the bearing
+    of the landmark `near` the position, if in view; else None."""
+    if view and view.get("time") is not None and now - view["time"] <= recall:
+        offsets = view["offsets"]
+        common = [name for name in offsets if name in landmarks]
+        if common:
+            name = min(common, key=lambda n: (abs(offsets[n]), n))
+            return wrap(landmarks[name]["bearing"] + offsets[name])
+    seen = landmarks.get(near) if near else None
+    return seen["bearing"] if seen else None
+
+
+class FeederViewMemory(Memory):
+    """Where the remembered feeding position lies relative to the landmarks in view, and
+    when it was last in view.
+
+    With a fix: the position's bearing minus each visible landmark's bearing ("offsets",
+    at "time"); without one the last offsets are kept (the landmarks' directions change
+    slowly as the robot moves). "seen": the last time the position was in view by the
+    visible approach's rule (its parameters: this memory reads the same section).
+    """
+
+    defaults = {"visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None, "recall": 3.0,
+                "camera": None, "world": None}
+
+    def evaluate(self, ctx, state):
         position = ctx.percept("position_sense")
         feeder = ctx.percept("feeder_position_memory")
-        if not (ctx.percept("low_energy_sense") and feeder and position):
-            return None
-        pose, p = position["pose"], ctx.params
-        half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
-        if not pose:
-            seen = position["landmarks"].get(landmark_near(p["world"], feeder, p["landmark_radius"]))
-            if not seen or abs(seen["bearing"]) > half_fov:
-                return None
-            return {"bearing": seen["bearing"], "speed": p["speed"]}
-        bearing = bearing_from(pose, feeder["x"], feeder["y"])
-        # Standing at the position counts as seeing it: the robot stays there (turning on
-        # the spot) until the feeder shows up full, instead of exploring on.
-        here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
-        if abs(bearing) > half_fov and not here:
-            return None
-        return {"bearing": bearing, "speed": p["speed"]}
+        if not feeder:
+            return None if state is None else thaw(state)
+        new = {"offsets": {}, "time": None, "seen": None} if state is None else thaw(state)
+        pose = position.get("pose") if position else None
+        if pose:
+            bearing = bearing_from(pose, feeder["x"], feeder["y"])
+            new["offsets"] = {name: wrap(bearing - seen["bearing"])
+                              for name, seen in sorted(position["landmarks"].items())}
+            new["time"] = ctx.time
+        if visible_bearing(position, feeder, new, ctx.time, ctx.params) is not None:
+            new["seen"] = ctx.time
+        return new
 
 
 def landmark_near(world, point, radius):
@@ -345,8 +415,9 @@ APPROACH_VISIBLE_FEEDER_POSITION = Layer(
     "approach_visible_feeder_position", drive="approach_visible_feeder_position_drive",
     drive_class=ApproachVisibleFeederPositionDrive, params="approach_visible_feeder_position",
     sources=[("low_energy_sense", 1.0), ("feeder_position_memory", 1.0), ("position_sense", 1.0)],
-    threshold=3.0, competences=["approach_object"], inhibits=SEARCH_DRIVES,
-    owns=["low_energy_sense", "feeder_position_memory"],
+    threshold=3.0, competences=["approach_object"], memories=["feeder_view_memory", "obstacle_memory"],
+    inhibits=SEARCH_DRIVES,
+    owns=["low_energy_sense", "feeder_position_memory", "feeder_sighting_memory", "feeder_view_memory"],
 )
 APPROACH_GENERAL_FEEDER_POSITION = Layer(
     "approach_general_feeder_position", drive="approach_general_feeder_position_drive",
@@ -365,8 +436,15 @@ SCHEMAS = [
     SchemaSpec("position_sense", PositionSense, None, [("camera_sensor", 1.0)], reads=["camera_sensor"]),
     SchemaSpec("low_energy_sense", LowEnergySense, "low_energy", [("energy_sensor", 1.0)],
                reads=["energy_sensor"]),
-    SchemaSpec("feeder_position_memory", FeederPositionMemory, None,
-               [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["energy_sensor", "position_sense"]),
+    SchemaSpec("feeder_sighting_memory", FeederSightingMemory, None,
+               [("energy_sensor", 1.0), ("position_sense", 0.0), ("full_feeder_sense", 0.0)],
+               reads=["position_sense", "full_feeder_sense"]),
+    SchemaSpec("feeder_position_memory", FeederPositionMemory, "feeder_position_memory",
+               [("energy_sensor", 1.0), ("position_sense", 0.0), ("feeder_sighting_memory", 0.0)],
+               reads=["energy_sensor", "position_sense", "feeder_sighting_memory"]),
+    SchemaSpec("feeder_view_memory", FeederViewMemory, "approach_visible_feeder_position",
+               [("energy_sensor", 1.0), ("position_sense", 0.0), ("feeder_position_memory", 0.0)],
+               reads=["position_sense", "feeder_position_memory"]),
     SchemaSpec("exploration_memory", ExplorationMemory, "structured_exploration",
                [("energy_sensor", 1.0), ("position_sense", 0.0)], reads=["position_sense"]),
     SchemaSpec("move_forward", MoveForward, "move"),

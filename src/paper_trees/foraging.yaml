@@ -54,15 +54,19 @@ structured_exploration:
   reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
   search_bearing: -1.2        # target not visible: turn right, as at a corner (clockwise sequence)
 
-# derived: low_energy.threshold - fires below the energy of two round trips across the
-#   arena's diagonal at structured_exploration.speed, from the robot's energy model
-#   (decay_per_tick / tick_period), at most energy.max: 1.77 in the 1.5 m arena.
+# derived: low_energy.threshold - fires once a quarter of an exploration lap (the arena's
+#   boundary at structured_exploration.speed) has been spent since a feeding, from the
+#   robot's energy model (decay_per_tick / tick_period): 1.69 in the 1.5 m arena.
 #   The feeder's refill time is a world property the strategy does not read.
+
+feeder_position_memory:
+  recall: 5.0                 # [s] a feeding without a fix imprints the feeder sighted (with a fix) at most this long before
 
 approach_visible_feeder_position:
   speed: 0.12
   visible_margin: 0.0         # the remembered position must lie this far inside the field of view
   arrived: 0.15               # closer than this to the position counts as seeing it
+  recall: 3.0                 # [s] without a fix, the position is seen relative to the landmarks of the last fix this long
   # derived: landmark_radius - without a position fix, a remembered position within this of
   #   a landmark's reference point is in view where that landmark is: the exploration's
   #   reach_distance (the same "at a landmark"). Only ~60% of poses give a fix, and with the

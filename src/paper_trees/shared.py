@@ -9,6 +9,7 @@ Percepts (JSON):
 - full_feeder_sense: {"bearing", "distance"}
 - position_sense: {"pose": {"x", "y", "yaw"} | null, "landmarks": {name: {"bearing", "width"}}}
 - low_energy_sense: {"energy"}
+- feeder_sighting_memory: {"x", "y", "time"} where the full feeder last seen with a fix stands
 - feeder_position_memory: {"x", "y"} where the robot last fed
 - competences: wheel commands {"linear", "angular"}
 """
@@ -171,19 +172,48 @@ class LowEnergySense(Sense):
 
 # --------------------------------------------------------------------------- memories
 
+class FeederSightingMemory(Memory):
+    """Where the full feeder stood when the robot last saw it with a position fix.
+
+    The fix's pose plus the feeder's estimated distance and bearing. A feeding mostly
+    happens facing a wall, where the landmarks seldom give a fix, while the approach that
+    led there had views: the feeder position memory imprints this sighting when the
+    feeding itself gives no fix.
+    """
+
+    def evaluate(self, ctx, state):
+        feeder = ctx.percept("full_feeder_sense")
+        position = ctx.percept("position_sense")
+        if not (feeder and position and position.get("pose")):
+            return None if state is None else thaw(state)
+        pose = position["pose"]
+        heading = pose["yaw"] + feeder["bearing"]
+        return {"x": pose["x"] + feeder["distance"] * math.cos(heading),
+                "y": pose["y"] + feeder["distance"] * math.sin(heading), "time": ctx.time}
+
+
 class FeederPositionMemory(Memory):
     """Imprints the position where a feeding took place (a deictic variable).
 
     Feeding is sensed as the energy sensor's charging flag; the position is the position
-    sense's fix of that tick. The last feeding position wins.
+    sense's fix of that tick or, without one, the feeder sighting (feeder_sighting_memory)
+    of at most `recall` seconds before: the approach that ended in this feeding. The last
+    feeding position wins.
     """
+
+    defaults = {"recall": 5.0}
 
     def evaluate(self, ctx, state):
         energy = ctx.percept("energy_sensor")
+        if not (energy and energy.get("charging")):
+            return state
         position = ctx.percept("position_sense")
-        if energy and energy.get("charging") and position and position.get("pose"):
+        if position and position.get("pose"):
             pose = position["pose"]
             return {"x": pose["x"], "y": pose["y"]}
+        sighting = ctx.percept("feeder_sighting_memory")
+        if sighting and ctx.time - sighting["time"] <= ctx.params["recall"]:
+            return {"x": sighting["x"], "y": sighting["y"]}
         return state
 
 
