@@ -2,6 +2,7 @@
 from another process, a default subscriber hears fresh clock, percepts and activations
 (no replayed history), and a default publisher on a schema topic and on cmd_vel is
 matched by the graph's subscribers. QoS profiles: docs/interfaces.md, "QoS"."""
+import contextlib
 import json
 import os
 import signal
@@ -25,31 +26,40 @@ DEFAULT_QOS = 10          # rclpy's default: reliable, volatile, keep last 10 (a
 TICK_S = 0.064
 
 
-@pytest.fixture(scope="module")
-def bringup():
-    """random_wandering in per-node hosting (every schema edge is a DDS subscription), real time."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging",
-                             "--strategy", "random_wandering", "--hosting", "per-node", "--rate", "1.0",
-                             "--duration", "600", "--quiet"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+@contextlib.contextmanager
+def run_with_user(args, name, domain=None, out=subprocess.DEVNULL):
+    """``bringup.py foraging ARGS`` (real time, 600 s) and, in this process, a default-QoS
+    user node ``name`` on its domain; yields (process, node, executor); stops both."""
+    domain = int(os.environ["ROS_DOMAIN_ID"]) if domain is None else domain
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "bringup.py"), "foraging", *args,
+                             "--rate", "1.0", "--duration", "600", "--quiet"], env=env, stdout=out,
+                            stderr=subprocess.STDOUT if out is not subprocess.DEVNULL else subprocess.DEVNULL,
+                            start_new_session=True)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("default_qos_user", context=ctx)
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(name, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        yield node, ex
+        yield proc, node, ex
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
         os.killpg(proc.pid, signal.SIGTERM)
         try:
-            proc.wait(30)
+            proc.wait(60)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+@pytest.fixture(scope="module")
+def bringup():
+    """random_wandering in per-node hosting (every schema edge is a DDS subscription), real time."""
+    with run_with_user(["--strategy", "random_wandering", "--hosting", "per-node"], "default_qos_user") as (_, node, ex):
+        yield node, ex
 
 
 def spin_until(ex, cond, timeout):
@@ -89,3 +99,40 @@ def test_a_default_publisher_is_matched_by_the_graph(bringup, topic, mtype):
             f"{topic}: {node.count_subscribers(topic)} subscriber(s) in the graph, none matched a default publisher"
     finally:
         node.destroy_publisher(pub)
+
+
+def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
+    """In one process the schema nodes hand each other reports in-process, yet the ROS graph
+    (`ros2 topic info`, `ros2 node info`) shows every activation and suppression edge as a
+    subscription and every percept edge as a get_percept client; a default-QoS publisher on a
+    schema topic is matched, and its report is refused with a log line, not dropped unseen."""
+    from experiment_harness import runconfig
+    from schema_nodes.tick import ProtocolSpec
+    strategy = "approach_general_feeder_position"
+    graph = runconfig.build_graphs("foraging", strategy, runconfig.load("foraging"))[0]
+    log = tmp_path / "bringup.log"
+    with open(log, "w") as out, run_with_user(["--strategy", strategy], "graph_inspector", out=out,
+                                              domain=int(os.environ["ROS_DOMAIN_ID"]) + 1) as (proc, node, ex):
+        clock = []
+        node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec), DEFAULT_QOS)
+        assert spin_until(ex, lambda: clock and clock[-1] >= 2, 90), "the run did not start"
+        r = graph.robot
+        missing = []
+        for name in graph.schemas:
+            spec = ProtocolSpec.from_graph(graph, name)
+            subs = {topic for topic, _ in node.get_subscriber_names_and_types_by_node(name, "/" + r)}
+            for src in {*spec.sources, *spec.waits}:
+                if f"/{r}/{src}/activation" not in subs:
+                    missing.append(f"{name} <- {src} activation")
+            if spec.suppressors and f"/{r}/suppression" not in subs:
+                missing.append(f"{name} <- suppression")
+            clients = {srv for srv, _ in node.get_client_names_and_types_by_node(name, "/" + r)}
+            missing += [f"{name} <- {p} get_percept" for p in spec.providers if f"/{r}/{p}/get_percept" not in clients]
+        assert not missing, missing
+        topic = f"/{r}/obstacle_sense/activation"
+        pub = node.create_publisher(String, topic, DEFAULT_QOS)
+        assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 30)
+        tick = round((clock[-1] + 1) / TICK_S)
+        pub.publish(String(data=json.dumps({"tick": tick, "sender": "obstacle_sense", "level": 1.0})))
+        assert spin_until(ex, lambda: "refusing a report of obstacle_sense" in log.read_text(), 30), log.read_text()
+        assert proc.poll() is None                       # the run goes on

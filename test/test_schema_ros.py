@@ -128,7 +128,8 @@ def test_same_commands_in_one_process_and_one_process_per_node():
     single = run_toy("single")["driver"]
     per_node = run_toy("per-node")["driver"]
     per_layer = run_toy("per-layer")["driver"]
-    assert commands(single) == commands(per_node) == commands(per_layer) \
+    by_service = run_toy("per-node", percept_topics=False)["driver"]     # every percept by get_percept
+    assert commands(single) == commands(per_node) == commands(per_layer) == commands(by_service) \
         == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     assert [t for t, _, _ in single.commands] == [t for t, _, _ in per_node.commands]
     assert [(d.drive, d.competence) for d in single.drive_in_control] == \
@@ -137,11 +138,17 @@ def test_same_commands_in_one_process_and_one_process_per_node():
 
 @pytest.mark.parametrize("local_bus", [False, True])
 def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
-    """Over DDS (local_bus=False; per-node and per-layer hosting work this way) garbage is
-    logged and ignored; on the in-process bus the receivers do not listen to DDS at all."""
+    """Garbage is logged and ignored, over DDS (local_bus=False; per-node and per-layer
+    hosting work this way) and in one process, whose nodes subscribe to each other's topics
+    too. There a well-formed report from outside for a schema hosted in the process is
+    refused and logged (its reports come in-process): the trajectory stays the same."""
     garbage = ["not json", '{"tick": 6}', '{"tick": -1, "sender": "x", "level": 1}',
                '{"tick": 6, "sender": "obstacle_sense", "level": NaN}', "x" * 200000,
-               '{"tick": 6, "sender": "intruder", "level": 1.0}']
+               '{"tick": 6, "sender": "intruder", "level": 1.0}',
+               '{"tick": 6, "sender": "nobody", "active": true, "suppresses": []}']
+    if local_bus:
+        garbage += ['{"tick": 7, "sender": "obstacle_sense", "level": 1.0}',
+                    '{"tick": 7, "sender": "avoid_drive", "active": true, "suppresses": ["move_drive"]}']
 
     def rogue(ctx):
         node = Node("rogue", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -163,12 +170,16 @@ def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
     nodes = run_toy("single", extra=[rogue], local_bus=local_bus)
     assert commands(nodes["driver"]) == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     err = capfd.readouterr().err
-    if local_bus:
-        return
     assert "ignoring malformed message on /toy/obstacle_sense/activation" in err
     assert "ignoring malformed suppression message" in err
     assert "ignoring activation from 'intruder'" in err
-    assert "ignoring malformed message on /toy/ir_sensor/percept" in err
+    assert "ignoring a suppression report from 'nobody': not a drive of toy" in err
+    if local_bus:       # percepts are read in-process (and by get_percept): no percept-topic reader
+        assert "refusing a report of obstacle_sense for tick 7 on /toy/obstacle_sense/activation " \
+               "from outside this process" in err
+        assert "refusing a report of avoid_drive for tick 7 on /toy/suppression" in err
+    else:
+        assert "ignoring malformed message on /toy/ir_sensor/percept" in err
 
 
 def test_unanswered_percept_service_and_silent_source_time_out(capfd):
@@ -218,6 +229,54 @@ def test_unanswered_percept_service_and_silent_source_time_out(capfd):
     assert "source side_memory silent" in err
     assert "percept service of side_memory did not answer" in err
     assert err.count("percept service of side_memory did not answer") == 1      # logged once
+
+
+def test_a_source_in_its_own_process_that_leaves_the_graph_is_gone_not_waited_for(tmp_path, capfd):
+    """Mixed hosting: obstacle_sense runs on its own (``python -m schema_nodes.host``, as a
+    user's schema would), the rest in one process. When it stops, its node leaves the ROS
+    graph and the others count it as not firing from the first tick it did not report,
+    long before their last-resort timeouts (set to 10 minutes here); the tick is degraded."""
+    import subprocess
+    import sys
+    graph = toy_graph()
+    path = tmp_path / "toy.json"
+    path.write_text(json.dumps(graph.to_dict()))
+    child = subprocess.Popen([sys.executable, "-m", "schema_nodes.host", "--graph", str(path),
+                              "--only", "toy/obstacle_sense"], start_new_session=True,
+                             env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    nodes = {}
+    degraded = []
+
+    def driver(ctx):
+        nodes["d"] = LockstepDriver(ctx, "toy", [FREE] * 60, start_tick=START, command_timeout=600.0,
+                                    expected_acks=graph.schema_count())
+        return nodes["d"]
+
+    def listener(ctx):
+        node = Node("degraded_listener", context=ctx, start_parameter_services=False, enable_rosout=False)
+        node.create_subscription(String, "/sim/degraded", lambda m: degraded.append(json.loads(m.data)),
+                                 LOCKSTEP_QOS)
+        return node
+    only = [f"toy/{n}" for n in graph.schemas if n != "obstacle_sense"]
+    try:
+        with Host(graph, mode="single", extra_nodes=[listener, driver], only=only, silent_timeout=600.0,
+                  percept_timeout=300.0) as host:
+            assert host.spin_until(lambda: len(nodes["d"].commands) >= 10, 40), nodes["d"].acks
+            os.killpg(child.pid, signal.SIGTERM)             # it stops: its node leaves the graph
+            child.wait(30)
+            assert host.spin_until(lambda: nodes["d"].done, 40), nodes["d"].commands[-3:]
+            host.spin_until(lambda: len(degraded) >= 2, 5)
+    finally:
+        if child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)
+            child.wait(10)
+    assert nodes["d"].timeouts == 0 and len(nodes["d"].commands) == 60
+    # Its only receivers of every tick say so (turn_away asks it only when avoid_drive fires).
+    assert {(d["node"], "obstacle_sense left the ROS graph" in d["reason"]) for d in degraded} >= {
+        ("/toy/avoid_drive", True), ("/toy/side_memory", True)}
+    assert not [d for d in degraded if "silent" in d["reason"] or "unanswered" in d["reason"]]
+    err = capfd.readouterr().err
+    assert "obstacle_sense is gone from tick" in err
 
 
 def test_killing_a_child_stops_all_and_reports_failure():

@@ -7,7 +7,10 @@
 - Subscription counts kept by matched events: a subscriber that appears later still gets
   the messages published after it matched.
 - Sensor inputs handed over in-process by the simulator: the same trial as over DDS, the
-  topics still published; no in-process source -> DDS subscriptions as before.
+  topics still published; no in-process source -> DDS subscriptions as before. So are the
+  clock (the nodes' clocks set in-process, no /clock subscription of their own,
+  use_sim_time still true) and the actuator's cmd_vel (handed to the simulator, still
+  written, signed, for a DDS subscriber).
 """
 from __future__ import annotations
 
@@ -183,6 +186,62 @@ def test_vision_fast_paths_are_bit_identical_to_plain_numpy():
                 ref = (px[run["start"]:min(run["start"] + 2, run["end"] + 1)] if at_start else
                        px[max(run["end"] - 1, run["start"]):run["end"] + 1]).mean(axis=0)
                 assert np.array_equal(vision._edge_colour(px, run, at_start), ref)
+                assert vision._edge_colour_row(px.tolist(), run, at_start) == tuple(ref.tolist())
+
+
+def test_compiled_classification_is_the_numpy_one_bit_for_bit():
+    world, camera, images = _world_and_images(60)
+    pal = vision.palette(world, 3.0)
+    rng = np.random.default_rng(21)
+    images += [rng.integers(0, 256, size=(1, 120, 3)).astype(np.uint8) for _ in range(300)]
+    images += [np.full((1, 120, 3), v, dtype=np.uint8) for v in (0, 1, 128, 255)]
+    assert vision._classify_kernel() is not None
+    for image in images:
+        p = np.asarray(image, dtype=float).reshape(-1, 3)
+        dot = p @ pal.colours.T
+        got, ref = pal._classify(image), pal._classify_numpy(p, dot, np.add.reduce(p * p, axis=1))
+        for a, b in zip(got, ref):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _reference_edge_u(pixels, last_left, first_right, colour_left, colour_right):
+    # edge_u in numpy, as it was written before edge_u_rows (a 3-vector dot per pixel).
+    u = float(last_left)
+    d = colour_right - colour_left
+    dd = float(d @ d)
+    for j in range(last_left, first_right + 1):
+        u += 1.0 - vision._mix_of(pixels[j], colour_left, d, dd)
+    return min(max(u, last_left + 0.0), first_right + 1.0)
+
+
+def test_edges_in_python_floats_are_the_numpy_edges():
+    rng = np.random.default_rng(8)
+    shades = (1.0, 0.85, 0.7, 0.92, 0.55, 1 / 3)
+    for _ in range(4000):
+        px = rng.integers(0, 256, size=(12, 3)).astype(float)
+        a = int(rng.integers(0, 9))
+        b = a + int(rng.integers(1, 3))
+        left = rng.integers(0, 256, size=3) * shades[int(rng.integers(0, 6))]        # inexact colours too
+        right = (px[b] + px[min(b + 1, 11)]) / 2 if rng.random() < 0.5 else rng.integers(0, 256, size=3) * 0.85
+        ref = _reference_edge_u(px, a, b, left, right)
+        assert vision.edge_u(px, a, b, left, right) == ref
+        assert vision.edge_u_rows(px.tolist(), a, b, tuple(left.tolist()), tuple(right.tolist())) == ref
+    assert vision.edge_u(px, 2, 3, px[2], px[2]) == _reference_edge_u(px, 2, 3, px[2], px[2])   # dd = 0
+
+
+def test_compiled_resection_terms_are_the_numpy_ones_bit_for_bit():
+    rng = np.random.default_rng(13)
+    for t in range(3000):
+        n = int(rng.integers(3, 13))
+        points = rng.uniform(-0.6, 0.6, size=(n, 2))
+        beta = rng.uniform(-1.1, 1.1, size=n)
+        pose = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-7.0, 7.0)])
+        if t % 50 == 0:
+            points[0] = pose[:2]                              # rho^2 below its floor
+        r, jac = localization._terms(pose, beta, points)
+        ref_r, d = localization._residuals(pose, beta, points)
+        ref_jac = localization._jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
+        assert r.tobytes() == ref_r.tobytes() and jac.tobytes() == ref_jac.tobytes()
 
 
 def test_run_colours_of_non_integer_pixels_fall_back_to_means():
@@ -342,6 +401,7 @@ def test_local_inputs_without_an_in_process_source_fall_back_to_dds():
 def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
     import time
 
+    from geometry_msgs.msg import TwistStamped
     from rclpy.node import Node
     from sensor_msgs.msg import BatteryState, Range
 
@@ -351,9 +411,9 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
     from experiment_harness.session import Session
 
     cfg = runconfig.load("foraging")
-    results = {}
+    results, commands = {}, {}
     for local in (True, False):
-        seen = {"ir": {}, "energy": {}}
+        seen = {"ir": {}, "energy": {}, "cmd": {}}
 
         def watcher(ctx, seen=seen):
             node = Node("input_watcher", context=ctx, start_parameter_services=False, enable_rosout=False)
@@ -363,6 +423,10 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             node.create_subscription(BatteryState, "/khepera1/energy",
                                      lambda m: seen["energy"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                                                          m.charge), LOCKSTEP_QOS)
+            node.create_subscription(TwistStamped, "/khepera1/cmd_vel",
+                                     lambda m: seen["cmd"].setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                                      (m.twist.linear.x, m.twist.angular.z,
+                                                                       "#" in m.header.frame_id)), LOCKSTEP_QOS)
             return node
 
         with Session("foraging", "approach_general_feeder_position", cfg, duration=4.0, seed=2,
@@ -390,9 +454,21 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             session.host.spin_until(lambda: False, 0.3)
             time.sleep(0.05)
             session.host.spin_until(lambda: False, 0.2)
-        assert summary["command_timeouts"] == 0
+            schema_nodes = [n for n in session.host.nodes if isinstance(n, SchemaNode)]
+            clock_subs = [n for n in schema_nodes if any(s.topic_name == "/clock" for s in n.subscriptions)]
+            assert all(n.get_parameter("use_sim_time").value for n in schema_nodes)
+            if local:
+                # set in-process: the last tick published (the trial ended after stepping it)
+                assert not clock_subs
+                last = session.sim.world.stamp_ns - session.sim.world.tick_ns
+                assert {n.get_clock().now().nanoseconds for n in schema_nodes} == {last}
+            else:
+                assert len(clock_subs) == len(schema_nodes)
+        assert summary["command_timeouts"] == 0 and not summary["disturbed"]
         results[local] = (summary["trajectory_sha256"], summary["feedings"])
+        commands[local] = seen["cmd"]
         assert len(seen["ir"]) >= 60 and len(seen["energy"]) >= 60   # still published on DDS
+        assert len(seen["cmd"]) >= 60 and all(signed for _, _, signed in seen["cmd"].values())
         if local:
             common = set(seen["ir"]) & set(delivered["ir"])
             assert len(common) >= 60
@@ -400,6 +476,8 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
             assert all(seen["ir"][k] == delivered["ir"][k] for k in common)
             assert all(seen["energy"][k] == delivered["energy"][k] for k in set(seen["energy"]) & set(delivered["energy"]))
     assert results[True] == results[False]
+    common = set(commands[True]) & set(commands[False])
+    assert len(common) >= 60 and all(commands[True][k] == commands[False][k] for k in common)
 
 
 @settings(max_examples=300, deadline=None)

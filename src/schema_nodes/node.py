@@ -14,7 +14,8 @@ import weakref
 from functools import partial
 from typing import List, Optional
 
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -27,6 +28,7 @@ from .parameters import SchemaParameters
 from .runtoken import RunToken, TrialGate
 from .schema import freeze
 from .settle import SchemaCore, raised_at  # noqa: F401 - raised_at: part of this module's API
+from .departures import DepartureWatch
 from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
 from .transport import CountedPublisher, LocalBus, Outlet, Transport
 
@@ -107,7 +109,8 @@ def _frozen(answer: codec.Percept) -> codec.Percept:
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
-    Sources are waited for until they report or are announced dead (DEAD_TOPIC). Last
+    Sources are waited for until they report, are announced dead (DEAD_TOPIC) or, hosted
+    elsewhere, their node leaves the ROS graph (departures.DepartureWatch). Last
     resort for a live but stuck source: ``silent_timeout`` wall seconds a source may stay
     silent on a tick others reported before it counts as level 0; ``percept_timeout``:
     wall seconds a percept request may take before it counts as "did not fire". Either
@@ -152,14 +155,23 @@ class SchemaNode(Node):
         self._gate = TrialGate(run_token)    # only the run's own trials reset this node
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
+        self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
 
-        # Outputs.
-        self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS)
+        # Outputs. ``local``: the subscriptions of nodes on our bus, which hear us in-process.
+        # The other schemas' specs (every node of a run reads percept topics alike).
+        others = {n: ProtocolSpec.from_graph(graph, n, percept_topics=percept_topics)
+                  for n in graph.schemas if n != name}
+        self._local_sources = {n for n in (*self.spec.sources, *self.spec.waits, *self.spec.suppressors) if local(n)}
+        local_readers = sum(1 for n, sp in others.items() if local(n) and (name in sp.sources or name in sp.waits))
+        self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS,
+                                         local=local_readers)
         self._percept_pub = CountedPublisher(self, String, percept_topic(self.robot, name), LOCKSTEP_QOS)
         self._service = self.create_service(Trigger, percept_service(self.robot, name), self._on_get_percept)
         self._supp_pub = None
         if self.kind == "drive":
-            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS)
+            supp_readers = sum(1 for n, sp in [(name, self.spec), *others.items()] if local(n) and sp.suppressors)
+            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS,
+                                              local=supp_readers)
             self._suppresses = graph.suppresses(name)
         self._out_pubs = {}
         self._dic_pub = None
@@ -171,13 +183,12 @@ class SchemaNode(Node):
             self._drives_of = {c: sorted(d for d in graph.ancestors(c) if graph.kind(d) == "drive")
                                for c in graph.sources(name)}
 
-        # Inputs (sources on the same local bus deliver directly, not over DDS).
+        # Inputs. Sources on our bus deliver in-process; we subscribe to their topics as well,
+        # so that the ROS graph shows the edge and a message from outside is heard (refused).
         for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
-            if local(src):
-                continue
             self._subs.append(self.create_subscription(
                 String, activation_topic(self.robot, src), partial(self._on_activation, src), LOCKSTEP_QOS))
-        if any(not local(d) for d in self.spec.suppressors):
+        if self.spec.suppressors:
             self._subs.append(self.create_subscription(
                 String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
         self._input_subs = {}
@@ -197,7 +208,7 @@ class SchemaNode(Node):
         self.create_subscription(String, "/sim/trial", self._on_trial, LATCHED_QOS)
         self.create_subscription(String, DEAD_TOPIC, self._on_dead, LATCHED_QOS)
         self._degraded_pub = self.create_publisher(String, DEGRADED_TOPIC, LOCKSTEP_QOS)
-        self._readers = self._lockstep_readers(graph, name, local)
+        self._readers = self._lockstep_readers(others, local)
         self._listeners = len(self._readers[self._act_pub])    # remote subscribers to expect
         # Whether a schema in another process waits for this drive's suppression reports:
         # then they are always written (as when the subscription count was asked each tick).
@@ -206,6 +217,10 @@ class SchemaNode(Node):
             if (graph.kind(n) == "drive" and name in graph.suppressors(n))
             or (graph.kind(n) == "actuator" and n in graph.descendants(name)))
         self._transport = self._make_transport()
+        # Remote schemas we wait for: gone once their node has left the ROS graph.
+        spec = self.spec
+        self._departures = DepartureWatch({f"/{self.robot}/{n}": n for n in {
+            *spec.sources, *spec.waits, *spec.suppressors, *spec.providers} if not local(n)})
         if local_bus is not None:
             local_bus.register(self)
         period = max(0.01, min(0.25, min(silent_timeout, percept_timeout) / 4))
@@ -235,11 +250,13 @@ class SchemaNode(Node):
     def schema(self, schema) -> None:
         self.core.schema = schema
 
-    def _lockstep_readers(self, graph, name: str, local) -> dict:
+    def _lockstep_readers(self, others: dict, local) -> dict:
         """{publisher: names of the remote nodes that need its messages}: a trial is acked
         only once each writer has matched them (the streams are volatile: a reader the writer
-        has not matched yet would miss a message, and no history replays it)."""
-        specs = {n: ProtocolSpec.from_graph(graph, n) for n in graph.schemas if n != name and not local(n)}
+        has not matched yet would miss a message, and no history replays it). ``others``:
+        the other schemas' ProtocolSpecs."""
+        name = self.schema.name
+        specs = {n: sp for n, sp in others.items() if not local(n)}
         node_name = f"/{self.robot}/{{}}".format
         readers = {self._act_pub: {node_name(n) for n, sp in specs.items() if name in sp.sources or name in sp.waits},
                    self._percept_pub: {node_name(n) for n, sp in specs.items() if name in sp.topic_providers}}
@@ -274,25 +291,47 @@ class SchemaNode(Node):
 
     # ------------------------------------------------------------------ callbacks (dispatch only)
     def _on_activation(self, source: str, msg: String) -> None:
+        topic = activation_topic(self.robot, source)
+        if source in self._local_sources and self._bus.own(topic, msg.data):
+            return                                   # our bus's own write: heard in-process
         try:
             act = codec.decode_activation(msg.data)
         except codec.CodecError as err:
-            self._log.warn(("bad", source), f"{self.schema.name}: ignoring malformed message on "
-                                            f"{activation_topic(self.robot, source)}: {err}")
+            self._log.warn(("bad", source), f"{self.schema.name}: ignoring malformed message on {topic}: {err}")
             return
         if act.sender != source:
             self._log.warn(("sender", source), f"{self.schema.name}: ignoring activation from '{act.sender}' "
                                                f"on the topic of '{source}'")
             return
+        if source in self._local_sources:
+            self._refuse_outside(topic, source, act.tick)
+            return
         self._run(self.protocol.on_activation(source, act.tick, act.level, time.monotonic()))
 
     def _on_suppression(self, msg: String) -> None:
+        topic = f"/{self.robot}/suppression"
+        if self._local_sources and self._bus.own(topic, msg.data):
+            return
         try:
             sup = codec.decode_suppression(msg.data)
         except codec.CodecError as err:
             self._log.warn("bad-suppression", f"{self.schema.name}: ignoring malformed suppression message: {err}")
             return
+        if sup.sender not in self.graph.schemas or self.graph.kind(sup.sender) != "drive":
+            self._log.warn(("supp-sender", sup.sender), f"{self.schema.name}: ignoring a suppression report "
+                                                        f"from '{sup.sender}': not a drive of {self.robot}")
+            return
+        if sup.sender in self._local_sources:
+            self._refuse_outside(topic, sup.sender, sup.tick)
+            return
         self._run(self.protocol.on_suppression(sup.sender, sup.tick, sup.active, sup.suppresses, time.monotonic()))
+
+    def _refuse_outside(self, topic: str, source: str, tick: int) -> None:
+        """A well-formed report of ``source`` from outside this process, although ``source``
+        is hosted here (its reports come in-process): refused, and said why."""
+        self._log.warn(("outside", topic, source), f"{self.schema.name}: refusing a report of {source} for tick "
+                                                   f"{tick} on {topic} from outside this process "
+                                                   f"({self.protocol.refusal(source, tick)})")
 
     def _on_input(self, key: str, msg) -> None:
         try:
@@ -375,7 +414,7 @@ class SchemaNode(Node):
             return                       # another trial's deaths (each trial starts healthy)
         for robot, schema, tick in entries:
             if robot == self.robot and schema != self.schema.name:
-                self._run(self.protocol.gone(schema, tick, time.monotonic()))
+                self._on_gone(self.protocol.gone(schema, tick, time.monotonic()))
 
     def _refresh_counts(self) -> None:
         for pub in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub):
@@ -386,7 +425,46 @@ class SchemaNode(Node):
         self._refresh_counts()   # a safety net: matched events keep the counts up to date
         if self._ack_pending is not None:
             self._try_ack()
-        self._run(self.protocol.poll(time.monotonic()))
+        now = time.monotonic()
+        if self._departures:
+            self._watch_departures(now)
+        self._run(self.protocol.poll(now))
+
+    def _on_gone(self, actions) -> None:
+        """Carry out what a source's loss settled; from then on also follow the simulated
+        clock (a tick whose every source is gone gets no report that would open it)."""
+        self._run(actions)
+        if self.protocol.has_gone and self._clock_jumps is None:
+            self._clock_jumps = self.get_clock().create_jump_callback(
+                JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None, on_clock_change=False),
+                post_callback=self._on_clock)
+            self._on_clock(None)
+
+    def _on_clock(self, jump) -> None:
+        tick = self._clock_tick()
+        if tick is not None:
+            self._run(self.protocol.started(tick, time.monotonic()))
+
+    def _clock_tick(self) -> Optional[int]:
+        """The tick the simulated clock is at (None for a hostile /clock: nothing started)."""
+        try:
+            return codec.tick_of(self.get_clock().now().nanoseconds)
+        except codec.CodecError:
+            return None
+
+    def _graph_nodes(self) -> List[str]:
+        return [f"{ns.rstrip('/')}/{n}" for n, ns in self.get_node_names_and_namespaces()]
+
+    def _watch_departures(self, now: float) -> None:
+        """A due tick stands still: a remote source whose node left the ROS graph is gone
+        (TickProtocol.left; the tick is reported degraded), instead of waiting for the
+        silent timeout."""
+        clock_tick = self._clock_tick()
+        if self._trial is None or clock_tick is None:
+            return
+        if self._departures.due(self.protocol.last_done, clock_tick, now):
+            for schema in self._departures.look(self._graph_nodes()):
+                self._on_gone(self.protocol.left(schema, now))
 
     # ------------------------------------------------------------------ trial ack
     def matched(self) -> bool:
@@ -404,6 +482,12 @@ class SchemaNode(Node):
         for prov, client in self._percept_clients.items():
             if not client.service_is_ready():
                 return f"the percept service of {prov}"
+        if self._departures:
+            # By name too: a source that leaves the graph later is known to have been there.
+            present = set(self._graph_nodes())
+            missing = sorted(n for n in self._departures.watched if n not in present)
+            if missing:
+                return f"{', '.join(missing)} in the ROS graph"
         writers = [(p.pub, p.topic, self._readers.get(p, ()), 0)
                    for p in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub) if p is not None]
         writers += [(p, p.topic_name, (), 1) for p in self._out_pubs.values()]
@@ -434,6 +518,8 @@ class SchemaNode(Node):
     def _try_ack(self) -> None:
         waiting = self.unmatched()
         if waiting is None:
+            # unmatched() found every watched node in the graph: missed later, it is gone.
+            self._departures.saw(self._departures.watched)
             self._transport.ack(self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
             self._ack_pending = None
             self._ack_since = None
@@ -525,6 +611,9 @@ class SchemaNode(Node):
             del _LOCAL[self._local_key]
         if self._bus is not None:
             self._bus.unregister(self)
+        if self._clock_jumps is not None:
+            self._clock_jumps.unregister()
+            self._clock_jumps = None
         return super().destroy_node()
 
     def _actuate(self, ev: Evaluate, command) -> None:
@@ -538,9 +627,8 @@ class SchemaNode(Node):
                     drive = d
                     break
         for topic, msg in self.schema.messages(command, ev.tick).items():
-            pub = self._out_pubs[topic]
-            if self._sign is not None:
-                self._sign(f"/{self.robot}/{topic}", msg)       # the simulator takes only the run's commands
-            pub.publish(msg)                            # checked: the schema made it
+            # In-process to the simulator if it is on our bus, else (and for observers) over
+            # DDS, signed: the simulator takes only the run's commands. Checked: the schema made it.
+            self._transport.output(f"/{self.robot}/{topic}", msg, self._out_pubs[topic], self._sign)
         # Observers only (ros2 topic echo, the bringup status line, a recorder).
         self._transport.drive_in_control(ev.tick, drive, competence)

@@ -7,7 +7,8 @@ route that has a reader, in this order: the receivers hosted on the same
 report's JSON, when a reader outside may listen: another process, ``ros2 topic echo``) and
 the bus's recorder taps (the same JSON, without a DDS write). The JSON is made only if
 DDS or a tap takes it. What a node receives comes back through its ``hear_*`` methods
-(in-process) or its subscriptions (DDS).
+(in-process) or its subscriptions (DDS); nodes on one bus subscribe to each other too (the
+ROS graph shows every edge), and recognise their own writes coming back (LocalBus.own).
 """
 import traceback
 import weakref
@@ -15,9 +16,14 @@ from collections import deque
 
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.time import Time
 from std_msgs.msg import String
 
 from . import codec
+
+# What an in-process simulator offers beside its sensor topics: simulated time (see
+# LocalBus.set_clock).
+CLOCK_TOPIC = "/clock"
 
 
 class LocalBus:
@@ -40,6 +46,21 @@ class LocalBus:
     outside subscribed - so they see every message without a DDS write.
     ``sources``: the in-process input sources (the simulator, see :meth:`add_source`); an
     observer may join their own taps (``source.taps``, ``source.tapped_types()``).
+
+    Commands: a source may take actuator outputs (cmd_vel) in-process too
+    (:meth:`take_commands`); an actuator on this bus then hands its message over instead
+    of a DDS write, and writes it to DDS as well while anyone else subscribes. Why: the
+    DDS hop of cmd_vel (a signed write, a take, a deserialisation and a signature check
+    per robot and tick) is the last DDS message of a tick in single hosting.
+
+    The clock: with ``local_inputs``, a source that offers ``/clock`` (CLOCK_TOPIC) sets
+    the ROS clocks of the nodes on this bus in-process (:meth:`set_clock`) and each node's
+    own ``/clock`` subscription (made by ``use_sim_time``) is removed. Why: one DDS
+    delivery per node per tick (23 in a foraging graph) cost 0.8-1.8 ms of process CPU per
+    tick (a 120 s foraging trial on a loaded 2-core machine, 2026-12-20), as much as the
+    schemas' own work. The nodes keep ``use_sim_time``
+    true and read the same simulated time; ``/clock`` is still written to DDS for anyone
+    else who subscribes.
     """
 
     def __init__(self, hosted, local_inputs: bool = False):
@@ -54,8 +75,11 @@ class LocalBus:
         self.local_inputs = bool(local_inputs)
         self.input_topics = None
         self._inputs = {}                  # topic -> [(node, callable(msg))]
+        self._clocks = {}                  # (robot, schema) -> the node's ROS clock (set_clock)
+        self._commands = {}                # actuator output topic -> (callable(msg), its DDS readers)
         self.taps = []
         self.sources = []
+        self._written = {}                 # topic -> {text: None}: our latest DDS writes
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -64,12 +88,15 @@ class LocalBus:
     def register(self, node) -> None:
         """Add a SchemaNode."""
         self.nodes[(node.robot, node.schema.name)] = node
+        if self.input_topics is not None and CLOCK_TOPIC in self.input_topics:
+            self._take_clock(node)                # a node added later (a revived one)
         self._act_listeners.clear()
         self._sup_listeners.clear()
 
     def unregister(self, node) -> None:
         """Remove a SchemaNode (on destroy)."""
         self.nodes.pop((node.robot, node.schema.name), None)
+        self._clocks.pop((node.robot, node.schema.name), None)
         self.hosted.discard((node.robot, node.schema.name))
         self._act_listeners.clear()
         self._sup_listeners.clear()
@@ -85,13 +112,17 @@ class LocalBus:
 
     def local_input_topics(self, offered) -> set:
         """An in-process source (the simulator) delivers ``offered`` topics; returns those
-        the sensors on this bus read. Sensor inputs it does not offer get DDS subscriptions."""
+        the sensors on this bus read (and CLOCK_TOPIC, if offered, when nodes are on this
+        bus: the source then calls :meth:`set_clock` every tick). Sensor inputs it does not
+        offer get DDS subscriptions."""
         if not self.local_inputs:
             return set()
         offered = set(offered) if self.input_topics is None else set(offered) & self.input_topics
         wanted = set()
         for node in self.nodes.values():
             wanted |= set(node.input_topic_names()) & offered
+        if CLOCK_TOPIC in offered and self.nodes:
+            wanted.add(CLOCK_TOPIC)
         self._settle_inputs(frozenset(wanted))
         return wanted
 
@@ -112,6 +143,35 @@ class LocalBus:
                 del self._inputs[topic]
         for node in list(self.nodes.values()):
             node.subscribe_missing_inputs()
+            if CLOCK_TOPIC in topics:
+                self._take_clock(node)
+
+    def _take_clock(self, node) -> None:
+        """``node``'s clock is set by :meth:`set_clock` from now on, not by its own
+        ``/clock`` subscription (removed; if ``use_sim_time`` is set false, its clock reads
+        wall time as usual, and set true again, rclpy subscribes to ``/clock`` anew)."""
+        self._clocks[(node.robot, node.schema.name)] = node.get_clock()
+        for sub in list(node.subscriptions):
+            if sub.topic_name == CLOCK_TOPIC:
+                node.destroy_subscription(sub)
+
+    def take_commands(self, takers: dict, readers: int = 0) -> None:
+        """An in-process source takes actuator outputs: ``{absolute topic: callable(msg)}``;
+        ``readers``: its own DDS subscriptions on each of those topics (a DDS write is
+        still needed when the topic has more)."""
+        for topic, fn in takers.items():
+            self._commands[topic] = (fn, int(readers))
+
+    def command_taker(self, topic: str):
+        """(callable(msg), its DDS readers) taking actuator output ``topic`` in-process, or None."""
+        return self._commands.get(topic)
+
+    def set_clock(self, stamp) -> None:
+        """Simulated time ``stamp`` (a builtin_interfaces/Time) on every node's clock: what
+        their ``/clock`` subscriptions did (rclpy's TimeSource), once per tick for all."""
+        now = Time.from_msg(stamp)
+        for clock in self._clocks.values():
+            clock.set_ros_time_override(now)
 
     def listen_input(self, node, topic: str, fn) -> None:
         """``fn(msg)`` is called for every message of ``topic`` the source delivers."""
@@ -139,6 +199,25 @@ class LocalBus:
             self._sup_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
                                         if r == robot and name in n.spec.suppressors]
         return self._sup_listeners[key]
+
+    # The nodes on this bus also subscribe to each other's topics over DDS, so that the ROS
+    # graph shows every edge and outside messages are heard; a DDS write of ours comes back
+    # to them and is recognised by its text (it was delivered in-process already).
+    RECENT = 256                       # writes remembered per topic
+
+    def wrote(self, topic: str, text: str) -> None:
+        """A node on this bus wrote ``text`` to DDS on ``topic``."""
+        recent = self._written.get(topic)
+        if recent is None:
+            recent = self._written[topic] = {}
+        recent[text] = None
+        if len(recent) > self.RECENT:
+            del recent[next(iter(recent))]
+
+    def own(self, topic: str, text: str) -> bool:
+        """Whether ``text`` on ``topic`` is one of our own recent DDS writes coming back."""
+        recent = self._written.get(topic)
+        return recent is not None and text in recent
 
     def post(self, fn, *args) -> None:
         """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
@@ -168,10 +247,11 @@ class CountedPublisher:
     messages published once it is matched, as before.
     """
 
-    __slots__ = ("pub", "count", "topic", "__weakref__")
+    __slots__ = ("pub", "count", "topic", "local", "__weakref__")
 
-    def __init__(self, node: Node, msg_type, topic: str, qos):
+    def __init__(self, node: Node, msg_type, topic: str, qos, local: int = 0):
         self.count = 0
+        self.local = local                # subscriptions of nodes on our bus (hear us in-process)
         self.topic = topic                # absolute; Publisher.topic_name costs ~1.5 us a call
         ref = weakref.ref(self)
 
@@ -211,10 +291,11 @@ class Outlet:
         self.pub, self.always, self.ask = pub, always, ask
 
     def dds(self) -> bool:
-        """Whether a DDS write of the next report can reach a reader (a write costs ~50 us)."""
+        """Whether a DDS write of the next report can reach a reader that did not hear it
+        in-process already (a write costs ~50 us)."""
         if self.always:
             return True
-        return (self.pub.refresh() if self.ask else self.pub.count) > 0
+        return (self.pub.refresh() if self.ask else self.pub.count) > self.pub.local
 
 
 class Transport:
@@ -239,6 +320,8 @@ class Transport:
             text = encode(*args)
             if dds:
                 outlet.pub.publish(String(data=text))
+                if self.bus is not None:
+                    self.bus.wrote(outlet.pub.topic, text)
             for tap in taps:
                 tap(outlet.pub.topic, text)
 
@@ -270,3 +353,16 @@ class Transport:
     def ack(self, text: str) -> None:
         """A trial ack (always written: the simulator waits for it)."""
         self._send(self._out["ack"], str, text)
+
+    def output(self, topic: str, msg, pub, sign=None) -> None:
+        """An actuator's output ``msg`` on ``topic`` (absolute; ``pub`` its publisher):
+        in-process to the taker on our bus (the simulator) if there is one, and over DDS
+        if anyone else may read it; ``sign(topic, msg)`` stamps it as the run's before a
+        DDS write."""
+        taker = self.bus.command_taker(topic) if self.bus is not None else None
+        if taker is None or pub.get_subscription_count() > taker[1]:
+            if sign is not None:
+                sign(topic, msg)
+            pub.publish(msg)
+        if taker is not None:
+            taker[0](msg)
