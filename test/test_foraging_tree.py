@@ -308,10 +308,56 @@ def test_exploration_resumes_the_square_from_any_corner_it_reaches():
     state = memory.evaluate(ctx_for(memory, {"position_sense": near_nw}), {"reached": "north_east"})
     assert state == {"reached": "north_west"}
     assert foraging.exploration_target(params["sequence"], state["reached"], {}) == "north_east"
-    # In the middle of the arena nothing is reached: the memory keeps its corner.
-    middle = {"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
-    assert memory.evaluate(ctx_for(memory, {"position_sense": middle}), {"reached": "north_east"}) == \
+    # Between the last corner reached and the target (east of the centre, between the
+    # north-east and the south-east corner), nothing is reached: the memory keeps its corner.
+    between = {"pose": {"x": 0.3, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {"position_sense": between}), {"reached": "north_east"}) == \
         {"reached": "north_east"}
+    # Without a fix the memory keeps its corner wherever the robot is.
+    unfixed = {"pose": None, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {"position_sense": unfixed}), {"reached": "north_east"}) == \
+        {"reached": "north_east"}
+
+
+def test_exploration_resumes_from_where_a_detour_left_the_robot():
+    """A higher layer (or an obstacle) took the robot past the target without reaching it:
+    the lap goes on from the landmark the robot has passed last, clockwise around the arena
+    centre, not back to the stale target behind it."""
+    cfg = runconfig.load("foraging")
+    params = {**cfg["params"]["structured_exploration"],
+              **foraging.TREE.derive_params(cfg)["structured_exploration"], "world": cfg["world"]}
+    params = {k: v for k, v in params.items() if k in foraging.ExplorationMemory.defaults}
+    memory = foraging.ExplorationMemory("exploration_memory", params=params)
+    # Last reached: north_east (target south_east); the robot now stands in the south-west
+    # quarter, past south_east and short of south_west, beyond reach of both.
+    south = {"pose": {"x": -0.2, "y": -0.45, "yaw": 3.0}, "landmarks": {}}
+    state = memory.evaluate(ctx_for(memory, {"position_sense": south}), {"reached": "north_east"})
+    assert state == {"reached": "south_east"}
+    assert foraging.exploration_target(params["sequence"], state["reached"], {}) == "south_west"
+    # The same direction from the centre, but in the interior (a higher layer crossing the
+    # arena): the place on the lap is unclear, and the memory is kept.
+    inside = {"pose": {"x": -0.2, "y": -0.3, "yaw": 3.0}, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {"position_sense": inside}), {"reached": "north_east"}) == \
+        {"reached": "north_east"}
+    # Not yet at the last corner reached (short of it, clockwise): nothing changes.
+    short = {"pose": {"x": -0.2, "y": 0.45, "yaw": 0.0}, "landmarks": {}}
+    assert memory.evaluate(ctx_for(memory, {"position_sense": short}), {"reached": "north_east"}) == \
+        {"reached": "north_east"}
+
+
+def test_landmark_passed_follows_the_boundary_clockwise_on_any_layout():
+    # A 2 m x 1 m arena with landmarks along its walls, not in its corners.
+    world = {"arena": {"size": [2.0, 1.0]},
+             "landmarks": [{"name": "n", "wall": "north", "at": 0.5, "extent": 0.2},
+                           {"name": "e", "wall": "east", "at": 0.0, "extent": 0.2},
+                           {"name": "s", "wall": "south", "at": -0.3, "extent": 0.2},
+                           {"name": "w", "wall": "west", "at": 0.1, "extent": 0.2}]}
+    sequence = foraging.boundary_sequence(world)
+    assert sequence == ["w", "n", "e", "s"]
+    cases = {(-0.9, 0.45): "w", (0.7, 0.45): "n", (0.9, -0.3): "e", (0.0, -0.45): "e", (-0.5, -0.45): "s",
+             (-0.9, -0.2): "s"}
+    for (x, y), passed in cases.items():
+        assert foraging.landmark_passed(sequence, {"x": x, "y": y, "yaw": 0.0}, world) == passed, (x, y)
 
 
 def test_exploration_search_turns_on_the_way_the_avoidance_turned():

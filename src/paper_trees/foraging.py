@@ -319,9 +319,40 @@ def corner_reached(name, position, world, params) -> bool:
     return bool(seen) and seen["width"] > params["reach_width"]
 
 
+def landmark_passed(sequence, pose, world):
+    """The landmark of the (clockwise) sequence the robot at `pose` has passed last: the
+    first one counter-clockwise of the robot's direction from the arena centre, so that
+    the one after it in the sequence is the first landmark clockwise ahead."""
+    cx, cy, _, _ = arena_extent(world)
+    here = math.atan2(pose["y"] - cy, pose["x"] - cx)
+
+    def behind(name):  # the angle from the robot counter-clockwise to the landmark, in [0, 2 pi)
+        x, y = landmark_point(world, name)
+        return (math.atan2(y - cy, x - cx) - here) % (2.0 * math.pi)
+
+    return min(sequence, key=lambda name: (behind(name), name))
+
+
+def near_boundary(pose, world, distance) -> bool:
+    """Whether the robot at `pose` is within `distance` of the arena's walls (on the lap)."""
+    cx, cy, width, height = arena_extent(world)
+    return min(0.5 * width - abs(pose["x"] - cx), 0.5 * height - abs(pose["y"] - cy)) < distance
+
+
 class ExplorationMemory(Memory):
-    """Remembers the last corner of the exploration sequence the robot reached (any corner
-    of the sequence, so that the square resumes from where a detour ended)."""
+    """Remembers the last landmark of the exploration sequence the robot reached or passed,
+    so that the lap resumes from where the robot is after a higher layer or an obstacle
+    led it elsewhere.
+
+    Reached: any landmark of the sequence, not only the target (a higher layer may have led
+    the robot to another one). Passed: with a fix near the walls (within `reach_distance`,
+    where the lap runs), once the robot's direction from the arena centre is no longer
+    between the last landmark reached and the next (a feeding, a detour round an
+    obstacle), the memory takes the landmark the robot has passed last
+    (`landmark_passed`): the lap goes on clockwise from there instead of back to a target
+    behind the robot. In the interior (a higher layer crossing the arena) the direction
+    from the centre says little about the place on the lap, and the memory is kept.
+    """
 
     # sequence, reach_distance: derived from the landmark map and the arena (derive_params).
     defaults = {"sequence": [], "reach_distance": None, "reach_width": 1.2, "world": None}
@@ -330,13 +361,20 @@ class ExplorationMemory(Memory):
         position = ctx.percept("position_sense")
         if not position:
             return state
+        sequence = ctx.params["sequence"]
         reached = state["reached"] if state else None
-        target = exploration_target(ctx.params["sequence"], reached, position["landmarks"])
+        target = exploration_target(sequence, reached, position["landmarks"])
         # Any corner of the sequence counts, not only the target: a higher layer may have
         # led the robot elsewhere (to the feeder), and the square goes on from where it is.
-        for name in [target] + [n for n in ctx.params["sequence"] if n not in (target, reached)]:
+        for name in [target] + [n for n in sequence if n not in (target, reached)]:
             if name and corner_reached(name, position, ctx.params["world"], ctx.params):
                 return {"reached": name}
+        pose = position.get("pose")
+        if reached in sequence and pose and near_boundary(pose, ctx.params["world"], ctx.params["reach_distance"]):
+            passed = landmark_passed(sequence, pose, ctx.params["world"])
+            ahead = sequence[(sequence.index(passed) + 1) % len(sequence)]
+            if ahead not in (reached, target):
+                return {"reached": passed}
         return None if state is None else thaw(state)
 
 

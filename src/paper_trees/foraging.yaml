@@ -45,7 +45,9 @@ structured_exploration:
   #   world's landmarks clockwise by angle around the arena centre, i.e. a right turn at
   #   every landmark (paper Figure V, dashed arrow). A list of landmark names here replaces it.
   # derived: reach_distance - a landmark counts as reached when the robot's fix is this
-  #   close to its reference point: a quarter of the arena's shorter side (0.375 in 1.5 m)
+  #   close to its reference point: a quarter of the arena's shorter side (0.375 in 1.5 m);
+  #   a fix this close to the walls places the robot on the lap, and the exploration then
+  #   resumes from the landmark it has passed last (ExplorationMemory, docs/parameters.md)
   # derived: follow_avoidance - [s] after an obstacle, search turning the way the
   #   avoidance turned: a full turn at approach_object.max_turn plus the time to move one
   #   body diameter at `speed` (2.97 s). Right after a feeding the avoidance often turns the
