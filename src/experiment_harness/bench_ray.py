@@ -1,8 +1,9 @@
 """Benchmark of the Ray backend: the same foraging trials on a local Ray cluster with one
 worker and with two (issue 16: two local workers give about twice one worker's speed).
 
-Runs `trials` trials of the top strategy (`duration` simulated seconds each) as one job,
-then as two jobs, on one local cluster started beforehand (its start-up is not
+Runs `trials` trials of the top strategy (`duration` simulated seconds each: by default
+the 120 s of evaluate.py's trials, since every job also pays its session's start-up once,
+which short trials would make the larger part of the wall time) as one job, then as two jobs, on one local cluster started beforehand (its start-up is not
 measured); `speedup` is the one-worker wall time over the two-worker one, measured in the
 same run. The same with the local backend (`local_speedup`) tells what the machine gives
 two jobs at the time: on a machine busy with other work a second worker gets no CPU of
@@ -33,7 +34,7 @@ def _wall(backend, jobs: int, trials: int, duration: float, out: str):
     return time.monotonic() - t0, hashes
 
 
-def run(trials: int = 4, duration: float = 30.0) -> dict:
+def run(trials: int = 4, duration: float = 120.0) -> dict:
     from . import backends
     if not backends.ray_available():
         return {"skipped": "Ray is not installed (pip install .[ray])"}
