@@ -40,9 +40,15 @@ class Asker:
         assert self.host.spin_until(lambda: client.services_are_ready(), 120), f"no parameter services on {name}"
         return client
 
-    def wait(self, future):
-        assert self.host.spin_until(future.done, 120)
-        return future.result()
+    def wait(self, call):
+        """``call()`` (a parameter client request), asked again while unanswered: a reply the
+        server sends before it has matched this client's reply reader is lost (DDS discovery
+        is not symmetric on a busy machine). Every request here is idempotent."""
+        for _ in range(12):
+            future = call()
+            if self.host.spin_until(future.done, 10):
+                return future.result()
+        raise AssertionError("no answer to a parameter request in 120 s")
 
 
 def run_trial(host, nodes, trial, start_tick, expected_acks, log=None):
@@ -73,11 +79,11 @@ def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
             Host(graph, mode="per-layer", extra_nodes=[asker], child_log=child_log) as host:
         ask = Asker(host, nodes["asker"])
         forward = ask.client("/toy/move_forward")
-        names = ask.wait(forward.list_parameters()).result.names
+        names = ask.wait(lambda: forward.list_parameters()).result.names
         assert {"params.speed", "params.bend", "schema.threshold", "schema.class", "use_sim_time"} <= set(names)
-        values = ask.wait(forward.get_parameters(["params.speed", "use_sim_time", "schema.kind"])).values
+        values = ask.wait(lambda: forward.get_parameters(["params.speed", "use_sim_time", "schema.kind"])).values
         assert [values[0].double_value, values[1].bool_value, values[2].string_value] == [0.1, True, "competence"]
-        described = {d.name: d for d in ask.wait(forward.describe_parameters(["params.speed", "schema.threshold"]))
+        described = {d.name: d for d in ask.wait(lambda: forward.describe_parameters(["params.speed", "schema.threshold"]))
                      .descriptors}
         assert "next trial" in described["params.speed"].description
         assert described["params.speed"].type == ParameterType.PARAMETER_DOUBLE
@@ -87,7 +93,7 @@ def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
         assert (0.1, 0.0) in first
 
         def set_one(client, name, value):
-            return ask.wait(client.set_parameters([Parameter(name, value=value)])).results[0]
+            return ask.wait(lambda: client.set_parameters([Parameter(name, value=value)])).results[0]
 
         refused = set_one(forward, "schema.threshold", 2.0)
         assert not refused.successful and "read-only" in refused.reason
@@ -97,7 +103,7 @@ def test_ros_param_list_get_describe_set_from_another_process(tmp_path):
         assert not refused.successful and "topics" in refused.reason      # subscribed at start-up
         accepted = set_one(forward, "params.speed", 0.05)
         assert accepted.successful         # (rclpy drops the reason of a success: the description says when)
-        values = ask.wait(forward.get_parameters(["params.speed"])).values
+        values = ask.wait(lambda: forward.get_parameters(["params.speed"])).values
         assert values[0].double_value == 0.05
 
         second = run_trial(host, nodes, 2, 5 + len(toy_script()), graph.schema_count(), log)
