@@ -23,7 +23,7 @@ from khepera_sim.world import World
 from schema_nodes.plain import PlainGraph
 
 from . import runconfig
-from .session import weakest_robot
+from .session import trial_summary, weakest_robot
 from strategy_trees.registry import load_tree
 
 
@@ -160,26 +160,6 @@ class PlainTrial:
         """After :meth:`run`: the trial's results in the form of Session.summary (the
         --summary JSON), hosting "plain"; nothing from outside can reach a plain loop, and
         no wall-clock timeout exists in it (never disturbed, never degraded)."""
-        stats = self.world.stats()
-        wall, sim_time = self._wall, stats["trial_time"]
-        robots = list(stats["feedings"])
-        one = len(robots) == 1
-        summary = {
-            "tree": self.tree, "strategy": self.strategy, "seed": stats["seed"], "hosting": "plain",
-            "sim_time": sim_time, "wall_time": wall, "rtf": sim_time / wall if wall > 0 else math.inf,
-            "feedings": stats["feedings"][robots[0]] if one else stats["feedings"],
-            "alive": stats["alive"][robots[0]] if one else stats["alive"],
-            "trajectory_sha256": self.world.trajectory_sha256(),
-            "robots": {r: {"feedings": stats["feedings"][r], "feeding_times": stats["feeding_times"][r],
-                           "alive": stats["alive"][r], "death_time": stats["death_time"][r],
-                           "energy": stats["energy"][r], "injury": stats["injury"][r]} for r in robots},
-            "command_timeouts": 0, "disturbed": False,
-            "interference": {"refused": {kind: 0 for kind in REFUSED_KINDS}, "teleop_ticks": {}},
-            "degraded": False, "degraded_by": [], "faults": [],
-        }
-        if self.spec.metric == "survival_time":
-            weak = weakest_robot(self.cfg["world"], robots)
-            death = stats["death_time"][weak]
-            summary.update(weak_robot=weak, survival_time=sim_time if death is None else death,
-                           censored=death is None)
-        return summary
+        stats = dict(self.world.stats(), trajectory_sha256=self.world.trajectory_sha256(), command_timeouts=0,
+                     disturbed=False, interference={"refused": {kind: 0 for kind in REFUSED_KINDS}, "teleop_ticks": {}})
+        return trial_summary(self.tree, self.strategy, "plain", stats, self._wall, self.spec.metric, self.cfg["world"])

@@ -166,41 +166,10 @@ class Session:
     def summary(self) -> dict:
         """The trial's results in the --summary JSON form (plus per-robot detail)."""
         stats = self.sim.stats()
-        wall = time.monotonic() - self.wall_start
-        sim_time = stats["trial_time"]
-        robots = list(stats["feedings"])
-        summary = {
-            "tree": self.tree,
-            "strategy": self.strategy,
-            "seed": stats["seed"],
-            "hosting": self.hosting,
-            "sim_time": sim_time,
-            "wall_time": wall,
-            "rtf": sim_time / wall if wall > 0 else math.inf,
-            "feedings": stats["feedings"][robots[0]] if len(robots) == 1 else stats["feedings"],
-            "alive": stats["alive"][robots[0]] if len(robots) == 1 else stats["alive"],
-            "trajectory_sha256": stats["trajectory_sha256"],
-            "robots": {r: {"feedings": stats["feedings"][r], "feeding_times": stats["feeding_times"][r],
-                           "alive": stats["alive"][r],
-                           "death_time": stats["death_time"][r], "energy": stats["energy"][r],
-                           "injury": stats["injury"][r]} for r in robots},
-            "command_timeouts": stats["command_timeouts"],
-            # Input from outside the run during this trial: refused (changed nothing) or a
-            # teleoperator's commands (docs/interfaces.md, "Run token").
-            "disturbed": stats["disturbed"],
-            "interference": stats["interference"],
-            # A last-resort wall-clock timeout changed this trial (empty list: it did not).
-            "degraded": bool(stats["degraded"] or self._degraded),
-            "degraded_by": stats["degraded"] + sorted(self._degraded, key=lambda d: (d["tick"], d["node"])),
-            "faults": self.injector.summary() if self.injector is not None else [],
-        }
-        if self.spec.metric == "survival_time":
-            weak = weakest_robot(self.cfg["world"], robots)
-            death = stats["death_time"][weak]
-            summary["weak_robot"] = weak
-            summary["survival_time"] = sim_time if death is None else death
-            summary["censored"] = death is None
-        return summary
+        degraded_by = stats["degraded"] + sorted(self._degraded, key=lambda d: (d["tick"], d["node"]))
+        return trial_summary(self.tree, self.strategy, self.hosting, stats, time.monotonic() - self.wall_start,
+                             self.spec.metric, self.cfg["world"], degraded_by=degraded_by,
+                             faults=self.injector.summary() if self.injector is not None else [])
 
     def close(self) -> int:
         return self.host.shutdown()
@@ -217,3 +186,43 @@ def weakest_robot(world: dict, names) -> str:
     """The robot with the lowest strength among `names` (the conflict metric's subject)."""
     strengths = {r["name"]: r["strength"] for r in world["robots"]}
     return min(names, key=lambda n: (strengths[n], n))
+
+
+def trial_summary(tree: str, strategy: str, hosting: str, stats: dict, wall: float, metric: str,
+                  world_cfg: dict, degraded_by=(), faults=()) -> dict:
+    """A trial's results in the --summary JSON form from ``stats`` (KheperaSimNode.stats():
+    World.stats() with the node's counters), for a Session and for the plain loop alike."""
+    sim_time = stats["trial_time"]
+    robots = list(stats["feedings"])
+    summary = {
+        "tree": tree,
+        "strategy": strategy,
+        "seed": stats["seed"],
+        "hosting": hosting,
+        "sim_time": sim_time,
+        "wall_time": wall,
+        "rtf": sim_time / wall if wall > 0 else math.inf,
+        "feedings": stats["feedings"][robots[0]] if len(robots) == 1 else stats["feedings"],
+        "alive": stats["alive"][robots[0]] if len(robots) == 1 else stats["alive"],
+        "trajectory_sha256": stats["trajectory_sha256"],
+        "robots": {r: {"feedings": stats["feedings"][r], "feeding_times": stats["feeding_times"][r],
+                       "alive": stats["alive"][r],
+                       "death_time": stats["death_time"][r], "energy": stats["energy"][r],
+                       "injury": stats["injury"][r]} for r in robots},
+        "command_timeouts": stats["command_timeouts"],
+        # Input from outside the run during this trial: refused (changed nothing) or a
+        # teleoperator's commands (docs/interfaces.md, "Run token").
+        "disturbed": stats["disturbed"],
+        "interference": stats["interference"],
+        # A last-resort wall-clock timeout changed this trial (empty list: it did not).
+        "degraded": bool(degraded_by),
+        "degraded_by": list(degraded_by),
+        "faults": list(faults),
+    }
+    if metric == "survival_time":
+        weak = weakest_robot(world_cfg, robots)
+        death = stats["death_time"][weak]
+        summary["weak_robot"] = weak
+        summary["survival_time"] = sim_time if death is None else death
+        summary["censored"] = death is None
+    return summary
