@@ -19,7 +19,7 @@ import subprocess
 import sys
 import time
 
-from . import figures, outputs, runconfig
+from . import outputs, runconfig
 from strategy_trees import viability
 from strategy_trees.registry import load_tree
 
@@ -387,6 +387,7 @@ class Evaluation:
     def figures(self, tree, cfg: dict, summary: dict, by_strategy: dict) -> None:
         """Foraging: feeding rates and typical paths; conflict: survival bars, Kaplan-Meier
         curves and the poses of a typical trial of the top strategy."""
+        from . import figures   # matplotlib: the parent's, not every trial worker's start-up
         values = {e["name"]: e["values"] for e in summary["strategies"]}
         typical = {s: typical_trial(recs, values[s], self.tree) for s, recs in by_strategy.items()}
         if tree.metric == "feeding_rate":

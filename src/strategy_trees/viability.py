@@ -11,7 +11,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+
+
+def _stats():
+    """scipy.stats, imported at first use: every trial worker imports this module (through
+    experiment_harness.evaluation) but only the parent tests, and importing scipy.stats
+    costs about a second of CPU."""
+    from scipy import stats
+    return stats
 
 
 def undefined(test: str, reason: str) -> dict:
@@ -40,23 +47,24 @@ def welch_one_sided(new, old) -> dict:
         return undefined("welch", f"both samples constant ({new[0]:.2f} vs {old[0]:.2f}): no variance to test")
     sign = 1.0
     if _constant(old):
-        result = stats.ttest_1samp(new, old[0], alternative="greater")
+        result = _stats().ttest_1samp(new, old[0], alternative="greater")
         test = f"one-sample t vs constant {old[0]:g}"
     elif _constant(new):
-        result = stats.ttest_1samp(old, new[0], alternative="less")
+        result = _stats().ttest_1samp(old, new[0], alternative="less")
         test, sign = f"one-sample t vs constant {new[0]:g}", -1.0  # t's sign: mean(new) - mean(old)
     else:
-        result = stats.ttest_ind(new, old, equal_var=False, alternative="greater")
+        result = _stats().ttest_ind(new, old, equal_var=False, alternative="greater")
         test = "welch"
     t, p = sign * float(result.statistic), float(result.pvalue)
     return {"test": test, "t": t, "p_one_sided": p, "confidence": 1.0 - p, "reason": None}
 
 
-def censored_data(times, censored) -> stats.CensoredData:
-    """Survival times with a flag per trial: True = alive at the trial's end (right-censored)."""
+def censored_data(times, censored):
+    """scipy.stats.CensoredData of survival times with a flag per trial: True = alive at the
+    trial's end (right-censored)."""
     times = np.asarray(times, float)
     flags = np.asarray(censored, bool)
-    return stats.CensoredData(uncensored=times[~flags], right=times[flags])
+    return _stats().CensoredData(uncensored=times[~flags], right=times[flags])
 
 
 def logrank_one_sided(new, new_censored, old, old_censored) -> dict:
@@ -71,7 +79,7 @@ def logrank_one_sided(new, new_censored, old, old_censored) -> dict:
     if all(new_censored) and all(old_censored):
         return {**undefined("logrank", "no deaths in either sample"), "z": None}
     with np.errstate(invalid="ignore", divide="ignore"):
-        result = stats.logrank(censored_data(new, new_censored), censored_data(old, old_censored),
+        result = _stats().logrank(censored_data(new, new_censored), censored_data(old, old_censored),
                                alternative="less")  # 'less': new's failure rate is lower
     z, p = float(result.statistic), float(result.pvalue)
     if not (math.isfinite(z) and math.isfinite(p)):
@@ -89,7 +97,7 @@ def kaplan_meier(times, censored) -> dict:
         return {"times": [], "survival": [], "median": None}
     if all(censored):
         return {"times": [0.0], "survival": [1.0], "median": None}
-    sf = stats.ecdf(censored_data(times, censored)).sf
+    sf = _stats().ecdf(censored_data(times, censored)).sf
     xs = [0.0] + [float(x) for x in sf.quantiles]
     ys = [1.0] + [float(y) for y in sf.probabilities]
     median = next((x for x, y in zip(xs, ys) if y <= 0.5 + 1e-12), None)
