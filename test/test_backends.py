@@ -119,6 +119,7 @@ def test_the_local_cluster_listens_on_loopback_only_and_jobs_keep_their_domains(
         monkeypatch.delenv(key, raising=False)          # restored after the test
     backend = backends.RayBackend(num_cpus=2)
     try:
+        backend.warm_up(2)                                  # two empty jobs, both exit 0
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         jobs = [backend.launch([sys.executable, "-c", JOB, "4", str(code)], dict(env, ROS_DOMAIN_ID=str(domain)))
                 for domain, code in ((121, 0), (122, 3))]

@@ -181,6 +181,15 @@ class RayBackend:
         overrides = {k: v for k, v in env.items() if os.environ.get(k) != v and k != "PYTHONPATH"}
         return RayJob(self._task.remote(list(argv[1:]), overrides, os.getcwd()))
 
+    def warm_up(self, workers: int) -> None:
+        """Run `workers` empty jobs at once, so that the cluster has started that many worker
+        processes (each sets up the runtime environment and imports this module once)
+        before anything is timed; a benchmark's first run would otherwise pay for them."""
+        jobs = [self.launch([sys.executable, "-c", "pass"], dict(os.environ)) for _ in range(workers)]
+        codes = [job.wait() for job in jobs]
+        if any(codes):
+            raise BackendError(f"the cluster's warm-up jobs failed: {jobs[0].stderr.read().strip()}")
+
     def stop(self, jobs) -> None:
         """Cancel running jobs (each stops its worker process), forcibly after STOP_GRACE."""
         running = [job for job in jobs if job.poll() is None]

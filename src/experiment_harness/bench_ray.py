@@ -3,11 +3,15 @@ worker and with two (issue 16: two local workers give about twice one worker's s
 
 Runs `trials` trials of the top strategy (`duration` simulated seconds each: by default
 the 120 s of evaluate.py's trials, since every job also pays its session's start-up once,
-which short trials would make the larger part of the wall time) as one job, then as two jobs, on one local cluster started beforehand (its start-up is not
-measured); `speedup` is the one-worker wall time over the two-worker one, measured in the
-same run. The same with the local backend (`local_speedup`) tells what the machine gives
-two jobs at the time: on a machine busy with other work a second worker gets no CPU of
-its own. Every trajectory hash must agree across all four (`same_trajectories`).
+which short trials would make the larger part of the wall time) as one job, then as two
+jobs, on one local cluster started beforehand. Neither the cluster's start-up nor that of
+its two worker processes is measured (`RayBackend.warm_up`). `speedup` is the one-worker
+wall time over the two-worker one, measured in the same run. The same with the local
+backend (`local_speedup`) tells what the machine gives two jobs at the time: on a machine
+busy with other work a second worker gets no CPU of its own. The four runs alternate
+between the backends (Ray one job, local one job, Ray two, local two), so that a change
+in the machine's load falls on both alike. Every trajectory hash must agree across all
+four (`same_trajectories`).
 """
 from __future__ import annotations
 
@@ -42,9 +46,10 @@ def run(trials: int = 4, duration: float = 120.0) -> dict:
     backend = backends.RayBackend(num_cpus=2)
     tmp = tempfile.mkdtemp(prefix="bench_ray_")
     try:
+        backend.warm_up(2)
         walls, hashes = {}, []
-        for name, where in (("ray", backend), ("local", None)):
-            for jobs in (1, 2):
+        for jobs in (1, 2):
+            for name, where in (("ray", backend), ("local", None)):
                 walls[name, jobs], h = _wall(where, jobs, trials, duration, os.path.join(tmp, f"{name}{jobs}"))
                 hashes.append(h)
     finally:
