@@ -7,9 +7,11 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH = os.path.join(REPO, "scripts", "bench.py")
+TICK_PERIOD = yaml.safe_load(open(os.path.join(REPO, "src", "khepera_sim", "defaults", "khepera.yaml")))["tick_period"]
 
 
 def bench(*args, timeout=900):
@@ -41,4 +43,9 @@ def test_stack_per_layer_reports_it_beside_single_hosting(tmp_path):
     # Both hostings drive the robot along the same path, and no last-resort timeout fired.
     assert result["same_trajectory"] is True and result["degraded"] is False
     assert result["target_rtf"] == 15.0 and result["target_met"] == (result["rtf_per_layer"] >= 15.0)
+    # CPU over every process of the trial: seven processes trading DDS messages cost more per
+    # tick than one, and the bound is what that CPU allows on the machine's cores.
+    assert result["cpu_ms_per_tick_per_layer"] > result["cpu_ms_per_tick_single"] > 0
+    assert result["rtf_cpu_bound_per_layer"] == pytest.approx(
+        1e3 * TICK_PERIOD / (result["cpu_ms_per_tick_per_layer"] / result["cores"]), rel=0.01)
     assert out.stdout.startswith("stack: {")

@@ -23,18 +23,45 @@ from types import SimpleNamespace
 STEADY_FROM = 20        # ticks: the steady-state per-tick costs leave out the start-up
 
 
-class _Clock:
-    """Wall and CPU time at every simulator tick (for the steady-state per-tick cost)."""
+def children_cpu(pids) -> float:
+    """CPU seconds (user + system) the live processes `pids` have used so far; Linux's
+    /proc/<pid>/stat (0.0 where it cannot be read: another system, a process gone)."""
+    ticks_per_s = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        total += int(fields[11]) + int(fields[12])         # utime, stime (clock ticks)
+    return total / ticks_per_s
 
-    def __init__(self):
+
+class _Clock:
+    """Wall and CPU time at every simulator tick (for the steady-state per-tick cost);
+    with `pids` (a callable giving the child processes) also the children's CPU time at
+    the STEADY_FROM-th tick, read again by `tree_cpu_per_tick` once the trial is over."""
+
+    def __init__(self, pids=None):
         self.first = self.last = None
         self.ticks = 0
+        self.pids = pids
+        self.tree_first = None
 
     def __call__(self, world) -> None:
         self.ticks += 1
         if self.ticks == STEADY_FROM:
             self.first = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
+            if self.pids is not None:
+                self.tree_first = time.process_time() + children_cpu(self.pids())
         self.last = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
+
+    def tree_cpu_per_tick(self) -> float:
+        """CPU s per tick of this process and its children after the first STEADY_FROM
+        ticks (call right after the trial: what follows its last tick is counted too)."""
+        now = time.process_time() + children_cpu(self.pids())
+        return (now - self.tree_first) / (self.last[3] - self.first[3])
 
     def per_tick(self):
         """(wall s, process CPU s, main-thread CPU s) per tick after the first STEADY_FROM ticks."""
@@ -58,19 +85,21 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
         extra.append(make)
     session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
                       extra_nodes=extra, hosting=hosting)
-    clock = _Clock()
+    clock = _Clock(session.host.pids)
     session.sim.on_tick.append(clock)
     try:
         cpu0 = time.process_time()
         summary = session.run_trial()
         cpu = time.process_time() - cpu0
+        tree_tick = clock.tree_cpu_per_tick()
         wall_tick, cpu_tick, thread_tick = clock.per_tick()
     finally:
         if "rec" in box:
             box["rec"].close()
         session.close()
     return {"rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
-            "cpu_tick": cpu_tick, "thread_tick": thread_tick, "sha": summary["trajectory_sha256"],
+            "cpu_tick": cpu_tick, "thread_tick": thread_tick, "tree_cpu_tick": tree_tick,
+            "sha": summary["trajectory_sha256"],
             "timeouts": summary["command_timeouts"], "degraded": summary["degraded"],
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
@@ -127,7 +156,7 @@ def run(duration: float = 120.0, repeats: int = 7, seed: int = 1, dds: bool = Tr
            "same_trajectory": len({r["sha"] for rs in runs.values() for r in rs}) == 1,
            "command_timeouts": sum(sum(r["timeouts"].values()) if isinstance(r["timeouts"], dict)
                                    else r["timeouts"] for rs in runs.values() for r in rs),
-           "messages_per_tick": round(runs["with"][0]["messages"] / (duration / 0.064), 1),
+           "messages_per_tick": round(runs["with"][0]["messages"] / (duration / cfg["robot"]["tick_period"]), 1),
            "tick_us_without": round(base["wall_tick"] * 1e6), "tick_cpu_us_without": round(base["cpu_tick"] * 1e6),
            "tick_thread_us_without": round(base["thread_tick"] * 1e6)}
     for mode in modes:
@@ -186,8 +215,12 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
     seconds apart (this machine's speed drifts between minutes). ``rtf_*``: simulated s /
     wall s of the trial, its start (every node's ack) included, best of the rounds;
     ``ms_per_tick_*``: steady-state wall time per tick (after the first ticks), best;
-    ``single_over``: each round's single-hosting RTF / the hosting's, median. Process CPU
-    time is not reported: the schemas run in child processes."""
+    ``single_over``: each round's single-hosting RTF / the hosting's, median.
+    ``cpu_ms_per_tick_*``: steady-state CPU time per tick of every process of the trial
+    (this one and the schema processes), best; ``rtf_cpu_bound_*``: the real-time factor
+    no scheduling could exceed with that much CPU per tick on this machine's cores
+    (tick period / (CPU per tick / cores)): the hosting's CPU cost per tick, not its
+    waiting, is what a target above that bound would have to cut."""
     from . import runconfig
     cfg = runconfig.load("foraging")
     _trial(cfg, 3.0, seed, None)                          # warm-up: imports, caches
@@ -196,6 +229,8 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
     ratios = sorted(single["rtf"] / multi["rtf"] for single, multi in rounds)
     key = hosting.replace("-", "_")
     best = max(multi["rtf"] for _, multi in rounds)
+    cpu_tick = min(multi["tree_cpu_tick"] for _, multi in rounds)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {"hosting": hosting, "duration": duration, "repeats": repeats,
             "loadavg": [round(x, 2) for x in os.getloadavg()],
             # four significant digits: a loaded machine's 0.2x keeps the ratio's precision
@@ -205,6 +240,10 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
             "ms_per_tick_single": round(1e3 * min(single["wall_tick"] for single, _ in rounds), 3),
             f"ms_per_tick_{key}": round(1e3 * min(multi["wall_tick"] for _, multi in rounds), 3),
             "single_over": round(ratios[len(ratios) // 2], 2),
+            "cpu_ms_per_tick_single": round(1e3 * min(single["tree_cpu_tick"] for single, _ in rounds), 3),
+            f"cpu_ms_per_tick_{key}": round(1e3 * cpu_tick, 3),
+            "cores": cores,
+            f"rtf_cpu_bound_{key}": _sig(cfg["robot"]["tick_period"] / (cpu_tick / cores)),
             # the same trajectory in every hosting, and no last-resort timeout changed one
             "same_trajectory": len({r["sha"] for pair in rounds for r in pair}) == 1,
             "degraded": any(r["degraded"] for pair in rounds for r in pair),
