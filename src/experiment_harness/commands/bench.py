@@ -7,7 +7,9 @@
                                                   and its floor with no ROS (single_over_floor)
     python scripts/bench.py stack --hosting per-node|per-layer
                                                   the same trial in that hosting beside single
-                                                  hosting, round by round (rtf_per_node, ...)
+                                                  hosting, round by round (rtf_per_node, ...),
+                                                  and the CPU per tick of all its processes
+                                                  with the rtf that CPU allows (rtf_cpu_bound_*)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
     python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, bare orjson
