@@ -100,10 +100,11 @@ def _free_pose(rng, world, others=()):
             return (float(x), float(y), yaw)
 
 
-def _cast(world, poses):
+def _cast(world, poses, n_cone=None):
+    n_cone = world.camera.pixels if n_cone is None else n_cone   # the camera's rays: culled
     n, k = len(poses), len(world._ray_bearings)
     t, hit, s = np.empty((n, k)), np.empty((n, k), dtype=np.int64), np.empty((n, k))
-    raycast.cast(np.array(poses), world._ray_bearings, world.segments, world._feeder_geometry,
+    raycast.cast(np.array(poses), world._ray_bearings, n_cone, world.segments, world._feeder_geometry,
                  world.robots[0].radius, t, hit, s)
     return t, hit, s
 
@@ -125,6 +126,31 @@ def test_cast_matches_pymunk_queries_on_random_poses(robots):
         assert np.array_equal(hit[~ambiguous], obj[~ambiguous]), poses
         checked += np.count_nonzero(~ambiguous)
     assert checked > 0.95 * 20 * robots * len(world._ray_bearings)  # the ambiguous rays are rare
+
+
+def test_culling_the_camera_wedge_changes_no_result():
+    # Objects outside the camera's wedge are not tested against its rays (raycast.cast):
+    # the same distances, objects and segment parameters, bit for bit, as testing every
+    # object against every ray (n_cone=0), also for robots close to each other, to the
+    # feeder and to the walls.
+    world = World(load_config(robot_overrides=NOISE_FREE), robots=2, seed=0)
+    rng = np.random.default_rng(11)
+    half = world.wcfg["arena"]["size"] / 2.0
+    r = world.robots[0].radius
+    feeder = np.asarray(world.feeder.position)
+    for trial in range(1000):
+        xy = rng.uniform(-half + r, half - r, (2, 2))
+        if trial % 3 == 0:
+            xy[0] = feeder + rng.uniform(-0.15, 0.15, 2)
+        if trial % 4 == 0:
+            xy[1] = xy[0] + rng.uniform(-0.1, 0.1, 2)
+        yaw = rng.uniform(-4.0, 4.0, 2)
+        if trial % 5 == 0:    # a wedge edge along an axis
+            yaw[0] = rng.choice([0.0, 0.5, -0.5, 1.0]) * math.pi - world.camera.fov / 2.0
+        poses = [(xy[i, 0], xy[i, 1], yaw[i]) for i in range(2)]
+        culled, full = _cast(world, poses), _cast(world, poses, n_cone=0)
+        for a, b in zip(culled, full):
+            assert np.array_equal(a, b, equal_nan=True), poses
 
 
 @pytest.mark.parametrize("feeder_full", [True, False])

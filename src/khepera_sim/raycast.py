@@ -36,7 +36,7 @@ from numba import njit as _numba_njit
 # Object index of "nothing hit".
 MISS = -1
 
-_CAST_SIG = ("void(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64,"
+_CAST_SIG = ("void(float64[:, ::1], float64[::1], int64, float64[:, ::1], float64[::1], float64,"
              " float64[:, ::1], int64[:, ::1], float64[:, ::1])")
 # error_model="numpy": x/0 gives inf/NaN as in numpy (a ray parallel to a segment), not an
 # exception; it also lets LLVM vectorise the inner loops over rays.
@@ -63,8 +63,14 @@ def njit(signature, cache=True, **options):
     return decorate
 
 
+# [rad] the camera's view, widened by this on either side, is the wedge an object must
+# reach into to be tested against the camera rays (`cast`): far more than any rounding of
+# the ray directions or of the cross products that test it (~1e-16 relative).
+CONE_MARGIN = 1e-6
+
+
 @njit(_CAST_SIG, **_JIT)
-def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
+def cast(poses, bearings, n_cone, segments, feeder, radius, t_out, hit_out, s_out):
     """Nearest hits of the rays `bearings` (K,) from each robot pose (n, 3) = (x, y, yaw).
 
     segments (M, 4): rows (ax, ay, ex, ey) for a + s e, s in [0, 1]. Circles: the feeder
@@ -72,12 +78,24 @@ def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
     distance along the ray (inf: nothing hit); hit_out the object (segment j, M for the
     feeder, M + 1 + i for robot i, MISS for nothing); s_out the segment parameter of the
     hit point (meaningless for circles and misses).
+
+    The first `n_cone` rays (the camera's) span a wedge of less than pi (else, or with
+    n_cone 0, nothing is culled): an object wholly outside one of its two edges, widened by
+    CONE_MARGIN, cannot be hit by any of them, so those rays skip it - the same results as
+    testing it (every test of such a ray would fail), bit for bit. A robot's own disc
+    contains its origin and is never hit (t < 0), so it is not tested.
     """
     n = poses.shape[0]
     n_rays = bearings.shape[0]
     m = segments.shape[0]
     dx = np.empty(n_rays)
     dy = np.empty(n_rays)
+    lo_b = np.inf
+    hi_b = -np.inf
+    for k in range(n_cone):
+        lo_b = min(lo_b, bearings[k])
+        hi_b = max(hi_b, bearings[k])
+    cull = n_cone > 0 and hi_b - lo_b + 2.0 * CONE_MARGIN < math.pi
     for o in range(n):
         ox = poses[o, 0]
         oy = poses[o, 1]
@@ -92,6 +110,12 @@ def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
             best[k] = np.inf
             best_j[k] = MISS
             best_s[k] = np.nan
+        # The wedge's edges: left (lx, ly), right (rx, ry); inside is right of the left edge
+        # (cross < 0) and left of the right edge (cross > 0).
+        lx = math.cos(yaw + hi_b + CONE_MARGIN)
+        ly = math.sin(yaw + hi_b + CONE_MARGIN)
+        rx = math.cos(yaw + lo_b - CONE_MARGIN)
+        ry = math.sin(yaw + lo_b - CONE_MARGIN)
         # Object by object, all rays in the inner loop (branch-free: it vectorises).
         for j in range(m):
             wx = segments[j, 0] - ox
@@ -99,30 +123,51 @@ def cast(poses, bearings, segments, feeder, radius, t_out, hit_out, s_out):
             ex = segments[j, 2]
             ey = segments[j, 3]
             wxe = wx * ey - wy * ex
-            for k in range(n_rays):
-                inv = 1.0 / (dx[k] * ey - dy[k] * ex)
-                t = wxe * inv
-                s = (wx * dy[k] - wy * dx[k]) * inv
-                # NaN/inf from parallel rays fail these comparisons.
-                ok = (t > 0.0) & (abs(s - 0.5) <= 0.5) & (t < best[k])
-                best[k] = t if ok else best[k]
-                best_j[k] = j if ok else best_j[k]
-                best_s[k] = s if ok else best_s[k]
+            bx = wx + ex                        # the segment's ends: (wx, wy), (bx, by)
+            by = wy + ey
+            # The camera's rays, unless culled, then the rest (two loops with fixed bounds
+            # vectorise better than one from a variable start).
+            seen = not (cull and ((lx * wy - ly * wx > 0.0 and lx * by - ly * bx > 0.0)
+                                  or (rx * wy - ry * wx < 0.0 and rx * by - ry * bx < 0.0)))
+            for part in range(2):
+                if part == 0 and not seen:
+                    continue
+                lo, hi = (0, n_cone) if part == 0 else (n_cone, n_rays)
+                for k in range(lo, hi):
+                    inv = 1.0 / (dx[k] * ey - dy[k] * ex)
+                    t = wxe * inv
+                    s = (wx * dy[k] - wy * dx[k]) * inv
+                    # NaN/inf from parallel rays fail these comparisons.
+                    ok = (t > 0.0) & (abs(s - 0.5) <= 0.5) & (t < best[k])
+                    best[k] = t if ok else best[k]
+                    best_j[k] = j if ok else best_j[k]
+                    best_s[k] = s if ok else best_s[k]
         for c in range(n + 1):
             if c == 0:
                 fx = ox - feeder[0]
                 fy = oy - feeder[1]
-                cc = fx * fx + fy * fy - feeder[2] * feeder[2]
+                r = feeder[2]
+            elif c == o + 1:
+                continue                        # its own disc
             else:
                 fx = ox - poses[c - 1, 0]
                 fy = oy - poses[c - 1, 1]
-                cc = fx * fx + fy * fy - radius * radius
-            for k in range(n_rays):
-                b = fx * dx[k] + fy * dy[k]
-                t = -b - math.sqrt(b * b - cc)  # NaN: the line misses the circle
-                ok = (t > 0.0) & (t < best[k])
-                best[k] = t if ok else best[k]
-                best_j[k] = m + c if ok else best_j[k]
+                r = radius
+            cc = fx * fx + fy * fy - r * r
+            # The centre is at (-fx, -fy) from the origin: the disc is outside an edge if its
+            # centre is farther than r beyond it (the edges are unit vectors).
+            reach = r * (1.0 + 1e-9) + 1e-12
+            seen = not (cull and (ly * fx - lx * fy > reach or ry * fx - rx * fy < -reach))
+            for part in range(2):
+                if part == 0 and not seen:
+                    continue
+                lo, hi = (0, n_cone) if part == 0 else (n_cone, n_rays)
+                for k in range(lo, hi):
+                    b = fx * dx[k] + fy * dy[k]
+                    t = -b - math.sqrt(b * b - cc)  # NaN: the line misses the circle
+                    ok = (t > 0.0) & (t < best[k])
+                    best[k] = t if ok else best[k]
+                    best_j[k] = m + c if ok else best_j[k]
 
 
 @njit("void(int64[:, ::1], float64[:, ::1], int64, float64[:, :, ::1], float64[:, ::1], float64[:, ::1],"
@@ -216,9 +261,9 @@ def sense_rays(poses, bearings, segments, feeder, radius, seg_colours, seg_bound
                cam_noise_sd, ir_constants, t, hit, s, images, ir, work):
     """`cast` of every ray, the noisy pixels of the first n_px (`pixels`) and the IR exponent
     of the rest (`ir_exponent`, distance into ir[0], exponent into work)."""
-    cast(poses, bearings, segments, feeder, radius, t, hit, s)
     n_ir = ir.shape[2]
     n_px = bearings.shape[0] - n_ir
+    cast(poses, bearings, n_px, segments, feeder, radius, t, hit, s)
     ir_exponent(t, n_px, radius, ir_constants[_K_VALUE], ir_constants[_SCALE], ir[0], work)
     pixels(hit, s, n_px, seg_colours, seg_bounds, circle_colours, noise, n_ir, cam_noise_sd, images)
 
