@@ -17,11 +17,29 @@ import selectors
 import signal
 import subprocess
 import sys
+import threading
 import time
 
-from . import figures, outputs, runconfig
-from strategy_trees import viability
+from . import outputs, runconfig
 from strategy_trees.registry import load_tree
+
+# The statistics (strategy_trees.viability: scipy.stats) and the figures (matplotlib) are
+# the parent's, at the end of a run: imported where used, not here. A worker process
+# (``python -m experiment_harness.evaluation worker``) never needs them, and they cost it
+# about 1.8 s of CPU at start-up; the parent starts its workers without them and loads them
+# while the workers run (preload_outputs).
+
+
+def preload_outputs() -> threading.Thread:
+    """Import the statistics and figure modules in a background thread (the parent does so
+    once its workers run, so that writing the outputs does not wait for the imports)."""
+    def load():
+        from strategy_trees import viability  # noqa: F401
+        from . import figures  # noqa: F401
+
+    thread = threading.Thread(target=load, name="preload-outputs", daemon=True)
+    thread.start()
+    return thread
 
 POSE_EVERY = 4  # keep every 4th tick of the pose trace for the path figures
 
@@ -241,6 +259,7 @@ class Evaluation:
         self.backend = backend  # None: worker processes here; else where they run (backends.RayBackend)
         self.params_file = params_file  # None: the tree's parameter file
         self.log = TrialLog(out)
+        self._preload = None  # the thread importing the output modules (preload_outputs)
 
     def planned(self) -> dict[str, list[int]]:
         """strategy -> seeds of every trial this evaluation consists of."""
@@ -294,6 +313,8 @@ class Evaluation:
                 continue
             self.procs.append(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                text=True, start_new_session=True))
+        if self._preload is None:
+            self._preload = preload_outputs()   # while the workers run
 
     def collect(self) -> int:
         """Read every worker's lines until all exit; returns the number of failed workers."""
@@ -353,6 +374,9 @@ class Evaluation:
     def write(self, cfg: dict) -> dict:
         """summary.json, table.md (horizons.md) and the figures in `out`; trials.jsonl and
         poses.jsonl were written as the trials came."""
+        if self._preload is not None:
+            self._preload.join()       # one importer at a time
+        from strategy_trees import viability
         tree = load_tree(self.tree)
         by_strategy = group_by_strategy(tree, self.lines)
         summary = self.statistics(tree, by_strategy)
@@ -371,6 +395,7 @@ class Evaluation:
     def statistics(self, tree, by_strategy: dict) -> dict:
         """The summary document: per strategy its values, seeds, mean rtf and the tests
         (conflict: censored counts, flags, log-rank and Kaplan-Meier too)."""
+        from strategy_trees import viability
         values = {s: [metric_of(self.tree, r["summary"]) for r in recs] for s, recs in by_strategy.items()}
         extra, censored = {}, None
         for s, recs in by_strategy.items():
@@ -387,6 +412,7 @@ class Evaluation:
     def figures(self, tree, cfg: dict, summary: dict, by_strategy: dict) -> None:
         """Foraging: feeding rates and typical paths; conflict: survival bars, Kaplan-Meier
         curves and the poses of a typical trial of the top strategy."""
+        from . import figures
         values = {e["name"]: e["values"] for e in summary["strategies"]}
         typical = {s: typical_trial(recs, values[s], self.tree) for s, recs in by_strategy.items()}
         if tree.metric == "feeding_rate":
