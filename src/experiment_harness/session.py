@@ -90,6 +90,7 @@ class Session:
         # the collector's sight, a full collection during a trial takes ~1 ms, not ~100 ms.
         gc.freeze()
         self.wall_start = time.monotonic()
+        self._degraded_mark = self._degraded_written()
 
     @property
     def sim(self) -> KheperaSimNode:
@@ -131,6 +132,7 @@ class Session:
         if self.injector is not None:
             self.injector.revive()  # every trial starts healthy
         self.wall_start = time.monotonic()
+        self._degraded_mark = self._degraded_written()
         return self.sim.reset(seed)
 
     def run_trial(self, timeout: float | None = None, on_progress=None, progress_every: float = 0.25,
@@ -159,9 +161,20 @@ class Session:
                 on_progress(self)
                 next_progress = time.monotonic() + progress_every
         # Degraded reports of the last ticks may still be on their way (they only matter
-        # when a last-resort timeout fired): take what has arrived.
-        self.host.spin_until(lambda: False, 0.05)
+        # when a last-resort timeout fired): take what has arrived. Not needed when every
+        # schema node is one of ours and none has written one: nothing can be on its way
+        # (saves 50 ms of idle wall time per trial).
+        written = self._degraded_written()
+        if written is None or written != self._degraded_mark:
+            self.host.spin_until(lambda: False, 0.05)
         return self.summary()
+
+    def _degraded_written(self):
+        """How many degraded reports this process's schema nodes have written, or None when
+        some schema node is not ours to count (other processes, fault injection)."""
+        if self.host.supervisor is not None or self.injector is not None:
+            return None
+        return sum(getattr(node, "degraded_reports", 0) for node in self.host.nodes)
 
     def summary(self) -> dict:
         """The trial's results in the --summary JSON form (plus per-robot detail)."""

@@ -370,6 +370,21 @@ def _merge(base, overrides, path=""):
     return base
 
 
+# text -> what yaml.safe_load made of it: a process loads the same two files for every
+# session (the runner's configuration, then each session's simulator), and parsing them is
+# most of the cost (~40 ms each); each caller gets its own copy.
+_PARSED: dict = {}
+
+
+def _parsed(text: str):
+    raw = _PARSED.get(text)
+    if raw is None:
+        raw = _PARSED[text] = yaml.safe_load(text)
+        if len(_PARSED) > 32:              # a bounded cache: tests load many files
+            del _PARSED[next(iter(_PARSED))]
+    return copy.deepcopy(raw)
+
+
 def load_yaml(path, spec, semantic=None, overrides=None) -> dict:
     """Read `path`, apply `overrides` (nested dict), validate against `spec`; ConfigError on failure."""
     path = Path(path)
@@ -379,7 +394,7 @@ def load_yaml(path, spec, semantic=None, overrides=None) -> dict:
     except OSError as exc:
         raise ConfigError(f"{shown}: cannot read file: {exc.strerror}") from None
     try:
-        raw = yaml.safe_load(text)
+        raw = _parsed(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -18,7 +18,7 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 import rclpy
 
 from .graph import Graph
-from .node import SchemaNode
+from .node import SchemaNode, graph_specs
 from .transport import LocalBus
 
 MODES = ("single", "per-layer", "per-node")
@@ -239,12 +239,13 @@ class Host:
                           if only is None or f"{g.robot}/{n}" in only}
                 self.bus = LocalBus(hosted, local_inputs=local_inputs) if local_bus else None
                 for graph in self.graphs:
+                    specs = graph_specs(graph, percept_topics)
                     for name in graph.schemas:
                         if only is not None and f"{graph.robot}/{name}" not in only:
                             continue      # hosted elsewhere (or deliberately absent)
                         self._add(SchemaNode(graph, name, context=self.context, silent_timeout=silent_timeout,
                                              percept_timeout=percept_timeout, local_bus=self.bus,
-                                             run_token=run_token, percept_topics=percept_topics))
+                                             run_token=run_token, percept_topics=percept_topics, specs=specs))
             else:
                 self._start_children(mode, silent_timeout, percept_timeout, child_log, install_signal_handlers)
             for factory in extra_nodes:

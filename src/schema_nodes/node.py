@@ -106,6 +106,13 @@ def _frozen(answer: codec.Percept) -> codec.Percept:
     return answer._replace(percept=freeze(answer.percept), previous=previous)
 
 
+def graph_specs(graph, percept_topics: bool = True) -> dict:
+    """{schema: ProtocolSpec.from_graph(graph, schema)} for every schema of ``graph`` (default
+    timeouts, no inputs): what a SchemaNode reads of the other schemas' specs. A Host makes
+    it once per graph (``specs=``) rather than every node once per schema."""
+    return {n: ProtocolSpec.from_graph(graph, n, percept_topics=percept_topics) for n in graph.schemas}
+
+
 class SchemaNode(Node):
     """One schema of ``graph`` as a ROS node (``schema`` is ``graph.schemas[name]``).
 
@@ -120,7 +127,7 @@ class SchemaNode(Node):
     def __init__(self, graph, name: str, *, context=None, silent_timeout: float = 30.0,
                  percept_timeout: float = 20.0, enable_rosout: bool = True, local_percepts: bool = True,
                  percept_topics: bool = True, local_bus: Optional[LocalBus] = None,
-                 run_token: Optional[RunToken] = None):
+                 run_token: Optional[RunToken] = None, specs: Optional[dict] = None):
         # Parameter services on (ros2 param), simulated time (the simulator's /clock), logs to /rosout.
         super().__init__(name, namespace="/" + graph.robot, context=context, enable_rosout=enable_rosout,
                          parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)])
@@ -156,11 +163,12 @@ class SchemaNode(Node):
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
         self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
+        self.degraded_reports = 0       # DEGRADED_TOPIC messages this node has written
 
         # Outputs. ``local``: the subscriptions of nodes on our bus, which hear us in-process.
         # The other schemas' specs (every node of a run reads percept topics alike).
-        others = {n: ProtocolSpec.from_graph(graph, n, percept_topics=percept_topics)
-                  for n in graph.schemas if n != name}
+        specs = graph_specs(graph, percept_topics) if specs is None else specs
+        others = {n: sp for n, sp in specs.items() if n != name}
         self._local_sources = {n for n in (*self.spec.sources, *self.spec.waits, *self.spec.suppressors) if local(n)}
         local_readers = sum(1 for n, sp in others.items() if local(n) and (name in sp.sources or name in sp.waits))
         self._act_pub = CountedPublisher(self, String, activation_topic(self.robot, name), LOCKSTEP_QOS,
@@ -554,6 +562,7 @@ class SchemaNode(Node):
             elif kind is Log:
                 self._log.warn(action.key, action.message)
             elif kind is Degraded:
+                self.degraded_reports += 1
                 self._degraded_pub.publish(String(data=json.dumps(
                     {"trial": self._trial, "node": f"/{self.robot}/{self.schema.name}", "tick": action.tick,
                      "reason": action.reason})))

@@ -49,7 +49,9 @@ def load_tree(spec: str) -> StrategyTree:
 
 
 def _load_named(name: str) -> StrategyTree:
-    trees = available_trees()
+    # A built-in name wins over any plug-in of that name (available_trees), so it needs no
+    # scan of the installed distributions' entry points (~50 ms, once per Session).
+    trees = {name: BUILTIN[name]} if name in BUILTIN else available_trees()
     if name not in trees:
         raise UnknownTree(f"unknown strategy tree {name!r}; valid trees: {', '.join(trees)} "
                           "(or a path to a Python file that defines TREE)")
