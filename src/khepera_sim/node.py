@@ -443,11 +443,16 @@ class KheperaSimNode(Node):
 
     # ------------------------------------------------------------ ticks
 
-    def _emit(self, out: SensorOutput, data: bytes) -> None:
-        if out.needed:
-            out.write(data)
-        for tap in self.taps:
-            tap(out.topic, data)
+    def _emit(self, out: SensorOutput, *fields) -> None:
+        """Write ``out``'s message of this tick (``out.pack(*fields)``) to DDS and the taps,
+        packed only if one of them takes it (in-process readers get the message objects)."""
+        needed, taps = out.needed, self.taps
+        if needed or taps:
+            data = out.pack(*fields)
+            if needed:
+                out.write(data)
+            for tap in taps:
+                tap(out.topic, data)
 
     def _publish_tick(self):
         world = self.world
@@ -462,19 +467,19 @@ class KheperaSimNode(Node):
             outs, msgs = self._outs[name], self._msgs[name]
             # float32 as the messages carry them (the in-process readers see the same values)
             for out, m, value in zip(outs["ir"], msgs["ir"], r.ir_range.astype(np.float32).tolist()):
-                emit(out, out.pack(sec, nsec, value))
+                emit(out, sec, nsec, value)
                 if out.local:
                     m.header.stamp = stamp
                     m.range = value
             out, data = outs["camera"], r.image.tobytes()
-            emit(out, out.pack(sec, nsec, data))
+            emit(out, sec, nsec, data)
             if out.local:
                 img = msgs["camera"]
                 img.header.stamp = stamp
                 img.data = data
             out, (x, y, yaw) = outs["pose"], r.pose
             qz, qw = math.sin(yaw / 2), math.cos(yaw / 2)
-            emit(out, out.pack(sec, nsec, x, y, 0.0, 0.0, 0.0, qz, qw))
+            emit(out, sec, nsec, x, y, 0.0, 0.0, 0.0, qz, qw)
             if out.local:
                 m = msgs["pose"]
                 m.header.stamp = stamp
@@ -483,14 +488,14 @@ class KheperaSimNode(Node):
             self._publish_energy(name, r.energy, True, r.charging, stamp)
             # x: injury so far, y: injury received in the last tick, z: own strength.
             out = outs["injury"]
-            emit(out, out.pack(sec, nsec, r.injury, r.injury_received, r.strength))
+            emit(out, sec, nsec, r.injury, r.injury_received, r.strength)
             if out.local:
                 inj = msgs["injury"]
                 inj.header.stamp = stamp
                 inj.vector.x, inj.vector.y, inj.vector.z = r.injury, r.injury_received, r.strength
             if local is not None:
                 local.extend((out.topic, msg) for out, msg in self._sensors[name] if out.local)
-        emit(self._clock_out, cdr.pack_clock(sec, nsec))
+        emit(self._clock_out, sec, nsec)
         if world.trial_tick % self._markers_every == 0:
             # The scenery every 8th time only (markers stay in RViz until replaced).
             self._publish_markers(stamp, static=world.trial_tick % (8 * self._markers_every) == 0)
@@ -523,7 +528,7 @@ class KheperaSimNode(Node):
         percentage = f32(float(energy) / float(self.world.metabolism.max))
         status = (BatteryState.POWER_SUPPLY_STATUS_CHARGING if charging
                   else BatteryState.POWER_SUPPLY_STATUS_DISCHARGING)
-        self._emit(out, out.pack(stamp.sec, stamp.nanosec, charge, percentage, status, alive))
+        self._emit(out, stamp.sec, stamp.nanosec, charge, percentage, status, alive)
         if out.local:
             bat = self._msgs[name]["energy"]
             bat.header.stamp = stamp
