@@ -348,6 +348,8 @@ class Evaluation:
             if proc.wait() != 0:
                 failed += 1
         self.log.close()
+        if self._preload is not None:
+            self._preload.join()           # no import left running behind the caller's back
         return failed
 
     def stop(self) -> None:
