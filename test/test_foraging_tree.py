@@ -395,3 +395,44 @@ def test_obstacle_memory_records_the_avoidance_turn():
     turn_away = TurnAway("turn_away", params={"turn_rate": 2.5})
     assert turn_away.evaluate(ctx_for(turn_away, {"obstacle_sense": left}))["angular"] == -2.5
     assert memory.evaluate(ctx_for(memory, {}), state) == state  # kept once the obstacle is gone
+
+
+def test_a_location_is_defined_by_the_landmarks_at_or_around_it():
+    # Wall panels at the middle of each wall of a 2 x 1 m arena.
+    world = {"arena": {"size": [2.0, 1.0]},
+             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
+                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
+                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
+                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    # Between two landmarks along the boundary: both define it (the lap passes west_1,
+    # then the point, then north_1).
+    assert foraging.location_landmarks(world, {"x": -0.8, "y": 0.4}, 0.25) == ("north_1", "west_1")
+    assert foraging.location_landmarks(world, {"x": 0.8, "y": -0.4}, 0.25) == ("east_1", "south_1")
+    # At a landmark: that landmark alone.
+    assert foraging.location_landmarks(world, {"x": 0.85, "y": 0.05}, 0.25) == ("east_1",)
+    # A point in the interior (farther than the radius from the walls) is defined by none.
+    assert foraging.location_landmarks(world, {"x": 0.3, "y": 0.0}, 0.25) == ()
+
+
+def test_the_position_is_in_view_when_a_landmark_that_defines_it_is(cfg):
+    world = {"arena": {"size": [2.0, 1.0]},
+             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
+                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
+                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
+                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    params = {"speed": 0.1, "visible_margin": 0.0, "landmark_radius": 0.25, "recall": 3.0, "arrived": 0.15,
+              "camera": cfg["robot"]["camera"], "world": world}
+    feeder = {"x": -0.8, "y": 0.4}           # between west_1 and north_1
+    # From the south-east, heading north: the position lies 63 degrees to the left, just out of
+    # the 120-degree view, but north_1, which defines it, is in view: the approach turns to it.
+    pose = {"x": 0.6, "y": -0.3, "yaw": math.pi / 2}
+    expected = foraging.bearing_from(pose, feeder["x"], feeder["y"])
+    assert abs(expected) > math.radians(60)
+    seen = {"pose": pose, "landmarks": {"north_1": {"bearing": 0.6, "width": 0.1}}}
+    assert foraging.visible_bearing(seen, feeder, None, 10.0, params) == pytest.approx(expected)
+    # Only landmarks that do not define it in view: not in view.
+    other = {"pose": pose, "landmarks": {"east_1": {"bearing": -0.9, "width": 0.1}}}
+    assert foraging.visible_bearing(other, feeder, None, 10.0, params) is None
+    # Without a fix and without the view memory's offsets: where the defining landmark is.
+    unfixed = {"pose": None, "landmarks": {"north_1": {"bearing": 0.6, "width": 0.1}}}
+    assert foraging.visible_bearing(unfixed, feeder, None, 10.0, params) == pytest.approx(0.6)

@@ -165,10 +165,11 @@ class ApproachFullFeedersDrive(Drive):
 class ApproachVisibleFeederPositionDrive(Drive):
     """With low energy, head for the remembered feeding position when it is in view.
 
-    A location is defined by the visible landmarks (paper 5.2): with a position fix, the
-    position is in view when its bearing lies in the field of view; without one (most
-    headings give no fix), the position is in view where the feeder view memory put it
-    relative to a landmark still in view, or, near a landmark, where that landmark is.
+    A location is defined by the visible landmarks (paper 5.2): the position is in view
+    when a landmark that defines its location is in view (`location_landmarks`: the
+    landmark it is at, or the two between which it lies along the boundary), or when its
+    own bearing lies in the field of view (with a fix), or where the feeder view memory
+    put it relative to a landmark still in view (without one: most headings give no fix).
     Once in view, the approach goes on straight ahead for `recall` seconds when the
     landmarks stop giving a bearing (no fix, no landmark of the last fix in view), unless
     an obstacle turned the robot away since: then the exploration takes over.
@@ -198,20 +199,62 @@ class ApproachVisibleFeederPositionDrive(Drive):
 
 
 def visible_bearing(position, feeder, view, now, p):
-    """The remembered position's bearing when it is in view, else None (the drive's rule)."""
+    """The remembered position's bearing when it is in view, else None (the drive's rule).
+
+    A location is defined by landmarks (`location_landmarks`), and a location is in view
+    when one of the landmarks that define it is (paper 5.2: "the information available in
+    a position percept also indicated which locations were currently visible"), or when
+    the position's own bearing lies in the field of view. The bearing returned is the
+    position's: from the fix; without one, from its offset to a landmark in view (the
+    view memory's), or where the landmarks that define it are."""
     if not position:
         return None
     pose = position["pose"]
+    landmarks = position["landmarks"]
     half_fov = math.radians(p["camera"]["fov_deg"]) / 2.0 - p["visible_margin"]
+    marked = [name for name in location_landmarks(p["world"], feeder, p["landmark_radius"]) if name in landmarks]
     if not pose:
-        bearing = unfixed_bearing(position["landmarks"], view, now, p["recall"],
+        bearing = unfixed_bearing(landmarks, view, now, p["recall"],
                                   landmark_near(p["world"], feeder, p["landmark_radius"]))
-        return bearing if bearing is not None and abs(bearing) <= half_fov else None
+        if bearing is not None and (abs(bearing) <= half_fov or marked):
+            return bearing
+        if marked:
+            return circular_mean([landmarks[name]["bearing"] for name in marked])
+        return None
     bearing = bearing_from(pose, feeder["x"], feeder["y"])
     # Standing at the position counts as seeing it: the robot stays there (turning on
     # the spot) until the feeder shows up full, instead of exploring on.
     here = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"]) < p["arrived"]
-    return bearing if abs(bearing) <= half_fov or here else None
+    return bearing if abs(bearing) <= half_fov or here or marked else None
+
+
+def location_landmarks(world, point, radius) -> tuple:
+    """The landmarks that define the location of `point` (a position on the robot's map):
+    the landmark it is at (within `radius` of its reference point), else, for a point on
+    the lap (within `radius` of the walls), the two between which it lies along the
+    boundary: the nearest counter-clockwise and the nearest clockwise by direction from
+    the arena centre (the lap passes the first, then the point, then the second). A point
+    in the interior is defined by no landmark: it is in view only by its own bearing."""
+    near = landmark_near(world, point, radius)
+    if near:
+        return (near,)
+    if not near_boundary(point, world, radius):
+        return ()
+    cx, cy, _, _ = arena_extent(world)
+    here = math.atan2(point["y"] - cy, point["x"] - cx)
+
+    def angle(name):
+        x, y = landmark_point(world, name)
+        return math.atan2(y - cy, x - cx)
+
+    names = [l["name"] for l in world["landmarks"]]
+    before = min(names, key=lambda n: ((angle(n) - here) % (2.0 * math.pi), n))
+    after = min(names, key=lambda n: ((here - angle(n)) % (2.0 * math.pi), n))
+    return tuple(sorted({before, after}))
+
+
+def circular_mean(angles) -> float:
+    return math.atan2(sum(math.sin(a) for a in angles), sum(math.cos(a) for a in angles))
 
 
 def unfixed_bearing(landmarks, view, now, recall, near):

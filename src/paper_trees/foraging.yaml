@@ -69,7 +69,10 @@ approach_visible_feeder_position:
   visible_margin: 0.0         # the remembered position must lie this far inside the field of view
   arrived: 0.15               # closer than this to the position counts as seeing it
   recall: 3.0                 # [s] without a fix, the position is seen relative to the landmarks of the last fix this long
-  # derived: landmark_radius - without a position fix, a remembered position within this of
-  #   a landmark's reference point is in view where that landmark is: the exploration's
-  #   reach_distance (the same "at a landmark"). Only ~60% of poses give a fix, and with the
-  #   fix alone the drive lost control every few ticks on the way back.
+  # derived: landmark_radius - which landmarks define the remembered position's location
+  #   (paper 5.2: a location is defined in terms of the visible landmarks): within this of a
+  #   landmark's reference point, that landmark (without a fix the position is then in view
+  #   where that landmark is); farther from every landmark but this close to the walls, the
+  #   two landmarks between which it lies along the boundary; in the interior none. The
+  #   position is in view when a landmark that defines it is, or its bearing is in the field
+  #   of view. The exploration's reach_distance (the same "at a landmark", "on the lap").
