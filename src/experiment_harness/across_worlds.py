@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from strategy_trees.viability import holds, percent_down
 
 from .runconfig import ConfigError
 
@@ -40,7 +41,6 @@ def _level_key(prefix: str, level: float) -> str:
 def step_row(name: str, pred: str, per_world: list[dict], pooled: dict) -> dict:
     """One step of the tree across worlds: the worlds where it holds per level (t-test,
     and log-rank for survival times), the undefined ones, and the pooled means."""
-    from strategy_trees.viability import holds  # scipy.stats: imported when used (see evaluation.py)
     tests = [e["vs_predecessor"] for e in per_world]
     row = {"strategy": name, "predecessor": pred, "worlds": len(per_world),
            "confidence": [t["confidence"] if t else None for t in tests],
@@ -94,7 +94,6 @@ def document(tree, worlds: list[tuple[str, str, dict]]) -> dict:
 
 def markdown(doc: dict) -> str:
     """worlds.md: per step, the worlds where it holds; per world, each step's confidence."""
-    from strategy_trees.viability import percent_down  # scipy.stats: imported when used (see evaluation.py)
     n = len(doc["worlds"])
     survival = any("logrank_confidence" in r for r in doc["steps"])
     levels = " | ".join(f"holds at {percent_down(lv)}" for lv in doc["levels"])
@@ -125,7 +124,6 @@ def markdown(doc: dict) -> str:
 
 
 def _world_cell(entry: dict | None) -> str:
-    from strategy_trees.viability import percent_down  # scipy.stats: imported when used (see evaluation.py)
     if not entry or not entry.get("vs_predecessor"):
         return ""
     vs = entry["vs_predecessor"]

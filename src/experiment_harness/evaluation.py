@@ -21,21 +21,21 @@ import threading
 import time
 
 from . import outputs, runconfig
+from strategy_trees import viability
 from strategy_trees.registry import load_tree
 
-# The statistics (strategy_trees.viability: scipy.stats) and the figures (matplotlib) are
-# the parent's, at the end of a run: imported where used, not here. A worker process
-# (``python -m experiment_harness.evaluation worker``) never needs them, and they cost it
-# about 1.8 s of CPU at start-up; the parent starts its workers without them and loads them
-# while the workers run (preload_outputs).
+# scipy.stats (strategy_trees.viability imports it at its first test) and the figures
+# (matplotlib) are the parent's, at the end of a run: imported where used, not here. A
+# worker process (``python -m experiment_harness.evaluation worker``) never needs them, and
+# they cost it about 1.8 s of CPU at start-up; the parent starts its workers without them
+# and loads them while the workers run (preload_outputs).
 
 
 def preload_outputs() -> threading.Thread:
     """Import the statistics and figure modules in a background thread (the parent does so
     once its workers run, so that writing the outputs does not wait for the imports)."""
     def load():
-        import scipy.stats  # noqa: F401 - viability imports it at its first test
-        from strategy_trees import viability  # noqa: F401
+        import scipy.stats  # noqa: F401
         from . import figures  # noqa: F401
 
     thread = threading.Thread(target=load, name="preload-outputs", daemon=True)
@@ -379,7 +379,6 @@ class Evaluation:
         poses.jsonl were written as the trials came."""
         if self._preload is not None:
             self._preload.join()       # one importer at a time
-        from strategy_trees import viability
         tree = load_tree(self.tree)
         by_strategy = group_by_strategy(tree, self.lines)
         summary = self.statistics(tree, by_strategy)
@@ -398,7 +397,6 @@ class Evaluation:
     def statistics(self, tree, by_strategy: dict) -> dict:
         """The summary document: per strategy its values, seeds, mean rtf and the tests
         (conflict: censored counts, flags, log-rank and Kaplan-Meier too)."""
-        from strategy_trees import viability
         values = {s: [metric_of(self.tree, r["summary"]) for r in recs] for s, recs in by_strategy.items()}
         extra, censored = {}, None
         for s, recs in by_strategy.items():
