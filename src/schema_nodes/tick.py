@@ -114,12 +114,16 @@ MAX_AHEAD = 64
 class _TickBuffer:
     """Everything received for one tick."""
 
-    __slots__ = ("tick", "first_seen", "levels", "waits", "reports", "inputs", "requesting",
+    __slots__ = ("tick", "first_seen", "levels", "waits", "reports", "inputs", "missing", "requesting",
                  "request_time", "pending", "percepts", "decision", "published")
 
-    def __init__(self, tick: int, now: float):
+    def __init__(self, tick: int, now: float, missing: int):
         self.tick = tick
         self.first_seen = now
+        # Reports still to come (sources, waits, suppressors, inputs): only known names are
+        # stored, each once, so the tick is complete at 0. Why a count: completeness is
+        # checked on every report (~100 per tick in a foraging graph).
+        self.missing = missing
         self.levels: Dict[str, float] = {}
         self.waits: Dict[str, float] = {}
         self.reports: Dict[str, tuple] = {}
@@ -143,7 +147,7 @@ class TickProtocol:
         self._inputs = set(spec.inputs)
         self._topic_providers = set(spec.topic_providers)
         # Fixed per schema; _advance runs for every report, so read these once here.
-        self._counts = (len(self._sources), len(self._waits), len(self._suppressors), len(self._inputs))
+        self._expected = len(self._sources) + len(self._waits) + len(self._suppressors) + len(self._inputs)
         self._weights = tuple(spec.sources.items())
         self._provider_modes = tuple(spec.providers.items())
         self.reset(None)
@@ -172,7 +176,7 @@ class TickProtocol:
         if self.last_done is not None and tick > self.last_done + MAX_AHEAD:
             self._future = tick          # logged (rate-limited) by poll()
             return None
-        buf = self._buffers[tick] = _TickBuffer(tick, now)
+        buf = self._buffers[tick] = _TickBuffer(tick, now, self._expected)
         # The silent timeout runs from the *latest* report of the tick: a source that is late
         # because its own upstream timed out is not mistaken for a silent one.
         buf.first_seen = now
@@ -188,14 +192,7 @@ class TickProtocol:
         """True if ``buf`` still misses a report and no known-silent source could fill it:
         then a report to it cannot let any tick settle (the lower ones are waiting for
         their own reports or percepts), so _advance need not run."""
-        return not self._silent and not self._gone and self._short(buf)
-
-    def _short(self, buf: _TickBuffer) -> bool:
-        """True if ``buf`` lacks a report (only known names are ever stored, so equal
-        sizes mean complete: a cheap check)."""
-        n_sources, n_waits, n_suppressors, n_inputs = self._counts
-        return (len(buf.levels) < n_sources or len(buf.waits) < n_waits
-                or len(buf.reports) < n_suppressors or len(buf.inputs) < n_inputs)
+        return buf.missing > 0 and not self._silent and not self._gone
 
     def on_activation(self, sender: str, tick: int, level: float, now: float) -> List:
         """An activation report; returns actions."""
@@ -211,11 +208,11 @@ class TickProtocol:
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        if is_source:
-            buf.levels.setdefault(sender, float(level))
-        else:
-            buf.waits.setdefault(sender, float(level))
-        if self._incomplete(buf):
+        got = buf.levels if is_source else buf.waits
+        if sender not in got:
+            got[sender] = float(level)
+            buf.missing -= 1
+        if buf.missing > 0 and not self._silent and not self._gone:    # _incomplete, inline
             return out
         return self._advance(now, out)
 
@@ -229,8 +226,10 @@ class TickProtocol:
         buf = self._buffer(tick, now)
         if buf is None:
             return out
-        buf.reports.setdefault(sender, (bool(active), tuple(suppresses)))
-        if self._incomplete(buf):
+        if sender not in buf.reports:
+            buf.reports[sender] = (bool(active), tuple(suppresses))
+            buf.missing -= 1
+        if buf.missing > 0 and not self._silent and not self._gone:    # _incomplete, inline
             return out
         return self._advance(now, out)
 
@@ -243,6 +242,8 @@ class TickProtocol:
         buf = self._buffer(tick, now)
         if buf is None:
             return out
+        if key not in buf.inputs:
+            buf.missing -= 1
         buf.inputs[key] = message        # latest wins: a sensor keeps only its latest reading
         if self._incomplete(buf):
             return out
@@ -426,13 +427,16 @@ class TickProtocol:
         """Record a silent source's report for this tick as 'not firing'."""
         label = name.split(":", 1)[-1]
         if name.startswith("suppression:"):
-            buf.reports[label] = (False, ())
+            got, name = buf.reports, label
         elif name.startswith("input:"):
-            buf.inputs.setdefault(label, None)
+            got, name = buf.inputs, label
         elif name in self._sources:
-            buf.levels[name] = 0.0
+            got = buf.levels
         else:
-            buf.waits[name] = 0.0
+            got = buf.waits
+        if name not in got:            # only missing names are settled; counted once anyway
+            got[name] = (False, ()) if got is buf.reports else None if got is buf.inputs else 0.0
+            buf.missing -= 1
 
     def _missing(self, buf: _TickBuffer) -> set:
         missing = (self._sources - set(buf.levels)) | (self._waits - set(buf.waits))
@@ -451,12 +455,14 @@ class TickProtocol:
     def _advance(self, now: float, out: List) -> List:
         """Settle as many ticks, in order, as the received reports allow."""
         spec = self.spec
+        buffers = self._buffers
         while True:
-            buf = self._lowest()
-            if buf is None:
+            if not buffers:
                 return out
+            # _lowest, inline (this loop runs for about every report): usually one tick is open.
+            buf = buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
             if not buf.requesting:
-                if self._short(buf):
+                if buf.missing > 0:
                     if not (self._silent or self._gone) or not self._fill_known_silent(buf):
                         return out
                 levels = buf.levels
