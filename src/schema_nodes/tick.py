@@ -427,15 +427,13 @@ class TickProtocol:
         """Record a silent source's report for this tick as 'not firing'."""
         label = name.split(":", 1)[-1]
         if name.startswith("suppression:"):
-            got, name = buf.reports, label
+            got, key, value = buf.reports, label, (False, ())
         elif name.startswith("input:"):
-            got, name = buf.inputs, label
-        elif name in self._sources:
-            got = buf.levels
+            got, key, value = buf.inputs, label, None
         else:
-            got = buf.waits
-        if name not in got:            # only missing names are settled; counted once anyway
-            got[name] = (False, ()) if got is buf.reports else None if got is buf.inputs else 0.0
+            got, key, value = buf.levels if name in self._sources else buf.waits, name, 0.0
+        if key not in got:             # only missing names come here; counted once anyway
+            got[key] = value
             buf.missing -= 1
 
     def _missing(self, buf: _TickBuffer) -> set:
