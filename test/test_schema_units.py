@@ -164,6 +164,24 @@ def test_memory_imprinting_across_ticks():
     assert state == {"n": 3}
 
 
+def test_a_repeated_report_does_not_complete_a_tick():
+    """Each source, waited-for schema, suppressor and input counts once per tick: a second
+    report of the same sender (an input: its newer reading, which wins) fills no other gap."""
+    p = TickProtocol(spec(kind="drive", threshold=0.0, sources={"a": 1.0, "b": 1.0}, waits=("w",),
+                          suppressors=("d",)))
+    for _ in range(3):
+        assert evaluations(p.on_activation("a", 1, 1.0, 0.0)) == []
+        assert evaluations(p.on_activation("w", 1, 1.0, 0.0)) == []
+        assert evaluations(p.on_suppression("d", 1, False, (), 0.0)) == []
+    [ev] = evaluations(p.on_activation("b", 1, 0.5, 0.0))
+    assert ev.levels == {"a": 1.0, "b": 0.5} and ev.reports == {"d": (False, ())}
+    sensor = TickProtocol(spec(kind="sensor", sources={}, inputs=("left", "right")))
+    assert evaluations(sensor.on_input("left", 1, "old", 0.0)) == []
+    assert evaluations(sensor.on_input("left", 1, "new", 0.0)) == []
+    [ev] = evaluations(sensor.on_input("right", 1, "r", 0.0))
+    assert ev.run and ev.inputs == {"left": "new", "right": "r"}
+
+
 def test_silent_source_times_out_as_level_zero_logged_once():
     p = TickProtocol(spec(sources={"a": 1.0, "b": 1.0}, threshold=1.0, silent_timeout=0.5))
     assert evaluations(p.on_activation("a", 1, 1.0, 0.0)) == []
