@@ -22,7 +22,7 @@ from schema_nodes.examples import FREE, LockstepDriver, toy_expected, toy_graph,
 from schema_nodes.hosting import ChildFailed, Host
 from schema_nodes.qos import LOCKSTEP_QOS
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(180)     # a hang fails; a busy machine (four graphs a test) does not
 START = 5                      # trial start tick: ticks 5..12
 
 
@@ -53,12 +53,19 @@ class Observer(Node):
         self.create_subscription(String, f"/{r}/drive_in_control", lambda m: _keep(self.dic, m.data),
                                  LOCKSTEP_QOS)
 
-    def call(self, host, service):
+    def call(self, host, service, attempts=4):
+        """One get_percept call. A request is sent again if its answer does not come: the
+        client sees the server before the server has matched the client's response reader,
+        and rmw_fastrtps then drops the answer after waiting 100 ms for that match
+        (ros2/rmw_fastrtps#390, #467), which a busy machine's discovery can take longer than."""
         client = self.create_client(Trigger, service)
-        assert host.spin_until(client.service_is_ready, 10)
-        future = client.call_async(Trigger.Request())
-        assert host.spin_until(future.done, 10)
-        return future.result()
+        assert host.spin_until(client.service_is_ready, 30)
+        for _ in range(attempts):
+            future = client.call_async(Trigger.Request())
+            if host.spin_until(future.done, 10):
+                return future.result()
+            client.remove_pending_request(future)
+        pytest.fail(f"{service}: no answer to {attempts} requests")
 
 
 def run_toy(mode, script=None, extra=(), timeout=40, expected_acks=None, **host_kw):
