@@ -90,8 +90,12 @@ def test_live_run_echo_of_the_new_sense_record_and_analysis(tmp_path):
         # the run at --rate max is over in seconds). EOF instead: it failed, shown below.
         ready = echo.stderr.readline()
         assert ready.startswith("listening on"), ready + echo.communicate(timeout=HANG)[1][-2000:]
+        # --rate 5: the run lasts at least 4 s of wall time, so that a subscriber that DDS
+        # discovery matches late (the percept topics keep no history, as `ros2 topic echo`
+        # expects) still hears one of the later percepts; at --rate max the run can be over
+        # before a loaded machine has matched it.
         run = script("bringup.py", "examples/feeder_keeping.py", "--strategy", "keep_near_feeder",
-                     "--rate", "max", "--duration", "20", "--quiet",
+                     "--rate", "5", "--duration", "20", "--quiet",
                      "--summary", str(tmp_path / "run.json"), "--record", str(tmp_path / "bag"))
     finally:
         # It exits by itself once it heard a message (--count 1); else it is stopped here.
