@@ -99,6 +99,8 @@ def test_feeder_range_and_follow_avoidance_come_from_the_robot():
         "approach_full_feeders"]["max_distance"] == pytest.approx(0.03 / math.sin(math.radians(4.0)))
     # A full turn at max_turn 2.5 rad/s plus one body diameter at 0.12 m/s.
     assert derived["structured_exploration"]["follow_avoidance"] == pytest.approx(2 * math.pi / 2.5 + 0.055 / 0.12)
+    # The visible approach skirts an obstacle for one body diameter at its speed (0.12 m/s).
+    assert derived["approach_visible_feeder_position"]["skirt"] == pytest.approx(0.055 / 0.12)
 
 
 @pytest.mark.parametrize("section,key,value", [("low_energy", "threshold", 1.6),
@@ -129,6 +131,8 @@ def test_the_composed_schemas_get_the_derived_values():
     assert schema_params(cfg, "full_feeder_sense")["max_distance"] == derived["approach_full_feeders"]["max_distance"]
     assert schema_params(cfg, "structured_exploration_drive")["follow_avoidance"] == \
         derived["structured_exploration"]["follow_avoidance"]
+    assert schema_params(cfg, "approach_visible_feeder_position_drive")["skirt"] == \
+        derived["approach_visible_feeder_position"]["skirt"]
 
 
 @pytest.mark.parametrize("name", sorted(variant_worlds.variants()))

@@ -436,3 +436,60 @@ def test_the_position_is_in_view_when_a_landmark_that_defines_it_is(cfg):
     # Without a fix and without the view memory's offsets: where the defining landmark is.
     unfixed = {"pose": None, "landmarks": {"north_1": {"bearing": 0.6, "width": 0.1}}}
     assert foraging.visible_bearing(unfixed, feeder, None, 10.0, params) == pytest.approx(0.6)
+
+
+def test_after_an_obstacle_the_visible_approach_skirts_it_instead_of_turning_back(cfg):
+    # The position is ahead and to the right; the avoidance has just turned the robot left
+    # (turn +1) away from a box in between. For `skirt` s the approach goes
+    # straight on along the box instead of turning back into it; a turn further away from
+    # it is kept; afterwards it heads for the position again.
+    assert foraging.skirt(-0.8, {"time": 10.0, "turn": 1.0}, 11.0, 3.0) == 0.0
+    assert foraging.skirt(0.4, {"time": 10.0, "turn": 1.0}, 11.0, 3.0) == 0.4
+    assert foraging.skirt(-0.8, {"time": 10.0, "turn": -1.0}, 11.0, 3.0) == -0.8
+    assert foraging.skirt(-0.8, {"time": 10.0, "turn": 1.0}, 13.5, 3.0) == -0.8
+    assert foraging.skirt(-0.8, None, 11.0, 3.0) == -0.8
+    world = {"arena": {"size": [2.0, 1.0]},
+             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
+                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
+                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
+                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    params = {"speed": 0.1, "visible_margin": 0.0, "landmark_radius": 0.25, "recall": 3.0, "arrived": 0.15,
+              "skirt": 3.0, "camera": cfg["robot"]["camera"], "world": world}
+    drive = foraging.ApproachVisibleFeederPositionDrive("approach_visible_feeder_position_drive", threshold=3.0,
+                                                        params=params)
+    levels = {"low_energy_sense": 1.0, "feeder_position_memory": 1.0, "position_sense": 1.0}
+    feeder = {"x": -0.8, "y": 0.4}
+    pose = {"x": 0.2, "y": 0.0, "yaw": math.pi - 0.2}        # the position 0.18 rad to the right
+    base = {"low_energy_sense": {"energy": 1.0}, "feeder_position_memory": feeder,
+            "position_sense": {"pose": pose, "landmarks": {}},
+            "feeder_view_memory": {"offsets": {}, "time": 9.9, "distance": 1.08, "seen": 9.9}}
+    from schema_nodes.codec import TICK_S
+    tick = int(10.5 / TICK_S)
+    free = drive.evaluate(ctx_for(drive, base, levels, tick=tick))
+    assert free["bearing"] == pytest.approx(foraging.bearing_from(pose, -0.8, 0.4)) and free["bearing"] < 0
+    blocked = {**base, "obstacle_memory": {"time": 10.0, "turn": 1.0}}
+    assert drive.evaluate(ctx_for(drive, blocked, levels, tick=tick)) == {"bearing": 0.0, "speed": 0.1}
+    # At the position an obstacle is the feeder or the wall beside it: no detour.
+    there = {**blocked, "feeder_view_memory": {**base["feeder_view_memory"], "distance": 0.1}}
+    assert drive.evaluate(ctx_for(drive, there, levels, tick=tick))["bearing"] == pytest.approx(free["bearing"])
+
+
+def test_the_view_memory_keeps_the_distance_at_the_last_fix():
+    view = foraging.FeederViewMemory("feeder_view_memory",
+                                     params={"visible_margin": 0.0, "arrived": 0.15, "landmark_radius": 0.25,
+                                             "recall": 3.0, "camera": {"fov_deg": 120.0, "pixels": 120},
+                                             "world": {"arena": {"size": 1.0},
+                                                       "landmarks": [{"name": "a", "wall": "north", "at": 0.0,
+                                                                      "extent": 0.2}]}})
+    feeder = {"x": 0.3, "y": 0.4}
+    fixed = {"pose": {"x": 0.0, "y": 0.0, "yaw": 0.0}, "landmarks": {}}
+    state = view.evaluate(ctx_for(view, {"position_sense": fixed, "feeder_position_memory": feeder}, tick=10), None)
+    assert state["distance"] == pytest.approx(0.5)
+    unfixed = {"pose": None, "landmarks": {}}
+    later = view.evaluate(ctx_for(view, {"position_sense": unfixed, "feeder_position_memory": feeder}, tick=20), state)
+    assert later["distance"] == pytest.approx(0.5) and later["time"] == state["time"]
+    # May the robot be within `arrived` of it? The distance less what `speed` covers since.
+    p = {"speed": 0.1, "arrived": 0.15}
+    assert not foraging.near_position(state, state["time"] + 1.0, p)
+    assert foraging.near_position(state, state["time"] + 4.0, p)
+    assert not foraging.near_position(None, 0.0, p)

@@ -98,7 +98,10 @@ def derive_params(cfg: dict) -> dict:
         },
         "low_energy": {"threshold": low_energy_threshold(robot, width, height, speed)},
         "approach_full_feeders": {"max_distance": feeder_range(world, robot["camera"])},
-        "approach_visible_feeder_position": {"landmark_radius": reach},
+        "approach_visible_feeder_position": {
+            "landmark_radius": reach,
+            "skirt": skirt_time(robot, param("approach_visible_feeder_position", "speed", 0.12)),
+        },
     }
 
 
@@ -116,6 +119,13 @@ def low_energy_threshold(robot, width, height, speed) -> float:
 def follow_avoidance(robot, speed, max_turn) -> float:
     """[s] A full search turn at `max_turn` plus the time to move one body diameter clear."""
     return 2.0 * math.pi / max_turn + robot["body"]["diameter"] / speed
+
+
+def skirt_time(robot, speed) -> float:
+    """[s] The time to move one body diameter at `speed`: after each obstacle the visible
+    approach goes on straight this long before it turns back toward the position, working
+    its way round the obstacle a body length at a time."""
+    return robot["body"]["diameter"] / speed
 
 
 def feeder_range(world, camera) -> float:
@@ -173,11 +183,19 @@ class ApproachVisibleFeederPositionDrive(Drive):
     Once in view, the approach goes on straight ahead for `recall` seconds when the
     landmarks stop giving a bearing (no fix, no landmark of the last fix in view), unless
     an obstacle turned the robot away since: then the exploration takes over.
+
+    After an obstacle, for `skirt` seconds (one body diameter at `speed`), the approach
+    skirts it (`skirt`): it does not turn back toward the side the avoidance turned away
+    from, but goes straight on, unless the robot may be at the position (`near_position`:
+    there the obstacle is the feeder or the wall beside it). Each new contact starts this
+    again, so the robot works its way round the obstacle a body length at a time. Turning
+    straight back, the approach and the avoidance alternated on the spot in front of a box
+    between robot and position for up to 18 s.
     """
 
-    # landmark_radius: derived from the arena (derive_params).
+    # landmark_radius, skirt: derived (derive_params).
     defaults = {"speed": 0.12, "visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None,
-                "recall": 3.0, "camera": None, "world": None}
+                "recall": 3.0, "skirt": None, "camera": None, "world": None}
 
     def evaluate(self, ctx):
         feeder = ctx.percept("feeder_position_memory")
@@ -186,16 +204,37 @@ class ApproachVisibleFeederPositionDrive(Drive):
         p = ctx.params
         bearing = visible_bearing(ctx.percept("position_sense"), feeder, ctx.percept("feeder_view_memory"),
                                   ctx.time, p)
+        blocked = ctx.percept("obstacle_memory")
         if bearing is not None:
+            view = ctx.percept("feeder_view_memory")
+            if not near_position(view, ctx.time, p):
+                bearing = skirt(bearing, blocked, ctx.time, p["skirt"])
             return {"bearing": bearing, "speed": p["speed"]}
         view = ctx.percept("feeder_view_memory")
         position = ctx.percept("position_sense")
-        blocked = ctx.percept("obstacle_memory")
         if (view and view.get("seen") is not None and ctx.time - view["seen"] <= p["recall"]
                 and not (position and position["pose"])
                 and not (blocked and blocked["time"] >= view["seen"])):
             return {"bearing": 0.0, "speed": p["speed"]}
         return None
+
+
+def skirt(bearing, blocked, now, follow):
+    """The bearing to steer, `follow` s after an obstacle: never back toward the side the
+    avoidance turned away from (straight on instead), so that the approach skirts the
+    obstacle rather than alternating with the avoidance on the spot."""
+    if blocked and now - blocked["time"] < follow and bearing * blocked["turn"] < 0.0:
+        return 0.0
+    return bearing
+
+
+def near_position(view, now, p):
+    """Whether the robot may be within `arrived` of the remembered position: the distance at
+    the view memory's last fix, less how far the robot can have moved since at `speed`.
+    An obstacle there is the feeder or the wall beside it, not one to skirt."""
+    if not view or view.get("distance") is None:
+        return False
+    return view["distance"] - p["speed"] * (now - view["time"]) < p["arrived"]
 
 
 def visible_bearing(position, feeder, view, now, p):
@@ -279,8 +318,9 @@ class FeederViewMemory(Memory):
 
     With a fix: the position's bearing minus each visible landmark's bearing ("offsets",
     at "time"); without one the last offsets are kept (the landmarks' directions change
-    slowly as the robot moves). "seen": the last time the position was in view by the
-    visible approach's rule (its parameters: this memory reads the same section).
+    slowly as the robot moves); "distance": the position's distance at that fix. "seen": the
+    last time the position was in view by the visible approach's rule (its parameters: this
+    memory reads the same section).
     """
 
     defaults = {"visible_margin": 0.1, "arrived": 0.15, "landmark_radius": None, "recall": 3.0,
@@ -291,13 +331,14 @@ class FeederViewMemory(Memory):
         feeder = ctx.percept("feeder_position_memory")
         if not feeder:
             return None if state is None else thaw(state)
-        new = {"offsets": {}, "time": None, "seen": None} if state is None else thaw(state)
+        new = {"offsets": {}, "time": None, "distance": None, "seen": None} if state is None else thaw(state)
         pose = position.get("pose") if position else None
         if pose:
             bearing = bearing_from(pose, feeder["x"], feeder["y"])
             new["offsets"] = {name: wrap(bearing - seen["bearing"])
                               for name, seen in sorted(position["landmarks"].items())}
             new["time"] = ctx.time
+            new["distance"] = math.hypot(feeder["x"] - pose["x"], feeder["y"] - pose["y"])
         if visible_bearing(position, feeder, new, ctx.time, ctx.params) is not None:
             new["seen"] = ctx.time
         return new

@@ -76,3 +76,9 @@ approach_visible_feeder_position:
   #   two landmarks between which it lies along the boundary; in the interior none. The
   #   position is in view when a landmark that defines it is, or its bearing is in the field
   #   of view. The exploration's reach_distance (the same "at a landmark", "on the lap").
+  # derived: skirt - [s] after each obstacle, the approach skirts it: for this long no turn
+  #   back toward the side the avoidance turned away from (straight on instead), unless the
+  #   robot may be within `arrived` of the position (there the obstacle is the feeder or its
+  #   wall). Each contact starts it again: round the obstacle a body length at a time.
+  #   Turning straight back, the approach and the avoidance alternated on the spot in front
+  #   of a box between robot and position. One body diameter at `speed` (0.46 s).
