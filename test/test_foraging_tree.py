@@ -397,13 +397,16 @@ def test_obstacle_memory_records_the_avoidance_turn():
     assert memory.evaluate(ctx_for(memory, {}), state) == state  # kept once the obstacle is gone
 
 
+def wall_centre_world():
+    """A 2 x 1 m arena with one landmark at the middle of each wall."""
+    return {"arena": {"size": [2.0, 1.0]},
+            "landmarks": [{"name": f"{wall}_1", "wall": wall, "at": 0.0, "extent": 0.3}
+                          for wall in ("north", "east", "south", "west")]}
+
+
 def test_a_location_is_defined_by_the_landmarks_at_or_around_it():
     # Wall panels at the middle of each wall of a 2 x 1 m arena.
-    world = {"arena": {"size": [2.0, 1.0]},
-             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
-                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
-                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
-                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    world = wall_centre_world()
     # Between two landmarks along the boundary: both define it (the lap passes west_1,
     # then the point, then north_1).
     assert foraging.location_landmarks(world, {"x": -0.8, "y": 0.4}, 0.25) == ("north_1", "west_1")
@@ -415,11 +418,7 @@ def test_a_location_is_defined_by_the_landmarks_at_or_around_it():
 
 
 def test_the_position_is_in_view_when_a_landmark_that_defines_it_is(cfg):
-    world = {"arena": {"size": [2.0, 1.0]},
-             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
-                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
-                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
-                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    world = wall_centre_world()
     params = {"speed": 0.1, "visible_margin": 0.0, "landmark_radius": 0.25, "recall": 3.0, "arrived": 0.15,
               "camera": cfg["robot"]["camera"], "world": world}
     feeder = {"x": -0.8, "y": 0.4}           # between west_1 and north_1
@@ -448,11 +447,7 @@ def test_after_an_obstacle_the_visible_approach_skirts_it_instead_of_turning_bac
     assert foraging.skirt(-0.8, {"time": 10.0, "turn": -1.0}, 11.0, 3.0) == -0.8
     assert foraging.skirt(-0.8, {"time": 10.0, "turn": 1.0}, 13.5, 3.0) == -0.8
     assert foraging.skirt(-0.8, None, 11.0, 3.0) == -0.8
-    world = {"arena": {"size": [2.0, 1.0]},
-             "landmarks": [{"name": "north_1", "wall": "north", "at": 0.0, "extent": 0.3},
-                           {"name": "east_1", "wall": "east", "at": 0.0, "extent": 0.3},
-                           {"name": "south_1", "wall": "south", "at": 0.0, "extent": 0.3},
-                           {"name": "west_1", "wall": "west", "at": 0.0, "extent": 0.3}]}
+    world = wall_centre_world()
     params = {"speed": 0.1, "visible_margin": 0.0, "landmark_radius": 0.25, "recall": 3.0, "arrived": 0.15,
               "skirt": 3.0, "camera": cfg["robot"]["camera"], "world": world}
     drive = foraging.ApproachVisibleFeederPositionDrive("approach_visible_feeder_position_drive", threshold=3.0,
