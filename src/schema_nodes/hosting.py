@@ -222,7 +222,7 @@ class Host:
         self._percept_topics = percept_topics
         self._isolate = list(isolate)
         self.run_token = run_token
-        self._doomed: list = []          # killed nodes to destroy outside their callback
+        self._doomed: list = []          # killed nodes, destroyed at revive or shutdown (see kill)
         self._own_context = context is None
         self.context = context if context is not None else rclpy.Context()
         if not self.context.ok():
@@ -291,8 +291,11 @@ class Host:
     # ------------------------------------------------------------------ fault injection
     def kill(self, robot: str, schema: str) -> None:
         """End schema node ``robot/schema``: its process (multi-process modes: it must be
-        alone in it, see ``isolate``), or the node itself (single mode: it stops at once and
-        is destroyed and removed from the executor right after the current callback)."""
+        alone in it, see ``isolate``), or the node itself (single mode: it stops at once -
+        no reports, no answers - and is destroyed when it is revived or the host shuts down).
+        Why not at once: destroying publishers with matched-event callbacks while the
+        EventsExecutor spins can crash the process (ros2/rclpy#1644; seen as a segfault in
+        the spin after a kill fault)."""
         if self.supervisor is not None:
             name = f"{robot}.{schema}"
             if name not in self.supervisor.children:
@@ -354,8 +357,6 @@ class Host:
                 self.check_children()
                 next_check = now + 0.2
             self.executor.spin_once(timeout_sec=min(step, max(0.0, deadline - now)))
-            if self._doomed:
-                self._reap()
         return True
 
     def spin(self) -> int:

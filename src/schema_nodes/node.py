@@ -542,7 +542,7 @@ class SchemaNode(Node):
     # ------------------------------------------------------------------ actions
     def kill(self) -> None:
         """Fault injection: stop taking part at once (no reports, no answers); the host
-        destroys the node after the current callback. Receivers see a silent source."""
+        destroys the node later (Host.kill). Receivers see a silent source."""
         self._dead = True
         self._timer.cancel()
         if _LOCAL.get(self._local_key) is self:
