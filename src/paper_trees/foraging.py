@@ -52,17 +52,23 @@ def arena_extent(world) -> tuple[float, float, float, float]:
     return 0.0, 0.0, 2.0 * hx, 2.0 * hy
 
 
+def centre_angle(world, x, y) -> float:
+    """The direction of the point (x, y) from the arena centre [rad]."""
+    cx, cy, _, _ = arena_extent(world)
+    return math.atan2(y - cy, x - cx)
+
+
+def landmark_angle(world, name) -> float:
+    """The direction of landmark `name`'s reference point from the arena centre [rad]."""
+    return centre_angle(world, *landmark_point(world, name))
+
+
 def boundary_sequence(world) -> list[str]:
     """The landmarks clockwise around the arena centre (a right turn at each): the paper's
     pre-defined sequence along the boundary (Figure V), starting clockwise from due west
     (the start is arbitrary: the sequence is a cycle)."""
-    cx, cy, _, _ = arena_extent(world)
-
-    def angle(name):
-        x, y = landmark_point(world, name)
-        return math.atan2(y - cy, x - cx)
-
-    return sorted((l["name"] for l in world["landmarks"]), key=angle, reverse=True)
+    return sorted((l["name"] for l in world["landmarks"]), key=lambda name: landmark_angle(world, name),
+                  reverse=True)
 
 
 # Rules of the derived parameters (docs/parameters.md gives each its reason).
@@ -202,16 +208,14 @@ class ApproachVisibleFeederPositionDrive(Drive):
         if not (ctx.percept("low_energy_sense") and feeder):
             return None
         p = ctx.params
-        bearing = visible_bearing(ctx.percept("position_sense"), feeder, ctx.percept("feeder_view_memory"),
-                                  ctx.time, p)
+        position = ctx.percept("position_sense")
+        view = ctx.percept("feeder_view_memory")
         blocked = ctx.percept("obstacle_memory")
+        bearing = visible_bearing(position, feeder, view, ctx.time, p)
         if bearing is not None:
-            view = ctx.percept("feeder_view_memory")
             if not near_position(view, ctx.time, p):
                 bearing = skirt(bearing, blocked, ctx.time, p["skirt"])
             return {"bearing": bearing, "speed": p["speed"]}
-        view = ctx.percept("feeder_view_memory")
-        position = ctx.percept("position_sense")
         if (view and view.get("seen") is not None and ctx.time - view["seen"] <= p["recall"]
                 and not (position and position["pose"])
                 and not (blocked and blocked["time"] >= view["seen"])):
@@ -279,16 +283,10 @@ def location_landmarks(world, point, radius) -> tuple:
         return (near,)
     if not near_boundary(point, world, radius):
         return ()
-    cx, cy, _, _ = arena_extent(world)
-    here = math.atan2(point["y"] - cy, point["x"] - cx)
-
-    def angle(name):
-        x, y = landmark_point(world, name)
-        return math.atan2(y - cy, x - cx)
-
     names = [l["name"] for l in world["landmarks"]]
-    before = min(names, key=lambda n: ((angle(n) - here) % (2.0 * math.pi), n))
-    after = min(names, key=lambda n: ((here - angle(n)) % (2.0 * math.pi), n))
+    before = landmark_passed(names, point, world)
+    here = centre_angle(world, point["x"], point["y"])
+    after = min(names, key=lambda n: ((here - landmark_angle(world, n)) % (2.0 * math.pi), n))
     return tuple(sorted({before, after}))
 
 
@@ -407,12 +405,10 @@ def landmark_passed(sequence, pose, world):
     """The landmark of the (clockwise) sequence the robot at `pose` has passed last: the
     first one counter-clockwise of the robot's direction from the arena centre, so that
     the one after it in the sequence is the first landmark clockwise ahead."""
-    cx, cy, _, _ = arena_extent(world)
-    here = math.atan2(pose["y"] - cy, pose["x"] - cx)
+    here = centre_angle(world, pose["x"], pose["y"])
 
     def behind(name):  # the angle from the robot counter-clockwise to the landmark, in [0, 2 pi)
-        x, y = landmark_point(world, name)
-        return (math.atan2(y - cy, x - cx) - here) % (2.0 * math.pi)
+        return (landmark_angle(world, name) - here) % (2.0 * math.pi)
 
     return min(sequence, key=lambda name: (behind(name), name))
 
