@@ -212,7 +212,7 @@ class TickProtocol:
         if sender not in got:
             got[sender] = float(level)
             buf.missing -= 1
-        if buf.missing > 0 and not self._silent and not self._gone:    # _incomplete, inline
+        if self._incomplete(buf):
             return out
         return self._advance(now, out)
 
@@ -229,7 +229,7 @@ class TickProtocol:
         if sender not in buf.reports:
             buf.reports[sender] = (bool(active), tuple(suppresses))
             buf.missing -= 1
-        if buf.missing > 0 and not self._silent and not self._gone:    # _incomplete, inline
+        if self._incomplete(buf):
             return out
         return self._advance(now, out)
 
@@ -453,12 +453,10 @@ class TickProtocol:
     def _advance(self, now: float, out: List) -> List:
         """Settle as many ticks, in order, as the received reports allow."""
         spec = self.spec
-        buffers = self._buffers
         while True:
-            if not buffers:
+            buf = self._lowest()
+            if buf is None:
                 return out
-            # _lowest, inline (this loop runs for about every report): usually one tick is open.
-            buf = buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
             if not buf.requesting:
                 if buf.missing > 0:
                     if not (self._silent or self._gone) or not self._fill_known_silent(buf):
