@@ -29,6 +29,7 @@ from .runtoken import RunToken, TrialGate
 from .schema import freeze
 from .settle import SchemaCore, raised_at  # noqa: F401 - raised_at: part of this module's API
 from .departures import DepartureWatch
+from .requests import PerceptRequests
 from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
 from .transport import CountedPublisher, LocalBus, Outlet, Transport
 
@@ -67,6 +68,7 @@ class _Dead:
 
 
 _DEAD = _Dead()
+_TRIGGER = Trigger.Request()       # a get_percept request (empty; serialised at each call)
 
 
 def local_buses(context) -> list:
@@ -155,7 +157,7 @@ class SchemaNode(Node):
         _LOCAL[self._local_key] = self
         self.protocol = TickProtocol(self.spec)
         self._subs = []
-        self._futures = {}
+        self._requests = PerceptRequests()    # get_percept calls in flight
         self._trial = None
         self._ack_pending = None
         self._ack_since = None          # wall time the pending ack began to wait
@@ -372,7 +374,7 @@ class SchemaNode(Node):
         except codec.CodecError as err:
             self._log.warn(("bad-percept", provider), f"{self.schema.name}: ignoring percept of {provider}: {err}")
             answer = None
-        self._futures.pop((tick, provider), None)
+        self._requests.answered((tick, provider))
         self._run(self.protocol.on_percept(provider, tick, answer, time.monotonic()))
 
     def _on_get_percept(self, request, response):
@@ -403,9 +405,8 @@ class SchemaNode(Node):
         self._refresh_counts()
         self.protocol.reset(trial["start_tick"])
         self.core.reset(trial["start_tick"])
-        for (tick, prov), future in list(self._futures.items()):
+        for (tick, prov), future in self._requests.withdraw():
             self._percept_clients[prov].remove_pending_request(future)
-        self._futures.clear()
         self._ack_pending = trial["trial"]
         self._ack_since = None                       # a slow ack is timed per trial
         self._try_ack()
@@ -434,6 +435,8 @@ class SchemaNode(Node):
         if self._ack_pending is not None:
             self._try_ack()
         now = time.monotonic()
+        if self._requests:
+            self._resend(now)
         if self._departures:
             self._watch_departures(now)
         self._run(self.protocol.poll(now))
@@ -568,22 +571,29 @@ class SchemaNode(Node):
                      "reason": action.reason})))
 
     def _request(self, action: Request) -> None:
-        req = None
         local = []
         for prov in action.providers:
             node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
             if node is not None:
                 local.append((prov, None if node is _DEAD else node.core.answer))
                 continue
-            if self.protocol.muted(prov) and any(k[1] == prov for k in self._futures):
+            if self.protocol.muted(prov) and any(k[1] == prov for k in self._requests):
                 continue                 # known not to answer: one outstanding probe is enough
-            if req is None:
-                req = Trigger.Request()
-            future = self._percept_clients[prov].call_async(req)
-            self._futures[(action.tick, prov)] = future
-            future.add_done_callback(partial(self._on_answer, prov, action.tick))
+            self._requests.sent((action.tick, prov), self._call(prov, action.tick), time.monotonic())
         for prov, answer in local:
             self._run(self.protocol.on_percept(prov, action.tick, answer, time.monotonic()))
+
+    def _call(self, provider: str, tick: int):
+        future = self._percept_clients[provider].call_async(_TRIGGER)
+        future.add_done_callback(partial(self._on_answer, provider, tick))
+        return future
+
+    def _resend(self, now: float) -> None:
+        """Send again each percept request unanswered past its time (requests.py says why
+        that cannot change what the tick settles to)."""
+        for (tick, prov), future in self._requests.due(now):
+            self._percept_clients[prov].remove_pending_request(future)
+            self._requests.resent((tick, prov), self._call(prov, tick), now)
 
     def _evaluate(self, ev: Evaluate) -> None:
         """Tick ``ev.tick`` is settled: fire or not, then report it - the percept (if fired),
@@ -601,10 +611,9 @@ class SchemaNode(Node):
     def _forget_requests(self, tick: int) -> None:
         """Drop percept requests of ticks up to ``tick`` (timed out: the tick settled without
         them); a muted provider's probe stays out."""
-        if self._futures:
-            for key in [k for k in self._futures if k[0] <= tick]:
-                if not self.protocol.muted(key[1]):
-                    self._percept_clients[key[1]].remove_pending_request(self._futures.pop(key))
+        if self._requests:
+            for (_, prov), future in self._requests.withdraw(keep=lambda k: k[0] > tick or self.protocol.muted(k[1])):
+                self._percept_clients[prov].remove_pending_request(future)
 
     def hear_activation(self, source: str, tick: int, level: float) -> None:
         """An activation report delivered in-process (LocalBus)."""
