@@ -22,6 +22,9 @@ class KheperaSense(Sense):
 
     defaults = {"max_distance": 1.5, "world": None, "camera": None}
 
+    def warm_up(self):
+        vision.load_kernels()
+
     def evaluate(self, ctx):
         image = image_of(ctx.percept("camera_sensor"))
         if image is None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, compiled, edge_u,
                                     edge_u_rows, landmark_label, palette)
+from paper_trees.vision import load_kernels as load_vision_kernels
 
 _TWO_PI = 2.0 * math.pi
 
@@ -429,10 +430,23 @@ def _terms_loop(pose, beta, P, r_out, J_out):
         J_out[i, 2] = -1.0
 
 
+_TERMS_SIGNATURE = "void(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[:, ::1])"
+
+
+def load_kernels() -> None:
+    """Compile (or load from numba's disk cache) every kernel localisation uses, the
+    camera's included, now rather than at the first image (PositionSense.warm_up)."""
+    load_vision_kernels()
+    compiled(_terms_loop, _TERMS_SIGNATURE)
+    K = np.zeros((1, 1))
+    K.flags.writeable = False            # the classification's arrays are read-only
+    _panel_split_kernel(K)
+
+
 def _terms(pose, beta, P):
     """(residuals r (N,), Jacobian J (N, 3)) at ``pose``: one compiled call for the
     ~20 numpy calls of _residuals, the rho^2 and _jacobian (their fallback)."""
-    kernel = compiled(_terms_loop, "void(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[:, ::1])")
+    kernel = compiled(_terms_loop, _TERMS_SIGNATURE)
     if kernel is None:
         r, d = _residuals(pose, beta, P)
         return r, _jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))

@@ -123,6 +123,9 @@ class FullFeederSense(Sense):
 
     defaults = {"max_distance": 1.0, "world": None, "camera": None}
 
+    def warm_up(self):
+        vision.load_kernels()
+
     def evaluate(self, ctx):
         image = image_of(ctx.percept("camera_sensor"))
         if image is None:
@@ -144,6 +147,9 @@ class PositionSense(Sense):
     """
 
     defaults = {"world": None, "camera": None}
+
+    def warm_up(self):
+        localization.load_kernels()
 
     def evaluate(self, ctx):
         image = image_of(ctx.percept("camera_sensor"))

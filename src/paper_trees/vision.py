@@ -322,6 +322,13 @@ def compiled(func, signature: str):
     return _KERNELS[func]
 
 
+def load_kernels() -> None:
+    """Compile (or load from numba's disk cache) every kernel of this module now, not at
+    the first image (Schema.warm_up of the schemas that read the camera)."""
+    _classify_kernel()
+    _run_table_kernel()
+
+
 def _classify_kernel():
     """The compiled _classify_loop (see :func:`compiled`)."""
     return compiled(_classify_loop, "void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1],"

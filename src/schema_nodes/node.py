@@ -140,6 +140,7 @@ class SchemaNode(Node):
         self.core = SchemaCore(graph.schemas[name], self.robot, graph.sources(name),
                                partial(self._log.warn, ("schema", name)), self._log.warn)
         self.kind = self.core.kind
+        self.schema.warm_up()           # before any ack: the first tick costs what any tick does
         self._params = SchemaParameters(self, self.schema, silent_timeout=silent_timeout,
                                         percept_timeout=percept_timeout)
         inputs = self.schema.input_topics() if self.kind == "sensor" else {}

@@ -293,6 +293,12 @@ class Schema(metaclass=_Frozen):
         set_(self, "weight", float(weight))
         set_(self, "params", freeze(merged))
 
+    def warm_up(self) -> None:
+        """Load now what the first evaluation would load (compiled kernels, lazy imports).
+        A schema node calls it before it acknowledges its first trial, so the first tick
+        costs what any tick does: on a busy machine a first tick that loads seconds of code
+        in each process would run into the receivers' last-resort timeouts. Default: nothing."""
+
     def __setattr__(self, key, value):
         if getattr(self, "_frozen", False):
             raise SchemaStateError(
