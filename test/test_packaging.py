@@ -106,7 +106,7 @@ def test_a_plugin_tree_runs_by_name(installed):
     env = dict(env, ROS_DOMAIN_ID=str(int(os.environ["ROS_DOMAIN_ID"]) + 1))
     summary = cwd / "run.json"
     run(["khepera-bringup", "creeping", "--rate", "max", "--duration", "2", "--quiet", "--summary", str(summary)],
-        cwd, env, timeout=180)
+        cwd, env, timeout=600)       # a hang guard: its start-up took over 180 s at load 50
     import json
     data = json.loads(summary.read_text())
     assert data["tree"] == "creeping" and data["strategy"] == "creep" and data["sim_time"] >= 1.9

@@ -7,14 +7,16 @@ import sys
 import pytest
 
 # One pytest-xdist worker runs this module (--dist loadgroup): its module fixture is made once.
-pytestmark = pytest.mark.xdist_group('recorded_run')
+# Hang guards, not speed limits: at load 50 on 2 cores (four evaluations beside the suite)
+# one replay took over 120 s.
+pytestmark = [pytest.mark.xdist_group('recorded_run'), pytest.mark.timeout(900)]
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPTS = os.path.join(REPO, "scripts")
 DURATION = 12.0
 
 
-def run(script, *args, timeout=240):
+def run(script, *args, timeout=480):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([sys.executable, os.path.join(SCRIPTS, script), *args], capture_output=True,
                           text=True, timeout=timeout, env=env, cwd=REPO)
@@ -107,7 +109,7 @@ def test_a_replay_whose_bag_runs_out_of_room_says_so_in_one_line(recorded, tmp_p
     keep = tmp_path / "replayed"
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([sys.executable, os.path.join(SCRIPTS, "replay.py"), bag, "--keep", str(keep)],
-                          capture_output=True, text=True, timeout=240, env=env, cwd=REPO, preexec_fn=limit)
+                          capture_output=True, text=True, timeout=480, env=env, cwd=REPO, preexec_fn=limit)
     assert proc.returncode == 3, proc.stdout + proc.stderr[-2000:]
     assert [line for line in proc.stderr.splitlines() if line.strip()] == [
         f"replay: {keep}: File too large; the replay's bag could not be written"], proc.stderr
