@@ -46,14 +46,15 @@ def test_the_bag_is_a_rosbag2_directory_that_independent_readers_open(recorded):
         assert topics["/khepera1/ir_0"] == "sensor_msgs/msg/Range"
         assert topics["/khepera1/camera/image_raw"] == "sensor_msgs/msg/Image"
         assert topics["/khepera1/obstacle_sense/activation"] == "std_msgs/msg/String"
-        assert topics["/khepera1/suppression"] == "std_msgs/msg/String"
+        assert topics["/khepera1/avoid_obstacles_drive/suppression"] == "std_msgs/msg/String"
         # Lockstep: one message per tick on every per-tick topic, none lost.
         for topic in ("/clock", "/khepera1/pose", "/khepera1/ir_3", "/khepera1/camera/image_raw",
                       "/khepera1/position_sense/activation", "/khepera1/wheels/activation",
                       "/khepera1/drive_in_control", "/khepera1/cmd_vel"):
             assert counts[topic] in (ticks - 1, ticks), (topic, counts[topic])
-        drives = [n for n in topics if n.endswith("_drive/activation")]
-        assert counts["/khepera1/suppression"] == len(drives) * counts["/khepera1/drive_in_control"]
+        drives = [n[:-len("/activation")] for n in topics if n.endswith("_drive/activation")]
+        for drive in drives:             # one report per tick on each drive's suppression topic
+            assert counts[f"{drive}/suppression"] == counts["/khepera1/drive_in_control"], drive
         for conn, _, raw in reader.messages(connections=[c for c in reader.connections if c.topic == "/khepera1/pose"]):
             msg = reader.deserialize(raw, conn.msgtype)
             assert msg.header.frame_id == "arena"

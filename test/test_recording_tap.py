@@ -146,7 +146,7 @@ def test_tapped_bag_has_the_counts_and_bytes_of_the_dds_bag(tmp_path):
     # the tap recorder took the schema topics from the bus, the other one everything over DDS
     tapped = set(rec_tap.tapped_topics)
     assert rec_dds.tapped_topics == []
-    assert {"/khepera1/drive_in_control", "/khepera1/suppression", "/khepera1/wheels/activation",
+    assert {"/khepera1/drive_in_control", "/khepera1/avoid_obstacles_drive/suppression", "/khepera1/wheels/activation",
             "/khepera1/camera_sensor/percept"} <= tapped
     # ... and the simulator's per-tick topics from its taps (the CDR it writes to DDS); /sim/*
     # and non-String outputs of schema nodes (cmd_vel: rclpy's padded CDR) stay on DDS

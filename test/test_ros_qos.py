@@ -125,8 +125,7 @@ def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
             for src in {*spec.sources, *spec.waits}:
                 if f"/{r}/{src}/activation" not in subs:
                     missing.append(f"{name} <- {src} activation")
-            if spec.suppressors and f"/{r}/suppression" not in subs:
-                missing.append(f"{name} <- suppression")
+            missing += [f"{name} <- {d} suppression" for d in spec.suppressors if f"/{r}/{d}/suppression" not in subs]
             clients = {srv for srv, _ in node.get_client_names_and_types_by_node(name, "/" + r)}
             missing += [f"{name} <- {p} get_percept" for p in spec.providers if f"/{r}/{p}/get_percept" not in clients]
         assert not missing, missing

@@ -48,8 +48,9 @@ class Observer(Node):
             self.create_subscription(String, f"/{r}/{name}/percept",
                                      lambda m, n=name: _keep(self.percept.setdefault(n, []), m.data),
                                      LOCKSTEP_QOS)
-        self.create_subscription(String, f"/{r}/suppression", lambda m: _keep(self.suppression, m.data),
-                                 LOCKSTEP_QOS)
+        for name in graph.names("drive"):
+            self.create_subscription(String, f"/{r}/{name}/suppression", lambda m: _keep(self.suppression, m.data),
+                                     LOCKSTEP_QOS)
         self.create_subscription(String, f"/{r}/drive_in_control", lambda m: _keep(self.dic, m.data),
                                  LOCKSTEP_QOS)
 
@@ -117,7 +118,8 @@ def test_toy_graph_tick_by_tick_single_process(local_bus):
     sides = [(m["tick"], m["percept"]["side"]) for m in obs.percept["obstacle_sense"]]
     assert sides == [(7, "left"), (8, "left"), (10, "right")]
     assert all(m["fired"] for m in obs.percept["obstacle_sense"])
-    # suppression topic: one report per drive per tick
+    # suppression topics: one report per drive per tick, each on its drive's topic
+    assert {m["sender"] for m in obs.suppression} == set(toy_graph().names("drive"))
     avoid = [m for m in obs.suppression if m["sender"] == "avoid_drive"]
     assert [m["active"] for m in avoid] == [False, False, True, True, False, True, False, False]
     assert avoid[0]["suppresses"] == ["move_drive"]
@@ -160,7 +162,7 @@ def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
     def rogue(ctx):
         node = Node("rogue", context=ctx, start_parameter_services=False, enable_rosout=False)
         pubs = [node.create_publisher(String, t, LOCKSTEP_QOS) for t in
-                ("/toy/obstacle_sense/activation", "/toy/ir_sensor/percept", "/toy/suppression",
+                ("/toy/obstacle_sense/activation", "/toy/ir_sensor/percept", "/toy/avoid_drive/suppression",
                  "/toy/side_memory/activation")]
         state = {"i": 0}
 
@@ -178,13 +180,13 @@ def test_malformed_messages_are_logged_and_ignored(capfd, local_bus):
     assert commands(nodes["driver"]) == [(lin, ang) for lin, ang, _, _ in toy_expected()]
     err = capfd.readouterr().err
     assert "ignoring malformed message on /toy/obstacle_sense/activation" in err
-    assert "ignoring malformed suppression message" in err
+    assert "ignoring malformed suppression message on /toy/avoid_drive/suppression" in err
     assert "ignoring activation from 'intruder'" in err
-    assert "ignoring a suppression report from 'nobody': not a drive of toy" in err
+    assert "ignoring a suppression report from 'nobody' on the topic of 'avoid_drive'" in err
     if local_bus:       # percepts are read in-process (and by get_percept): no percept-topic reader
         assert "refusing a report of obstacle_sense for tick 7 on /toy/obstacle_sense/activation " \
                "from outside this process" in err
-        assert "refusing a report of avoid_drive for tick 7 on /toy/suppression" in err
+        assert "refusing a report of avoid_drive for tick 7 on /toy/avoid_drive/suppression" in err
     else:
         assert "ignoring malformed message on /toy/ir_sensor/percept" in err
 

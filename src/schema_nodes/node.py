@@ -48,6 +48,11 @@ def activation_topic(robot: str, schema: str) -> str:
     return f"/{robot}/{schema}/activation"
 
 
+def suppression_topic(robot: str, drive: str) -> str:
+    """``/<robot>/<drive>/suppression``: one drive's suppression reports."""
+    return f"/{robot}/{drive}/suppression"
+
+
 def percept_topic(robot: str, schema: str) -> str:
     """``/<robot>/<schema>/percept``."""
     return f"/{robot}/{schema}/percept"
@@ -177,8 +182,8 @@ class SchemaNode(Node):
         self._service = self.create_service(Trigger, percept_service(self.robot, name), self._on_get_percept)
         self._supp_pub = None
         if self.kind == "drive":
-            supp_readers = sum(1 for n, sp in [(name, self.spec), *others.items()] if local(n) and sp.suppressors)
-            self._supp_pub = CountedPublisher(self, String, f"/{self.robot}/suppression", LOCKSTEP_QOS,
+            supp_readers = sum(1 for n, sp in others.items() if local(n) and name in sp.suppressors)
+            self._supp_pub = CountedPublisher(self, String, suppression_topic(self.robot, name), LOCKSTEP_QOS,
                                               local=supp_readers)
             self._suppresses = graph.suppresses(name)
         self._out_pubs = {}
@@ -196,9 +201,9 @@ class SchemaNode(Node):
         for src in list(self.spec.sources) + [w for w in self.spec.waits if w not in self.spec.sources]:
             self._subs.append(self.create_subscription(
                 String, activation_topic(self.robot, src), partial(self._on_activation, src), LOCKSTEP_QOS))
-        if self.spec.suppressors:
+        for drive in self.spec.suppressors:
             self._subs.append(self.create_subscription(
-                String, f"/{self.robot}/suppression", self._on_suppression, LOCKSTEP_QOS))
+                String, suppression_topic(self.robot, drive), partial(self._on_suppression, drive), LOCKSTEP_QOS))
         self._input_subs = {}
         for key, (topic, mtype) in inputs.items():
             if local_bus is not None and local_bus.takes_local(f"/{self.robot}/{topic}"):
@@ -221,9 +226,7 @@ class SchemaNode(Node):
         # Whether a schema in another process waits for this drive's suppression reports:
         # then they are always written (as when the subscription count was asked each tick).
         self._supp_remote = self.kind == "drive" and any(
-            not local(n) for n in graph.schemas
-            if (graph.kind(n) == "drive" and name in graph.suppressors(n))
-            or (graph.kind(n) == "actuator" and n in graph.descendants(name)))
+            not local(n) and name in sp.suppressors for n, sp in others.items())
         self._transport = self._make_transport()
         # Remote schemas we wait for: gone once their node has left the ROS graph.
         spec = self.spec
@@ -316,23 +319,24 @@ class SchemaNode(Node):
             return
         self._run(self.protocol.on_activation(source, act.tick, act.level, time.monotonic()))
 
-    def _on_suppression(self, msg: String) -> None:
-        topic = f"/{self.robot}/suppression"
-        if self._local_sources and self._bus.own(topic, msg.data):
-            return
+    def _on_suppression(self, drive: str, msg: String) -> None:
+        topic = suppression_topic(self.robot, drive)
+        if drive in self._local_sources and self._bus.own(topic, msg.data):
+            return                                   # our bus's own write: heard in-process
         try:
             sup = codec.decode_suppression(msg.data)
         except codec.CodecError as err:
-            self._log.warn("bad-suppression", f"{self.schema.name}: ignoring malformed suppression message: {err}")
+            self._log.warn(("bad-suppression", drive), f"{self.schema.name}: ignoring malformed suppression "
+                                                       f"message on {topic}: {err}")
             return
-        if sup.sender not in self.graph.schemas or self.graph.kind(sup.sender) != "drive":
-            self._log.warn(("supp-sender", sup.sender), f"{self.schema.name}: ignoring a suppression report "
-                                                        f"from '{sup.sender}': not a drive of {self.robot}")
+        if sup.sender != drive:
+            self._log.warn(("supp-sender", drive), f"{self.schema.name}: ignoring a suppression report from "
+                                                   f"'{sup.sender}' on the topic of '{drive}'")
             return
-        if sup.sender in self._local_sources:
-            self._refuse_outside(topic, sup.sender, sup.tick)
+        if drive in self._local_sources:
+            self._refuse_outside(topic, drive, sup.tick)
             return
-        self._run(self.protocol.on_suppression(sup.sender, sup.tick, sup.active, sup.suppresses, time.monotonic()))
+        self._run(self.protocol.on_suppression(drive, sup.tick, sup.active, sup.suppresses, time.monotonic()))
 
     def _refuse_outside(self, topic: str, source: str, tick: int) -> None:
         """A well-formed report of ``source`` from outside this process, although ``source``
