@@ -165,6 +165,29 @@ def test_without_an_in_process_clock_the_nodes_keep_their_clock_subscriptions():
     assert [s.topic_name for s in a.subs] == [CLOCK_TOPIC, "/r/other"]
 
 
+def test_without_a_clock_source_one_clock_subscription_sets_every_nodes_clock():
+    """A child process of per-layer hosting: one /clock subscription (on the first node, with
+    rclpy's own profile) for every node on the bus, instead of one per node."""
+    from rosgraph_msgs.msg import Clock
+    from schema_nodes.transport import TIME_SOURCE_QOS
+    bus = LocalBus({("r", "a"), ("r", "b"), ("r", "c")})
+    a, b = _clocked_node(bus, "a"), _clocked_node(bus, "b")
+    made = []
+
+    def create_subscription(mtype, topic, callback, qos):
+        made.append((mtype, topic, qos))
+        a.subs.append(SimpleNamespace(topic_name=topic, callback=callback))
+        return a.subs[-1]
+    a.create_subscription = create_subscription
+    bus.follow_clock(a)
+    assert made == [(Clock, CLOCK_TOPIC, TIME_SOURCE_QOS)]
+    c = _clocked_node(bus, "c")                                              # a node added later
+    assert [s.topic_name for s in b.subs] == [s.topic_name for s in c.subs] == ["/r/other"]
+    assert [s.topic_name for s in a.subs] == ["/r/other", CLOCK_TOPIC]      # the process's one
+    a.subs[-1].callback(Clock(clock=Time(sec=3, nanosec=200_000_000)))
+    assert a.clock.set == b.clock.set == c.clock.set == [3_200_000_000]
+
+
 def test_in_process_subscribers_do_not_count_as_readers_and_own_writes_are_recognised():
     """The nodes of a bus subscribe to each other over DDS too (an honest ROS graph): those
     subscriptions hear every report in-process already, so only a reader beyond them makes

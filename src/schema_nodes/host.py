@@ -61,6 +61,8 @@ def main(argv=None) -> int:
     if not nodes:
         print(f"schema_nodes.host: nothing selected by --only {args.only!r}", file=sys.stderr)
         return 2
+    if bus is not None:
+        bus.follow_clock(nodes[0])              # one /clock delivery per tick for all of them
     try:
         while not stop["flag"] and context.ok():
             executor.spin_once(timeout_sec=0.2)

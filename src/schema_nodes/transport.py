@@ -16,7 +16,9 @@ from collections import deque
 
 from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from . import codec
@@ -24,6 +26,8 @@ from . import codec
 # What an in-process simulator offers beside its sensor topics: simulated time (see
 # LocalBus.set_clock).
 CLOCK_TOPIC = "/clock"
+# The profile of rclpy's own /clock subscription (TimeSource, made by use_sim_time).
+TIME_SOURCE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class LocalBus:
@@ -60,7 +64,9 @@ class LocalBus:
     tick (a 120 s foraging trial on a loaded 2-core machine, 2026-12-20), as much as the
     schemas' own work. The nodes keep ``use_sim_time``
     true and read the same simulated time; ``/clock`` is still written to DDS for anyone
-    else who subscribes.
+    else who subscribes. With no in-process clock source (a child process of per-layer
+    hosting) one ``/clock`` subscription sets every node's clock (:meth:`follow_clock`),
+    for the same reason: one delivery per process and tick instead of one per node.
     """
 
     def __init__(self, hosted, local_inputs: bool = False):
@@ -80,6 +86,7 @@ class LocalBus:
         self.taps = []
         self.sources = []
         self._written = {}                 # topic -> {text: None}: our latest DDS writes
+        self._clock_sub = None             # follow_clock: the one /clock subscription
 
     def local(self, robot: str, name: str) -> bool:
         """True if schema ``name`` of ``robot`` is (or will be) on this bus."""
@@ -88,7 +95,7 @@ class LocalBus:
     def register(self, node) -> None:
         """Add a SchemaNode."""
         self.nodes[(node.robot, node.schema.name)] = node
-        if self.input_topics is not None and CLOCK_TOPIC in self.input_topics:
+        if self._clock_sub is not None or (self.input_topics is not None and CLOCK_TOPIC in self.input_topics):
             self._take_clock(node)                # a node added later (a revived one)
         self._act_listeners.clear()
         self._sup_listeners.clear()
@@ -154,6 +161,17 @@ class LocalBus:
         for sub in list(node.subscriptions):
             if sub.topic_name == CLOCK_TOPIC:
                 node.destroy_subscription(sub)
+
+    def follow_clock(self, node) -> None:
+        """No in-process clock source: ``node`` subscribes ``/clock`` (with the profile of
+        rclpy's own clock subscription) for every node on this bus, whose clocks
+        :meth:`set_clock` sets on each message instead of their own subscriptions."""
+        for other in self.nodes.values():
+            self._take_clock(other)
+        self._clock_sub = node.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, TIME_SOURCE_QOS)
+
+    def _on_clock(self, msg) -> None:
+        self.set_clock(msg.clock)
 
     def take_commands(self, takers: dict, readers: int = 0) -> None:
         """An in-process source takes actuator outputs: ``{absolute topic: callable(msg)}``;
