@@ -25,7 +25,7 @@ from schema_nodes import Drive, Memory, Sense
 from schema_nodes.schema import thaw
 
 from paper_trees import foraging, vision
-from paper_trees.shared import bearing_from, clip, image_of, wrap
+from paper_trees.shared import bearing_from, clip, feeder_position, image_of, wrap
 from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 
 
@@ -98,7 +98,7 @@ class KeepNearFeederDrive(Drive):
     defaults = {"standoff": 0.2, "band": 0.1, "speed": 0.1, "gain": 1.0, "search_bearing": 1.2}
 
     def evaluate(self, ctx):
-        target = ctx.percept("feeder_position_memory")
+        target = feeder_position(ctx.percept("feeder_position_memory"))
         if not target:
             return None
         p = ctx.params

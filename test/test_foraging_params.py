@@ -101,6 +101,12 @@ def test_feeder_range_and_follow_avoidance_come_from_the_robot():
     assert derived["structured_exploration"]["follow_avoidance"] == pytest.approx(2 * math.pi / 2.5 + 0.055 / 0.12)
     # The visible approach skirts an obstacle for one body diameter at its speed (0.12 m/s).
     assert derived["approach_visible_feeder_position"]["skirt"] == pytest.approx(0.055 / 0.12)
+    # A fix places an unplaced feeding while the robot, at its cruising speed (0.12 m/s), can
+    # still be within `arrived` (0.15 m) of the feeder; a faster layer shortens it.
+    assert derived["feeder_position_memory"]["settle"] == pytest.approx(0.15 / 0.12)
+    fast = TREE.derive_params({"world": world_with({"a": (0.7, 0.7)}), "robot": robot(),
+                               "params": {"move": {"speed": 0.15}}})
+    assert fast["feeder_position_memory"]["settle"] == pytest.approx(0.15 / 0.15)
 
 
 @pytest.mark.parametrize("section,key,value", [("low_energy", "threshold", 1.6),
@@ -133,6 +139,7 @@ def test_the_composed_schemas_get_the_derived_values():
         derived["structured_exploration"]["follow_avoidance"]
     assert schema_params(cfg, "approach_visible_feeder_position_drive")["skirt"] == \
         derived["approach_visible_feeder_position"]["skirt"]
+    assert schema_params(cfg, "feeder_position_memory")["settle"] == derived["feeder_position_memory"]["settle"]
 
 
 @pytest.mark.parametrize("name", sorted(variant_worlds.variants()))

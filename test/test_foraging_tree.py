@@ -6,7 +6,7 @@ import pytest
 from schema_nodes.schema import Context
 from paper_trees import foraging
 from experiment_harness import runconfig
-from paper_trees.shared import ApproachObject, ObstacleSense, TurnAway, TurnToward
+from paper_trees.shared import ApproachObject, ObstacleSense, TurnAway, TurnToward, feeder_position
 from strategy_trees.tree import TreeError
 
 TREE = foraging.TREE
@@ -171,17 +171,49 @@ def test_a_feeding_without_a_fix_imprints_the_feeder_sighted_with_one():
     # Without a fix (or without the feeder in view) the last sighting is kept.
     blind = {"full_feeder_sense": {"bearing": 0.0, "distance": 0.3}, "position_sense": {"pose": None, "landmarks": {}}}
     assert sighting.evaluate(ctx_for(sighting, blind, tick=110), seen) == seen
-    memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0})
+    memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0, "settle": 1.25})
     feeding = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": {"pose": None, "landmarks": {}},
                "feeder_sighting_memory": seen}
-    assert memory.evaluate(ctx_for(memory, feeding, tick=150), None) == {"x": seen["x"], "y": seen["y"]}
-    # A sighting older than `recall` belongs to another approach: nothing imprinted.
-    assert memory.evaluate(ctx_for(memory, feeding, tick=100 + int(6.0 / TICK_S)), None) is None
+    assert memory.evaluate(ctx_for(memory, feeding, tick=150), None) == {"x": seen["x"], "y": seen["y"],
+                                                                         "fed": 150 * TICK_S}
+    # A sighting older than `recall` belongs to another approach: the feeding is not placed.
+    late = 100 + int(6.0 / TICK_S)
+    unplaced = memory.evaluate(ctx_for(memory, feeding, tick=late), None)
+    assert unplaced == {"unplaced": late * TICK_S} and feeder_position(unplaced) is None
     # A fix in the feeding tick wins; no feeding, no change.
     fixed = {**feeding, "position_sense": {"pose": pose, "landmarks": {}}}
-    assert memory.evaluate(ctx_for(memory, fixed, tick=150), None) == {"x": 0.1, "y": -0.2}
+    assert memory.evaluate(ctx_for(memory, fixed, tick=150), None) == {"x": 0.1, "y": -0.2, "fed": 150 * TICK_S}
     idle = {**fixed, "energy_sensor": {"energy": 1.5, "charging": False}}
     assert memory.evaluate(ctx_for(memory, idle, tick=150), {"x": 1.0, "y": 1.0}) == {"x": 1.0, "y": 1.0}
+
+
+def test_a_feeding_without_a_fix_is_placed_by_the_first_fix_right_after_it():
+    from schema_nodes.codec import TICK_S
+    from paper_trees.shared import FeederPositionMemory
+    memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0, "settle": 1.25})
+    blind = {"pose": None, "landmarks": {}}
+    after = {"pose": {"x": 0.3, "y": -0.6, "yaw": 1.0}, "landmarks": {}}
+    contact = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": blind,
+               "feeder_sighting_memory": None}
+    left = {**contact, "energy_sensor": {"energy": 2.0, "charging": False}}
+    earlier = {"x": -0.5, "y": 0.5, "fed": 10.0}
+    # Two ticks in contact without a fix or a sighting: the feeding is unplaced (the earlier
+    # position stays in use), marked at the contact's last tick.
+    state = memory.evaluate(ctx_for(memory, contact, tick=500), earlier)
+    state = memory.evaluate(ctx_for(memory, contact, tick=501), state)
+    assert state == {**earlier, "unplaced": 501 * TICK_S} and feeder_position(state) == state
+    # No fix yet after the contact: unchanged; the first fix within `settle` places the feeding.
+    assert memory.evaluate(ctx_for(memory, left, tick=505), state) == state
+    placed = memory.evaluate(ctx_for(memory, {**left, "position_sense": after}, tick=515), state)
+    assert placed == {"x": 0.3, "y": -0.6, "fed": 501 * TICK_S}
+    # A fix later than `settle` after the contact does not: the robot may have left the feeder.
+    too_late = 501 + int(1.3 / TICK_S)
+    assert memory.evaluate(ctx_for(memory, {**left, "position_sense": after}, tick=too_late), state) == state
+    # A contact placed by a fix in its first tick stays placed through its blind ticks.
+    first = memory.evaluate(ctx_for(memory, {**contact, "position_sense": after}, tick=600), earlier)
+    assert memory.evaluate(ctx_for(memory, contact, tick=601), first) == {"x": 0.3, "y": -0.6, "fed": 601 * TICK_S}
+    # Before the first placed feeding the memory holds no position.
+    assert feeder_position(memory.evaluate(ctx_for(memory, contact, tick=700), None)) is None
 
 
 def test_visible_approach_without_a_fix_sees_the_position_relative_to_the_landmarks(cfg):

@@ -27,6 +27,7 @@ from .shared import (
     TurnMemory,
     TurnToward,
     bearing_from,
+    feeder_position,
     wrap,
 )
 from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
@@ -108,7 +109,21 @@ def derive_params(cfg: dict) -> dict:
             "landmark_radius": reach,
             "skirt": skirt_time(robot, param("approach_visible_feeder_position", "speed", 0.12)),
         },
+        "feeder_position_memory": {"settle": settle_time(param("approach_visible_feeder_position", "arrived", 0.15),
+                                                         cruising_speed(param, speed))},
     }
+
+
+def cruising_speed(param, exploration_speed) -> float:
+    """[m/s] The fastest forward speed the tree's layers command."""
+    return max(exploration_speed, param("move", "speed", MoveDrive.defaults["speed"]),
+               param("approach_full_feeders", "speed", 0.12), param("approach_visible_feeder_position", "speed", 0.12))
+
+
+def settle_time(arrived, speed) -> float:
+    """[s] How long after a contact with the feeder the robot is still within `arrived` of
+    where it fed, at `speed` at most: a fix that soon places a feeding that had none."""
+    return arrived / speed
 
 
 def low_energy_threshold(robot, width, height, speed) -> float:
@@ -204,7 +219,7 @@ class ApproachVisibleFeederPositionDrive(Drive):
                 "recall": 3.0, "skirt": None, "camera": None, "world": None}
 
     def evaluate(self, ctx):
-        feeder = ctx.percept("feeder_position_memory")
+        feeder = feeder_position(ctx.percept("feeder_position_memory"))
         if not (ctx.percept("low_energy_sense") and feeder):
             return None
         p = ctx.params
@@ -326,7 +341,7 @@ class FeederViewMemory(Memory):
 
     def evaluate(self, ctx, state):
         position = ctx.percept("position_sense")
-        feeder = ctx.percept("feeder_position_memory")
+        feeder = feeder_position(ctx.percept("feeder_position_memory"))
         if not feeder:
             return None if state is None else thaw(state)
         new = {"offsets": {}, "time": None, "distance": None, "seen": None} if state is None else thaw(state)
@@ -363,7 +378,7 @@ class ApproachGeneralFeederPositionDrive(Drive):
     defaults = {"recall": 2.0, "give_way": 4.0}
 
     def evaluate(self, ctx):
-        feeder = ctx.percept("feeder_position_memory")
+        feeder = feeder_position(ctx.percept("feeder_position_memory"))
         if not (ctx.percept("low_energy_sense") and feeder):
             return None
         blocked = ctx.percept("obstacle_memory")
