@@ -174,20 +174,19 @@ def test_a_feeding_without_a_fix_imprints_the_feeder_sighted_with_one():
     memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0, "settle": 1.25})
     feeding = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": {"pose": None, "landmarks": {}},
                "feeder_sighting_memory": seen}
-    assert memory.evaluate(ctx_for(memory, feeding, tick=150), None) == {"x": seen["x"], "y": seen["y"],
-                                                                         "fed": 150 * TICK_S}
+    assert memory.evaluate(ctx_for(memory, feeding, tick=150), None) == {"x": seen["x"], "y": seen["y"]}
     # A sighting older than `recall` belongs to another approach: the feeding is not placed.
     late = 100 + int(6.0 / TICK_S)
     unplaced = memory.evaluate(ctx_for(memory, feeding, tick=late), None)
     assert unplaced == {"unplaced": late * TICK_S} and feeder_position(unplaced) is None
     # A fix in the feeding tick wins; no feeding, no change.
     fixed = {**feeding, "position_sense": {"pose": pose, "landmarks": {}}}
-    assert memory.evaluate(ctx_for(memory, fixed, tick=150), None) == {"x": 0.1, "y": -0.2, "fed": 150 * TICK_S}
+    assert memory.evaluate(ctx_for(memory, fixed, tick=150), None) == {"x": 0.1, "y": -0.2}
     idle = {**fixed, "energy_sensor": {"energy": 1.5, "charging": False}}
     assert memory.evaluate(ctx_for(memory, idle, tick=150), {"x": 1.0, "y": 1.0}) == {"x": 1.0, "y": 1.0}
 
 
-def test_a_feeding_without_a_fix_is_placed_by_the_first_fix_right_after_it():
+def test_a_first_feeding_without_a_fix_is_placed_by_the_first_fix_right_after_it():
     from schema_nodes.codec import TICK_S
     from paper_trees.shared import FeederPositionMemory
     memory = FeederPositionMemory("feeder_position_memory", params={"recall": 5.0, "settle": 1.25})
@@ -196,24 +195,22 @@ def test_a_feeding_without_a_fix_is_placed_by_the_first_fix_right_after_it():
     contact = {"energy_sensor": {"energy": 2.0, "charging": True}, "position_sense": blind,
                "feeder_sighting_memory": None}
     left = {**contact, "energy_sensor": {"energy": 2.0, "charging": False}}
-    earlier = {"x": -0.5, "y": 0.5, "fed": 10.0}
-    # Two ticks in contact without a fix or a sighting: the feeding is unplaced (the earlier
-    # position stays in use), marked at the contact's last tick.
-    state = memory.evaluate(ctx_for(memory, contact, tick=500), earlier)
+    # Two ticks in contact without a fix or a sighting, nothing remembered yet: the feeding is
+    # unplaced (no position for the approaches), marked at the contact's last tick.
+    state = memory.evaluate(ctx_for(memory, contact, tick=500), None)
     state = memory.evaluate(ctx_for(memory, contact, tick=501), state)
-    assert state == {**earlier, "unplaced": 501 * TICK_S} and feeder_position(state) == state
+    assert state == {"unplaced": 501 * TICK_S} and feeder_position(state) is None
     # No fix yet after the contact: unchanged; the first fix within `settle` places the feeding.
     assert memory.evaluate(ctx_for(memory, left, tick=505), state) == state
     placed = memory.evaluate(ctx_for(memory, {**left, "position_sense": after}, tick=515), state)
-    assert placed == {"x": 0.3, "y": -0.6, "fed": 501 * TICK_S}
+    assert placed == {"x": 0.3, "y": -0.6} and feeder_position(placed) == placed
     # A fix later than `settle` after the contact does not: the robot may have left the feeder.
     too_late = 501 + int(1.3 / TICK_S)
     assert memory.evaluate(ctx_for(memory, {**left, "position_sense": after}, tick=too_late), state) == state
-    # A contact placed by a fix in its first tick stays placed through its blind ticks.
-    first = memory.evaluate(ctx_for(memory, {**contact, "position_sense": after}, tick=600), earlier)
-    assert memory.evaluate(ctx_for(memory, contact, tick=601), first) == {"x": 0.3, "y": -0.6, "fed": 601 * TICK_S}
-    # Before the first placed feeding the memory holds no position.
-    assert feeder_position(memory.evaluate(ctx_for(memory, contact, tick=700), None)) is None
+    # With a position remembered, a feeding placed by neither leaves it, and a fix after it too.
+    earlier = {"x": -0.5, "y": 0.5}
+    assert memory.evaluate(ctx_for(memory, contact, tick=600), earlier) == earlier
+    assert memory.evaluate(ctx_for(memory, {**left, "position_sense": after}, tick=605), earlier) == earlier
 
 
 def test_visible_approach_without_a_fix_sees_the_position_relative_to_the_landmarks(cfg):

@@ -97,6 +97,8 @@ def derive_params(cfg: dict) -> dict:
     _, _, width, height = arena_extent(world)
     speed = param("structured_exploration", "speed", StructuredExplorationDrive.defaults["speed"])
     reach = REACH_FRACTION * min(width, height)
+    arrived = param("approach_visible_feeder_position", "arrived",
+                    ApproachVisibleFeederPositionDrive.defaults["arrived"])
     return {
         "structured_exploration": {
             "sequence": boundary_sequence(world),
@@ -109,8 +111,7 @@ def derive_params(cfg: dict) -> dict:
             "landmark_radius": reach,
             "skirt": skirt_time(robot, param("approach_visible_feeder_position", "speed", 0.12)),
         },
-        "feeder_position_memory": {"settle": settle_time(param("approach_visible_feeder_position", "arrived", 0.15),
-                                                         cruising_speed(param, speed))},
+        "feeder_position_memory": {"settle": settle_time(arrived, cruising_speed(param, speed))},
     }
 
 

@@ -63,10 +63,11 @@ structured_exploration:
 
 feeder_position_memory:
   recall: 5.0                 # [s] a feeding without a fix imprints the feeder sighted (with a fix) at most this long before
-  # derived: settle - [s] a feeding placed by neither (no fix at the feeder nor on the way
-  #   to it) is placed by the first fix this soon after the contact: the robot, at its
-  #   cruising speed (the fastest forward speed of the layers, 0.12), is still within
-  #   approach_visible_feeder_position.arrived of where it fed (0.15 / 0.12 = 1.25 s)
+  # derived: settle - [s] before any position is remembered, a feeding placed by neither (no
+  #   fix at the feeder nor on the way to it) is placed by the first fix this soon after the
+  #   contact: the robot, at its cruising speed (the fastest forward speed of the layers,
+  #   0.12), is still within approach_visible_feeder_position.arrived of where it fed
+  #   (0.15 / 0.12 = 1.25 s). Later such feedings leave the position remembered.
 
 approach_visible_feeder_position:
   speed: 0.12

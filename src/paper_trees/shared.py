@@ -10,9 +10,8 @@ Percepts (JSON):
 - position_sense: {"pose": {"x", "y", "yaw"} | null, "landmarks": {name: {"bearing", "width"}}}
 - low_energy_sense: {"energy"}
 - feeder_sighting_memory: {"x", "y", "time"} where the full feeder last seen with a fix stands
-- feeder_position_memory: {"x", "y", "fed"} where the robot last fed ("fed": that contact's last
-  tick), and "unplaced": the time of a feeding not yet placed (before the first placed feeding
-  only "unplaced": read it through `feeder_position`)
+- feeder_position_memory: {"x", "y"} where the robot last fed, or {"unplaced": time} after a
+  first feeding it could not place yet (read it through `feeder_position`)
 - competences: wheel commands {"linear", "angular"}
 """
 from __future__ import annotations
@@ -199,13 +198,13 @@ class FeederPositionMemory(Memory):
 
     Feeding is sensed as the energy sensor's charging flag; the position is the position
     sense's fix of that tick or, without one, the feeder sighting (feeder_sighting_memory)
-    of at most `recall` seconds before: the approach that ended in this feeding. A feeding
-    placed by neither (no fix at the feeder nor on the way to it: a feeder by a wall the
-    landmarks do not fix) is marked "unplaced", and the first fix within `settle` seconds
-    after the contact places it: the robot cannot have moved farther from the feeder than
-    `settle` at its cruising speed covers (`approach_visible_feeder_position.arrived`: it is
-    still "at" the position). The last feeding position wins; until an unplaced feeding is
-    placed the one before stays in use.
+    of at most `recall` seconds before: the approach that ended in this feeding. The last
+    feeding position wins; a feeding placed by neither leaves the position remembered.
+    Before any position is remembered such a feeding (no fix at the feeder nor on the way
+    to it: a feeder by a wall the landmarks do not fix) is marked "unplaced", and the first
+    fix within `settle` seconds after the contact places it: the robot, at its cruising
+    speed, cannot be farther from where it fed than `approach_visible_feeder_position.arrived`
+    (it is still "at" the position).
     """
 
     # settle: derived (paper_trees.foraging.derive_params).
@@ -217,26 +216,24 @@ class FeederPositionMemory(Memory):
         pose = position.get("pose") if position else None
         if energy and energy.get("charging"):
             return self._feeding(ctx, pose, state)
-        if state and state.get("unplaced") is not None and pose:
-            if ctx.time - state["unplaced"] <= ctx.params["settle"]:
-                return {"x": pose["x"], "y": pose["y"], "fed": state["unplaced"]}
+        if state and "x" not in state and pose and ctx.time - state["unplaced"] <= ctx.params["settle"]:
+            return {"x": pose["x"], "y": pose["y"]}
         return state
 
     def _feeding(self, ctx, pose, state):
-        """The state after a tick in contact with the feeder ("fed": the contact's last tick)."""
+        """The state after a tick in contact with the feeder."""
         if pose:
-            return {"x": pose["x"], "y": pose["y"], "fed": ctx.time}
+            return {"x": pose["x"], "y": pose["y"]}
         sighting = ctx.percept("feeder_sighting_memory")
         if sighting and ctx.time - sighting["time"] <= ctx.params["recall"]:
-            return {"x": sighting["x"], "y": sighting["y"], "fed": ctx.time}
-        new = {} if state is None else thaw(state)
-        if "unplaced" not in new and ctx.time - new.get("fed", -math.inf) <= 1.5 * TICK_S:
-            return {**new, "fed": ctx.time}  # placed earlier in this contact
-        return {**new, "unplaced": ctx.time}
+            return {"x": sighting["x"], "y": sighting["y"]}
+        if state and "x" in state:
+            return state
+        return {"unplaced": ctx.time}
 
 
 def feeder_position(percept) -> dict | None:
-    """The feeder position memory's percept if it holds a position (not only an unplaced feeding)."""
+    """The feeder position memory's percept if it holds a position (not a first unplaced feeding)."""
     return percept if percept and "x" in percept else None
 
 
