@@ -188,3 +188,14 @@ def test_the_trial_log_keeps_whole_lines_after_a_torn_one(tmp_path):
     records = log.read()
     assert [(r["seed"], r["summary"]["feedings"]) for r in records] == [(1, 2), (3, 4)]
     assert records[0]["poses"] == [[0.0, "k", 0, 0, 0]] and records[1]["poses"] == []
+
+
+def test_the_pose_trace_is_thinned_per_robot_so_both_robots_of_a_conflict_stay_in_it():
+    from experiment_harness.evaluation import thin_poses
+    # (t, robot, x, y, yaw) per tick and robot, the two robots alternating as a trial records them
+    poses = [(0.064 * k, robot, float(k), 0.0, 0.0) for k in range(10) for robot in ("khepera1", "khepera2")]
+    kept = thin_poses(poses, every=4)
+    assert [(p[1], p[2]) for p in kept] == [("khepera1", 0.0), ("khepera2", 0.0), ("khepera1", 4.0),
+                                            ("khepera2", 4.0), ("khepera1", 8.0), ("khepera2", 8.0)]
+    one = [(0.064 * k, "khepera1", float(k), 0.0, 0.0) for k in range(9)]
+    assert thin_poses(one, every=4) == [one[0], one[4], one[8]]     # one robot: every 4th tick, as before

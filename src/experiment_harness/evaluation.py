@@ -45,6 +45,20 @@ def preload_outputs() -> threading.Thread:
 POSE_EVERY = 4  # keep every 4th tick of the pose trace for the path figures
 
 
+def thin_poses(poses, every: int = POSE_EVERY) -> list:
+    """Every ``every``-th pose of each robot, in order (``poses``: (t, robot, x, y, yaw) per
+    tick and live robot, the robots alternating: thinning the list as a whole would keep
+    one robot of two)."""
+    count: dict = {}
+    out = []
+    for pose in poses:
+        k = count.get(pose[1], 0)
+        count[pose[1]] = k + 1
+        if k % every == 0:
+            out.append(pose)
+    return out
+
+
 def metric_of(tree: str, summary: dict) -> float:
     """The trial's value of the tree's metric."""
     return float(summary[load_tree(tree).metric_field])
@@ -103,7 +117,7 @@ def worker(argv=None) -> int:
                     stop["in_trial"] = False
                     if stop["now"]:
                         raise KeyboardInterrupt     # the unfinished trial is not reported
-                    poses = [p for k, p in enumerate(session.poses) if k % POSE_EVERY == 0]
+                    poses = thin_poses(session.poses)
                     line = {"strategy": strategy, "seed": seed, "summary": summary, "poses": poses}
                     print(json.dumps(line), flush=True)
             finally:
@@ -122,7 +136,7 @@ def _plain_worker(args, cfg) -> int:
             for seed in seeds:
                 trial = PlainTrial(args.tree, strategy, cfg, duration=args.duration, seed=seed, record_poses=True)
                 trial.run()
-                poses = [p for k, p in enumerate(trial.poses) if k % POSE_EVERY == 0]
+                poses = thin_poses(trial.poses)
                 print(json.dumps({"strategy": strategy, "seed": seed, "summary": trial.summary(), "poses": poses}),
                       flush=True)
     except KeyboardInterrupt:
