@@ -267,45 +267,23 @@ def test_weak_memory_is_imprinted_by_the_weak_sense_and_persists():
     assert all(s == states[1] for s in states[1:])  # one-shot: never forgotten
 
 
-def test_pecking_order_adherence_only_inhibits_fighting_and_feeding_while_remembering_weakness(cfg):
+def test_pecking_order_adherence_only_inhibits_fighting_while_remembering_weakness(cfg):
     drive = AdherenceDrive("adherence_drive")
     memory = {"weaker": True, "learnt_by": "fight", "time": 3.0}
     assert drive.evaluate(ctx_for(drive, {"weak_memory": memory})) == {"weaker": True, "learnt_by": "fight"}
     assert drive.evaluate(ctx_for(drive, {"weak_memory": None})) is None
     layer = conflict.LAYERS["pecking_order_adherence"]
     # No competence of its own: the foraging layers below avoid the opponent by default.
-    assert layer.competences == ()
-    assert set(layer.inhibits) == {"fight_drive", "touch_full_feeders_drive", "approach_full_feeders_drive"}
+    assert layer.competences == () and layer.inhibits == ("fight_drive",)
     (graph, _) = runconfig.build_graphs("conflict", "pecking_order_adherence", cfg)
     # The opponent in view (the fight drive wants to attack) while remembering weakness:
-    # no attack, and obstacle avoidance and the exploration run as without an opponent.
+    # no attack, and obstacle avoidance and foraging run as without an opponent.
     off = suppressed(graph, {"adherence_drive", "fight_drive", "avoid_obstacles_drive",
                              "structured_exploration_drive", "move_drive"})
     assert "fight_drive" in off and "avoid_obstacles_drive" not in off
-    assert off == suppressed(graph, {"avoid_obstacles_drive", "structured_exploration_drive", "move_drive"}) | {
-        "fight_drive", "touch_full_feeders_drive", "approach_full_feeders_drive"}
+    assert off == suppressed(graph, {"avoid_obstacles_drive", "structured_exploration_drive", "move_drive"}) | {"fight_drive"}
     # The memory is all the layer needs: it holds between fights, with nobody in view.
     assert graph.sources("adherence_drive") == {"weak_memory": 1.0}
-
-
-def test_a_robot_that_remembers_being_weaker_leaves_the_feeder_and_avoids_what_it_touches(cfg):
-    (graph, _) = runconfig.build_graphs("conflict", "pecking_order_adherence", cfg)
-    # At a full feeder close ahead, with the opponent (an obstacle to the IR) beside it.
-    at_feeder = {"touch_full_feeders_drive", "approach_full_feeders_drive", "avoid_obstacles_drive",
-                 "structured_exploration_drive", "move_drive"}
-    # Without the memory the touch overrides the avoidance: the robot pushes on to the feeder.
-    assert "avoid_obstacles_drive" in suppressed(graph, at_feeder)
-    # Remembering weakness, neither feeder drive acts and the avoidance turns it away.
-    off = suppressed(graph, at_feeder | {"adherence_drive"})
-    assert {"touch_full_feeders_drive", "approach_full_feeders_drive"} <= off
-    assert "avoid_obstacles_drive" not in off
-    # A feeder in view, nothing near: the exploration goes on past it, not to it.
-    off = suppressed(graph, {"approach_full_feeders_drive", "structured_exploration_drive", "move_drive",
-                             "adherence_drive"})
-    assert "approach_full_feeders_drive" in off and "structured_exploration_drive" not in off
-    # The stronger robot (no weak memory) still feeds: the layer changes nothing without it.
-    assert "structured_exploration_drive" in suppressed(graph, {"approach_full_feeders_drive",
-                                                                "structured_exploration_drive", "move_drive"})
 
 
 # ------------------------------------------------------------------- stylized hierarchy formation

@@ -218,18 +218,12 @@ class YieldDrive(Drive):
 
 
 class AdherenceDrive(Drive):
-    """Pecking order adherence: a robot that remembers being weaker does not fight, and
-    leaves the contested feeder to the stronger.
+    """Pecking order adherence: a robot that remembers being weaker does not fight.
 
-    Inhibitions only, no competence of its own (paper 6.2): while the weak memory holds,
-    the fight drive is suppressed, whether the opponent is in view or not, and the foraging
-    layers below carry on and avoid the opponent as an obstacle by default. Unlike reactive
-    yielding, the weak robot no longer approaches the strong one on sight. The two feeder
-    drives are suppressed too (the layer's `inhibits`): the feeder is the resource the two
-    robots compete for (paper 6), and the stronger robot visits it; a robot that knows
-    itself the weaker gives it up rather than meeting the stronger one there, and without
-    the touch reflex (which overrides obstacle avoidance, so that the feeder itself can be
-    touched) its default avoidance also turns it away from an opponent beside the feeder.
+    An inhibition of fighting only (paper 6.2): while the weak memory holds, the fight
+    drive is suppressed, whether the opponent is in view or not, and the foraging layers
+    below carry on and avoid the opponent as an obstacle by default. Unlike reactive
+    yielding, the weak robot no longer approaches the strong one on sight.
     """
 
     def evaluate(self, ctx):
@@ -273,12 +267,9 @@ REACTIVE_YIELDING = Layer(
     "reactive_yielding", drive="yield_drive", drive_class=YieldDrive,
     sources=[("weak_sense", 1.0)], inhibits=["fight_drive"], owns=["weak_sense", "fight_memory"],
 )
-# The weaker robot gives up the contested feeder (AdherenceDrive): both feeder drives.
-FEEDER_DRIVES = ["touch_full_feeders_drive", "approach_full_feeders_drive"]
 PECKING_ORDER_ADHERENCE = Layer(
     "pecking_order_adherence", drive="adherence_drive", drive_class=AdherenceDrive,
-    sources=[("weak_memory", 1.0)],
-    inhibits=["fight_drive"] + FEEDER_DRIVES, owns=["weak_memory"],
+    sources=[("weak_memory", 1.0)], inhibits=["fight_drive"], owns=["weak_memory"],
 )
 STYLIZED_HIERARCHY_FORMATION = Layer(
     "stylized_hierarchy_formation", drive="display_drive", drive_class=DisplayDrive,
@@ -330,8 +321,8 @@ TREE = StrategyTree(
         ),
         Strategy(
             name="pecking_order_adherence",
-            description="Remember being weaker: stop fighting the opponent and leave the feeder to it; "
-                        "the foraging layers avoid it as an obstacle.",
+            description="Remember being weaker and stop fighting the opponent; the foraging layers "
+                        "avoid it as an obstacle.",
             skills=("remember social position", "avoid opponent"),
             layers=(PECKING_ORDER_ADHERENCE,),
             supporting=("reactive_yielding",),

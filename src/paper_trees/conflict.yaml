@@ -34,10 +34,8 @@ fight_memory:
   # centres are about injury.proximity apart); the next contact is a new fight.
   pause: 1.0
 
-# Pecking order adherence has no parameters: while the weak memory holds it inhibits the
-# fight drive and the two feeder drives (approach and touch full feeders: the weaker robot
-# leaves the contested feeder to the stronger, and the touch no longer overrides the
-# obstacle avoidance); the foraging layers below avoid the opponent as an obstacle.
+# Pecking order adherence has no parameters: it only inhibits the fight drive while the
+# weak memory holds (the foraging layers below avoid the opponent as an obstacle).
 
 stylized_hierarchy_formation:
   # The display: remain motionless for seconds_per_strength * own strength after first
