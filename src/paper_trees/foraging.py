@@ -97,8 +97,11 @@ def derive_params(cfg: dict) -> dict:
     _, _, width, height = arena_extent(world)
     speed = param("structured_exploration", "speed", StructuredExplorationDrive.defaults["speed"])
     reach = REACH_FRACTION * min(width, height)
-    arrived = param("approach_visible_feeder_position", "arrived",
-                    ApproachVisibleFeederPositionDrive.defaults["arrived"])
+    visible = ApproachVisibleFeederPositionDrive.defaults
+    visible_speed = param("approach_visible_feeder_position", "speed", visible["speed"])
+    arrived = param("approach_visible_feeder_position", "arrived", visible["arrived"])
+    cruising = max(speed, visible_speed, param("move", "speed", MoveDrive.defaults["speed"]),
+                   param("approach_full_feeders", "speed", ApproachFullFeedersDrive.defaults["speed"]))
     return {
         "structured_exploration": {
             "sequence": boundary_sequence(world),
@@ -109,16 +112,11 @@ def derive_params(cfg: dict) -> dict:
         "approach_full_feeders": {"max_distance": feeder_range(world, robot["camera"])},
         "approach_visible_feeder_position": {
             "landmark_radius": reach,
-            "skirt": skirt_time(robot, param("approach_visible_feeder_position", "speed", 0.12)),
+            "skirt": skirt_time(robot, visible_speed),
         },
-        "feeder_position_memory": {"settle": settle_time(arrived, cruising_speed(param, speed))},
+        # cruising: the fastest forward speed the tree's layers command
+        "feeder_position_memory": {"settle": settle_time(arrived, cruising)},
     }
-
-
-def cruising_speed(param, exploration_speed) -> float:
-    """[m/s] The fastest forward speed the tree's layers command."""
-    return max(exploration_speed, param("move", "speed", MoveDrive.defaults["speed"]),
-               param("approach_full_feeders", "speed", 0.12), param("approach_visible_feeder_position", "speed", 0.12))
 
 
 def settle_time(arrived, speed) -> float:
