@@ -21,6 +21,7 @@ def run(strategy, duration, seed, robot_overrides=None):
     with Session("foraging", strategy, cfg, duration=duration, seed=seed, record_poses=True,
                  extra_nodes=[monitor]) as session:
         summary = session.run_trial(timeout=300)
+        assert session.hear_out(box["m"])
         run.history = list(box["m"].history["khepera1"])
         return summary, list(session.poses), dict(box["m"].ticks["khepera1"]), cfg
 
@@ -122,6 +123,7 @@ def test_random_wanderer_approaches_a_visible_full_feeder_and_feeds_on_contact(t
     with Session("foraging", "random_wandering", cfg, duration=8.0, seed=0, record_poses=True,
                  extra_nodes=[monitor]) as session:
         summary = session.run_trial(timeout=300)
+        assert session.hear_out(box["m"])
     robot = summary["robots"]["khepera1"]
     assert summary["feedings"] == 1 and robot["feeding_times"][0] < 6.0, robot
     # Energy 2.0 at the feeding, then the decay of the ticks since.
@@ -149,3 +151,42 @@ def test_a_hungry_robot_heads_for_the_remembered_feeder_position_when_it_is_in_v
     assert dist[end] < dist[start] - 0.3, (dist[start], dist[end])
     feedings = summary["robots"]["khepera1"]["feeding_times"]
     assert any(0 < t - end * 0.064 < 10.0 for t in feedings), (end * 0.064, feedings)
+
+
+class SlowMonitor(ControlMonitor):
+    """A monitor that takes in its messages only a few at a time, on a timer, as a
+    subscriber far behind on a busy machine does."""
+
+    def __init__(self, robots, context=None):
+        super().__init__(robots, context=context)
+        self.queue = []
+        self.create_timer(0.05, self.take_some)
+
+    def on_control(self, robot, text):
+        self.queue.append((robot, text))
+
+    def take_some(self):
+        for robot, text in self.queue[:5]:
+            ControlMonitor.on_control(self, robot, text)
+        del self.queue[:5]
+
+
+def test_the_drive_counts_cover_every_tick_of_the_trial_however_late_they_arrive():
+    """Session.hear_out: what bringup's summary counts as drive_ticks is the whole trial's,
+    not what had arrived when the simulator ended it (a loaded machine left the last 70
+    ticks of a 20 s run uncounted)."""
+    cfg = runconfig.load("foraging")
+    box = {}
+
+    def monitor(context):
+        box["m"] = SlowMonitor(["khepera1"], context=context)
+        return box["m"]
+
+    with Session("foraging", "random_wandering", cfg, duration=4.0, seed=1, extra_nodes=[monitor]) as session:
+        session.run_trial(timeout=300)
+        behind = sum(box["m"].ticks["khepera1"].values())
+        ticks = dict(session.sim.command_ticks)
+        assert session.hear_out(box["m"])
+        heard = [tick for tick, _ in box["m"].history["khepera1"]]
+    assert ticks["khepera1"] == heard[-1] and heard == list(range(heard[0], heard[0] + len(heard)))
+    assert len(heard) >= round(4.0 / 0.064) > behind      # every tick once; the trial's end found it behind

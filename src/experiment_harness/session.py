@@ -9,6 +9,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import sys
 import time
 from collections import Counter
 
@@ -19,6 +20,9 @@ from schema_nodes.runtoken import RunToken
 from . import faults as fault_mod
 from . import runconfig
 from strategy_trees.registry import load_tree
+
+# [wall s] the last resort of Session.hear_out (no healthy run reaches it).
+HEAR_OUT_TIMEOUT = 60.0
 
 
 class TrialTimeout(RuntimeError):
@@ -168,6 +172,22 @@ class Session:
         if written is None or written != self._degraded_mark:
             self.host.spin_until(lambda: False, 0.05)
         return self.summary()
+
+    def hear_out(self, monitor, stopped=None) -> bool:
+        """After a finished trial, spin until ``monitor`` (a :class:`ControlMonitor`) has heard
+        every robot's report of the last tick its actuator commanded (or ``stopped()``): the
+        messages of a trial's last ticks are still on their way when the simulator ends it,
+        the later the busier the machine, and what the monitor counts must not depend on
+        that. False, with a warning, if the last resort (HEAR_OUT_TIMEOUT wall seconds) ran
+        out; the monitor matched every actuator before the trial began, so in a healthy run
+        it never does."""
+        stopped = stopped or (lambda: False)
+        ticks = dict(self.sim.command_ticks)
+        if self.host.spin_until(lambda: stopped() or monitor.caught_up(ticks), timeout=HEAR_OUT_TIMEOUT):
+            return True
+        print(f"session: the drive_in_control reports of the trial's last ticks did not all arrive within "
+              f"{HEAR_OUT_TIMEOUT:g} s", file=sys.stderr)
+        return False
 
     def _degraded_written(self):
         """How many degraded reports this process's schema nodes have written, or None when

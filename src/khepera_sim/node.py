@@ -160,6 +160,7 @@ class KheperaSimNode(Node):
         self._state = "idle"       # idle -> acks -> wait_cmd <-> pace ... -> finished
         self._pending = set()
         self._cmds = {}
+        self.command_ticks = {}   # robot -> the last tick of this trial its actuator commanded
         self._acks = set()
         self._readers = {}         # topic -> lockstep readers to match before a trial starts
         # Robots whose actuator is known to be gone (a killed node, announced by the fault
@@ -402,6 +403,7 @@ class KheperaSimNode(Node):
         self.world.reset(int(seed))
         self.trial += 1
         self._pending, self._cmds = set(), {}
+        self.command_ticks = {}
         self._start_trial()
         return self.trial_info()
 
@@ -586,6 +588,7 @@ class KheperaSimNode(Node):
             self._event("bad_command", robot=name, reason="not finite", linear=str(v), angular=str(w))
             v = w = 0.0
         self._cmds[name] = (v, w)
+        self.command_ticks[name] = tick
         self._pending.discard(name)
         return not self._pending
 

@@ -132,6 +132,7 @@ def main(argv=None) -> int:
 
     status = 0
     session = None
+    drive_ticks_complete = True
     reason = "finished"
     record_error = None  # the recording's OSError (full disk): the run stops, the summary is kept
     # Log lines (ours and the children's) are printed above the status line, never into it.
@@ -153,6 +154,8 @@ def main(argv=None) -> int:
         stop["raise"] = False
         failed = (lambda: recorder["node"].error is not None) if args.record else (lambda: False)
         summary = session.run_trial(on_progress=show, stop_when=lambda: stop["by"] is not None or failed())
+        if session.sim.finished:
+            drive_ticks_complete = session.hear_out(monitor["node"], lambda: stop["by"] is not None or failed())
         if args.record and recorder["node"].error is not None:
             # the recorder's write failed (a full disk): stop here, keep the summary
             record_error, reason, status = recorder["node"].error, "recording failed", 1
@@ -182,6 +185,8 @@ def main(argv=None) -> int:
             summary = session.summary()
             summary["end"] = reason
             summary["drive_ticks"] = {r: dict(c) for r, c in monitor["node"].ticks.items()} if monitor else {}
+            if not drive_ticks_complete:
+                summary["drive_ticks_complete"] = False
         if recorder.get("node") is not None:  # before the nodes go: the bag is complete and readable
             close_error = recording_setup.close(recorder["node"])
             record_error = record_error or close_error
