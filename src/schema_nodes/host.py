@@ -8,6 +8,8 @@ import json
 import os
 import signal
 import sys
+import threading
+import time
 
 import rclpy
 
@@ -16,6 +18,22 @@ from .hosting import default_executor
 from .node import SchemaNode
 from .transport import LocalBus
 from .runtoken import RunToken
+
+
+# [wall s] longest teardown (nodes destroyed, rclpy shut down) before SIGALRM ends the process;
+# it changes nothing of a run: the host leaves only once it was told to or its parent died.
+TEARDOWN_LIMIT = 20
+
+
+def watch_parent(parent: int) -> None:
+    """A daemon thread that arms the teardown limit once the parent is gone: the main loop
+    notices that too, unless the main thread is stuck in the middleware, where a Python
+    signal handler never runs (SIGALRM's default action needs none)."""
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        signal.alarm(TEARDOWN_LIMIT)
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def main(argv=None) -> int:
@@ -38,9 +56,12 @@ def main(argv=None) -> int:
 
     def on_signal(signum, frame):
         stop["flag"] = True
+        signal.signal(signum, signal.SIG_DFL)   # asked twice: go at once
+        signal.alarm(TEARDOWN_LIMIT)            # and in any case within the limit
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
+    watch_parent(parent)
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     executor = default_executor(context)
@@ -69,6 +90,9 @@ def main(argv=None) -> int:
             if os.getppid() != parent:          # orphaned: the parent died without stopping us
                 break
     finally:
+        # Leaving is not negotiable: a teardown stuck in the middleware (seen after an
+        # interrupted run: children alive an hour later, ignoring SIGTERM) ends the process.
+        signal.alarm(TEARDOWN_LIMIT)
         for node in nodes:
             executor.remove_node(node)
             node.destroy_node()
