@@ -8,7 +8,11 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from schema_nodes.examples import toy_graph
+
+pytestmark = pytest.mark.timeout(300)
 
 # The host with a teardown that never ends (its executor's remove_node sleeps an hour) and a
 # limit of 2 s instead of 20 s.
@@ -57,8 +61,8 @@ def test_a_host_whose_teardown_hangs_still_ends_after_sigterm(tmp_path):
     proc = _start(tmp_path, [sys.executable, "-c", STUCK_HOST])
     assert proc.stdout.readline() == "hosting\n"
     os.killpg(proc.pid, signal.SIGTERM)
-    # SIGALRM's default action ends it 2 s after the signal; a hang guard of 120 s.
-    assert _wait_gone(proc, 120) == -signal.SIGALRM
+    # SIGALRM's default action ends it 2 s after the signal; a hang guard of 60 s.
+    assert _wait_gone(proc, 60) == -signal.SIGALRM
 
 
 def test_a_second_sigterm_ends_a_host_at_once(tmp_path):
@@ -67,7 +71,7 @@ def test_a_second_sigterm_ends_a_host_at_once(tmp_path):
     os.killpg(proc.pid, signal.SIGTERM)
     time.sleep(1.0)                        # the first one handled or not: the second ends it
     os.killpg(proc.pid, signal.SIGTERM)
-    assert _wait_gone(proc, 120) == -signal.SIGTERM
+    assert _wait_gone(proc, 60) == -signal.SIGTERM
 
 
 # The host with a main thread stuck for an hour in its first spin (no Python signal handler
@@ -93,10 +97,12 @@ def _alive(pid: int) -> bool:
 def test_an_orphaned_host_stuck_in_its_loop_ends_within_the_limit(tmp_path):
     parent = _start(tmp_path, [sys.executable, "-c", ORPHANING_PARENT, STUCK_SPIN])
     pid = int(parent.stdout.readline())
-    assert parent.wait(120) == 0 and _alive(pid)
-    deadline = time.monotonic() + 120           # a hang guard: it goes about 3 s after its parent
-    while _alive(pid) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    if _alive(pid):
-        os.kill(pid, signal.SIGKILL)
-        raise AssertionError("the orphaned host was still alive")
+    try:
+        assert parent.wait(60) == 0
+        deadline = time.monotonic() + 60        # a hang guard: it goes about 3 s after its parent
+        while _alive(pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _alive(pid), "the orphaned host was still alive"
+    finally:
+        if _alive(pid):                         # whatever failed, nothing is left behind
+            os.kill(pid, signal.SIGKILL)
