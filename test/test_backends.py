@@ -37,11 +37,27 @@ def _evaluate(out, *extra):
     return {(t["strategy"], t["seed"]): t["summary"]["trajectory_sha256"] for t in trials}
 
 
+@pytest.fixture(scope="module")
+def cluster():
+    """One local cluster for the module (its start is the slow part): a RayBackend as
+    evaluate.py makes it without --address, with the loopback-only settings it makes itself."""
+    with pytest.MonkeyPatch.context() as patch:
+        for key in backends.LOOPBACK_ONLY:
+            patch.delenv(key, raising=False)          # restored after the module
+        backend = backends.RayBackend(num_cpus=2)
+        try:
+            backend.warm_up(2)                          # two empty jobs, both exit 0
+            yield backend
+        finally:
+            backend.close()
+
+
 @needs_ray
 @pytest.mark.timeout(900)  # two evaluations and a cluster's start on a busy 2-core machine
-def test_the_ray_backend_runs_the_local_backends_trials(tmp_path):
+def test_the_ray_backend_runs_the_local_backends_trials(tmp_path, cluster):
     local = _evaluate(tmp_path / "local")
-    on_ray = _evaluate(tmp_path / "ray", "--backend", "ray")
+    # Another driver joining the running cluster, as on a cluster of machines (--address).
+    on_ray = _evaluate(tmp_path / "ray", "--backend", "ray", "--address", cluster.cluster_address)
     assert sorted(local) == [(s, k) for s in ("approach_general_feeder_position", "random_wandering") for k in (3, 4)]
     assert on_ray == local                                       # bit-identical trajectories, trial by trial
     assert len(set(local.values())) == 4
@@ -114,32 +130,26 @@ JOB = ("import json, os, sys, time; print(json.dumps({'domain': os.environ['ROS_
 
 @needs_ray
 @pytest.mark.timeout(600)
-def test_the_local_cluster_listens_on_loopback_only_and_jobs_keep_their_domains(monkeypatch):
-    for key in backends.LOOPBACK_ONLY:
-        monkeypatch.delenv(key, raising=False)          # restored after the test
-    backend = backends.RayBackend(num_cpus=2)
-    try:
-        backend.warm_up(2)                                  # two empty jobs, both exit 0
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        jobs = [backend.launch([sys.executable, "-c", JOB, "4", str(code)], dict(env, ROS_DOMAIN_ID=str(domain)))
-                for domain, code in ((121, 0), (122, 3))]
-        starts = [json.loads(job.stdout.readline()) for job in jobs]
-        sockets = _bound_sockets(_descendants(os.getpid()))       # while both jobs run
-        assert [job.wait(timeout=120) for job in jobs] == [0, 3]
-        assert [s["domain"] for s in starts] == ["121", "122"]
-        assert {s["range"] for s in starts} == {"LOCALHOST"}
-        assert jobs[1].stderr.read() == "to stderr\n"
-        assert any(proto.startswith("tcp") for proto, _, _ in sockets)      # the cluster's servers were seen
-        assert [s for s in sockets if not _is_loopback(s[1])] == []
+def test_the_local_cluster_listens_on_loopback_only_and_jobs_keep_their_domains(cluster):
+    backend = cluster
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    jobs = [backend.launch([sys.executable, "-c", JOB, "4", str(code)], dict(env, ROS_DOMAIN_ID=str(domain)))
+            for domain, code in ((121, 0), (122, 3))]
+    starts = [json.loads(job.stdout.readline()) for job in jobs]
+    sockets = _bound_sockets(_descendants(os.getpid()))       # while both jobs run
+    assert [job.wait(timeout=120) for job in jobs] == [0, 3]
+    assert [s["domain"] for s in starts] == ["121", "122"]
+    assert {s["range"] for s in starts} == {"LOCALHOST"}
+    assert jobs[1].stderr.read() == "to stderr\n"
+    assert any(proto.startswith("tcp") for proto, _, _ in sockets)      # the cluster's servers were seen
+    assert [s for s in sockets if not _is_loopback(s[1])] == []
 
-        sleeper = backend.launch([sys.executable, "-c", JOB, "300", "0"], dict(env, ROS_DOMAIN_ID="123"))
-        pid = json.loads(sleeper.stdout.readline())["pid"]
-        backend.stop([sleeper])
-        assert sleeper.poll() is not None
-        # The cancelled task stops its worker process (it would sleep 300 s) as it unwinds.
-        deadline = time.monotonic() + 120
-        while _alive(pid) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not _alive(pid)
-    finally:
-        backend.close()
+    sleeper = backend.launch([sys.executable, "-c", JOB, "300", "0"], dict(env, ROS_DOMAIN_ID="123"))
+    pid = json.loads(sleeper.stdout.readline())["pid"]
+    backend.stop([sleeper])
+    assert sleeper.poll() is not None
+    # The cancelled task stops its worker process (it would sleep 300 s) as it unwinds.
+    deadline = time.monotonic() + 120
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _alive(pid)

@@ -176,6 +176,11 @@ class RayBackend:
             raise RuntimeError(f"the local cluster's node address is {', '.join(sorted(addresses))}, "
                                "not 127.0.0.1 only")
 
+    @property
+    def cluster_address(self) -> str:
+        """HOST:PORT of the cluster's GCS, for another driver's ``--address``."""
+        return self._ray.get_runtime_context().gcs_address
+
     def launch(self, argv, env) -> RayJob:
         """Run `argv` ([python, args...]) with what `env` changes in this process's environment."""
         overrides = {k: v for k, v in env.items() if os.environ.get(k) != v and k != "PYTHONPATH"}
