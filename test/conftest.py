@@ -75,3 +75,16 @@ def _fresh_ros_domain():
     os.environ["ROS_DOMAIN_ID"] = str(_module_domain(next(_DOMAINS)))
     yield
     os.environ["ROS_DOMAIN_ID"] = previous
+
+
+# The longest modules first (their durations in a suite run on 2 cores, longest first):
+# pytest-xdist hands out work in collection order, so a long module collected last would
+# run alone at the end while the other worker idles.
+SLOW_FIRST = ("test_determinism.py", "test_backends.py", "test_packaging.py", "test_tune.py", "test_faults.py",
+              "test_evaluation_worlds.py", "test_shutdown.py", "test_bench_cli.py", "test_schema_ros.py",
+              "test_evaluation.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))   # stable: the rest keep their order
