@@ -46,8 +46,9 @@ def run(tmp_path, tree, hosting, rate, duration):
                            "--quiet", "--summary", str(out)], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads(out.read_text())
-    assert summary["degraded"] is False, summary["degraded_by"]
-    assert summary["command_timeouts"] == 0
+    # The children's log lines (a slow ack says what it waits for) come with a failure.
+    assert summary["degraded"] is False, (summary["degraded_by"], proc.stderr[-6000:])
+    assert summary["command_timeouts"] == 0, proc.stderr[-6000:]
     return summary
 
 
