@@ -86,8 +86,10 @@ def run_toy(mode, script=None, extra=(), timeout=40, expected_acks=None, **host_
     with Host(graph, mode=mode, extra_nodes=[observer, *extra, driver], **host_kw) as host:
         assert host.spin_until(lambda: nodes["driver"].done, timeout), \
             f"stuck: acks {nodes['driver'].acks}, commands {nodes['driver'].commands}"
-        # let the last drive_in_control / echo messages arrive
-        host.spin_until(lambda: len(nodes["observer"].dic) >= len(nodes["driver"].script), 2)
+        # let the last drive_in_control / echo messages arrive (they are on their way when
+        # the last command is; a hang guard, not a wait: the predicate ends it)
+        n = len(nodes["driver"].script)
+        host.spin_until(lambda: len(nodes["observer"].dic) >= n and len(nodes["driver"].drive_in_control) >= n, 60)
         nodes["sm"] = nodes["observer"].call(host, "/toy/side_memory/get_percept")
         nodes["wheels"] = nodes["observer"].call(host, "/toy/wheels/get_percept")
     return nodes
