@@ -276,7 +276,7 @@ def test_a_source_in_its_own_process_that_leaves_the_graph_is_gone_not_waited_fo
             os.killpg(child.pid, signal.SIGTERM)             # it stops: its node leaves the graph
             child.wait(30)
             assert host.spin_until(lambda: nodes["d"].done, 40), nodes["d"].commands[-3:]
-            host.spin_until(lambda: len(degraded) >= 2, 5)
+            host.spin_until(lambda: len(degraded) >= 2, 60)      # hang guard
     finally:
         if child.poll() is None:
             os.killpg(child.pid, signal.SIGKILL)

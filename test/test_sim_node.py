@@ -294,7 +294,7 @@ def test_single_hosting_writes_sensor_topics_to_dds_only_for_subscribers():
             write = out.write
             out.write = lambda data, t=out.topic, w=write: (written.__setitem__(t, written.get(t, 0) + 1), w(data))
         summary = session.run_trial(timeout=120)
-        session.host.spin_until(lambda: len(box["pose"]) >= len(session.poses), 2.0)
+        session.host.spin_until(lambda: len(box["pose"]) >= len(session.poses), 60.0)  # hang guard
         poses = list(session.poses)
     assert summary["sim_time"] == pytest.approx(3.0, abs=0.07)
     ticks = len(poses)

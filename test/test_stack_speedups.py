@@ -475,8 +475,7 @@ def test_a_late_observer_gets_the_activations_of_later_ticks():
         host.executor.add_node(late)
         joined = len(d.commands)
         assert host.spin_until(lambda: d.done, 60)
-        time.sleep(0.1)
-        host.spin_until(lambda: False, 0.3)
+        host.spin_until(lambda: seen and seen[-1] >= ticks, 60)     # the last ones on their way (hang guard)
         host.executor.remove_node(late)
         late.destroy_node()
     assert seen, "the late subscriber got nothing"
