@@ -16,6 +16,7 @@ import time
 import pytest
 
 from experiment_harness import backends
+from processes import alive
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray (the optional extra) not installed")
@@ -115,14 +116,6 @@ def _is_loopback(text: str) -> bool:
     return address.is_loopback or (mapped is not None and mapped.is_loopback)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 JOB = ("import json, os, sys, time; print(json.dumps({'domain': os.environ['ROS_DOMAIN_ID'], "
        "'range': os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], 'pid': os.getpid()}), flush=True); "
        "print('to stderr', file=sys.stderr, flush=True); time.sleep(float(sys.argv[1])); sys.exit(int(sys.argv[2]))")
@@ -150,6 +143,6 @@ def test_the_local_cluster_listens_on_loopback_only_and_jobs_keep_their_domains(
     assert sleeper.poll() is not None
     # The cancelled task stops its worker process (it would sleep 300 s) as it unwinds.
     deadline = time.monotonic() + 120
-    while _alive(pid) and time.monotonic() < deadline:
+    while alive(pid) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _alive(pid)
+    assert not alive(pid)

@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from processes import alive
 from schema_nodes.examples import toy_graph
 
 pytestmark = pytest.mark.timeout(300)
@@ -86,23 +87,15 @@ print(child.pid, flush=True)
 """
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def test_an_orphaned_host_stuck_in_its_loop_ends_within_the_limit(tmp_path):
     parent = _start(tmp_path, [sys.executable, "-c", ORPHANING_PARENT, STUCK_SPIN])
     pid = int(parent.stdout.readline())
     try:
         assert parent.wait(60) == 0
         deadline = time.monotonic() + 60        # a hang guard: it goes about 3 s after its parent
-        while _alive(pid) and time.monotonic() < deadline:
+        while alive(pid) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not _alive(pid), "the orphaned host was still alive"
+        assert not alive(pid), "the orphaned host was still alive"
     finally:
-        if _alive(pid):                         # whatever failed, nothing is left behind
+        if alive(pid):                         # whatever failed, nothing is left behind
             os.kill(pid, signal.SIGKILL)

@@ -12,16 +12,9 @@ from pathlib import Path
 import pytest
 
 from schema_nodes.hosting import Supervisor
+from processes import alive
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (FileNotFoundError, ProcessLookupError, IndexError):
-        return False
 
 
 def start_bringup(domain: int):
