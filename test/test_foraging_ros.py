@@ -3,6 +3,8 @@ import math
 
 import pytest
 
+from rclpy.clock import Clock, ClockType
+
 from experiment_harness import runconfig
 from experiment_harness.monitor import ControlMonitor
 from experiment_harness.session import Session
@@ -154,21 +156,23 @@ def test_a_hungry_robot_heads_for_the_remembered_feeder_position_when_it_is_in_v
 
 
 class SlowMonitor(ControlMonitor):
-    """A monitor that takes in its messages only a few at a time, on a timer, as a
-    subscriber far behind on a busy machine does."""
+    """A monitor far behind, as a subscriber on a busy machine can be: it takes in nothing
+    until ``released``, then five messages per 50 ms of wall time (a steady-clock timer:
+    simulated time stands still once the trial is over)."""
 
     def __init__(self, robots, context=None):
         super().__init__(robots, context=context)
-        self.queue = []
-        self.create_timer(0.05, self.take_some)
+        self.queue, self.released = [], False
+        self.create_timer(0.05, self.take_some, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_control(self, robot, text):
         self.queue.append((robot, text))
 
     def take_some(self):
-        for robot, text in self.queue[:5]:
-            ControlMonitor.on_control(self, robot, text)
-        del self.queue[:5]
+        if self.released:
+            for robot, text in self.queue[:5]:
+                ControlMonitor.on_control(self, robot, text)
+            del self.queue[:5]
 
 
 def test_the_drive_counts_cover_every_tick_of_the_trial_however_late_they_arrive():
@@ -185,8 +189,9 @@ def test_the_drive_counts_cover_every_tick_of_the_trial_however_late_they_arrive
     with Session("foraging", "random_wandering", cfg, duration=4.0, seed=1, extra_nodes=[monitor]) as session:
         session.run_trial(timeout=300)
         behind = sum(box["m"].ticks["khepera1"].values())
+        box["m"].released = True
         ticks = dict(session.sim.command_ticks)
         assert session.hear_out(box["m"])
         heard = [tick for tick, _ in box["m"].history["khepera1"]]
     assert ticks["khepera1"] == heard[-1] and heard == list(range(heard[0], heard[0] + len(heard)))
-    assert len(heard) >= round(4.0 / 0.064) > behind      # every tick once; the trial's end found it behind
+    assert len(heard) >= round(4.0 / 0.064) and behind == 0      # every tick once, all heard after the end
