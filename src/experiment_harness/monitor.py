@@ -21,7 +21,6 @@ class ControlMonitor(Node):
         self.latest: dict[str, str | None] = {r: None for r in robots}
         self.ticks: dict[str, Counter] = {r: Counter() for r in robots}
         self.history: dict[str, list] = {r: [] for r in robots}  # (tick, drive) in arrival order
-        self.last_tick: dict[str, int | None] = {r: None for r in robots}
         self._subs = [
             self.create_subscription(String, f"/{r}/drive_in_control",
                                      lambda msg, r=r: self.on_control(r, msg.data), LOCKSTEP_QOS)
@@ -37,20 +36,17 @@ class ControlMonitor(Node):
         self.latest[robot] = control.drive
         self.ticks[robot][control.drive or "none"] += 1
         self.history[robot].append((control.tick, control.drive))
-        last = self.last_tick[robot]
-        self.last_tick[robot] = control.tick if last is None else max(last, control.tick)
 
     def caught_up(self, command_ticks: dict) -> bool:
         """True once every robot's report of the last tick its actuator commanded
         ({robot: tick}, the simulator's ``command_ticks``) has arrived: the messages of a
         trial's last ticks may still be on their way when the trial ends, later the busier
         the machine, and the counts must not depend on that."""
-        return all(self.last_tick.get(r) is not None and self.last_tick[r] >= tick
-                   for r, tick in command_ticks.items() if r in self.last_tick)
+        return all(max((t for t, _ in self.history[r]), default=-1) >= tick
+                   for r, tick in command_ticks.items() if r in self.history)
 
     def reset(self) -> None:
         for robot in self.ticks:
             self.latest[robot] = None
             self.ticks[robot].clear()
             self.history[robot].clear()
-            self.last_tick[robot] = None
