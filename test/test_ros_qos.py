@@ -102,6 +102,7 @@ def test_a_default_publisher_is_matched_by_the_graph(bringup, topic, mtype):
         node.destroy_publisher(pub)
 
 
+@pytest.mark.timeout(240)     # start (90 s), discovery (60 s), the refusal (2 x 30 s): hang guards
 def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
     """In one process the schema nodes hand each other reports in-process, yet the ROS graph
     (`ros2 topic info`, `ros2 node info`) shows every activation and suppression edge as a
@@ -118,16 +119,29 @@ def test_single_hosting_shows_every_edge_and_refuses_outside_reports(tmp_path):
         node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec), DEFAULT_QOS)
         assert spin_until(ex, lambda: clock and clock[-1] >= 2, 90), "the run did not start"
         r = graph.robot
-        missing = []
-        for name in graph.schemas:
-            spec = ProtocolSpec.from_graph(graph, name)
-            subs = {topic for topic, _ in node.get_subscriber_names_and_types_by_node(name, "/" + r)}
-            for src in {*spec.sources, *spec.waits}:
-                if f"/{r}/{src}/activation" not in subs:
-                    missing.append(f"{name} <- {src} activation")
-            missing += [f"{name} <- {d} suppression" for d in spec.suppressors if f"/{r}/{d}/suppression" not in subs]
-            clients = {srv for srv, _ in node.get_client_names_and_types_by_node(name, "/" + r)}
-            missing += [f"{name} <- {p} get_percept" for p in spec.providers if f"/{r}/{p}/get_percept" not in clients]
+
+        def missing_edges():
+            missing = []
+            known = set(node.get_node_names_and_namespaces())
+            for name in graph.schemas:
+                if (name, "/" + r) not in known:
+                    missing.append(f"{name} not discovered")
+                    continue
+                spec = ProtocolSpec.from_graph(graph, name)
+                subs = {topic for topic, _ in node.get_subscriber_names_and_types_by_node(name, "/" + r)}
+                for src in {*spec.sources, *spec.waits}:
+                    if f"/{r}/{src}/activation" not in subs:
+                        missing.append(f"{name} <- {src} activation")
+                missing += [f"{name} <- {d} suppression" for d in spec.suppressors
+                            if f"/{r}/{d}/suppression" not in subs]
+                clients = {srv for srv, _ in node.get_client_names_and_types_by_node(name, "/" + r)}
+                missing += [f"{name} <- {p} get_percept" for p in spec.providers
+                            if f"/{r}/{p}/get_percept" not in clients]
+            return missing
+        # Discovery is asynchronous: on a loaded machine this node may learn of the run's
+        # endpoints after its clock has started, so wait for them (60 s hang guard).
+        spin_until(ex, lambda: not missing_edges(), 60)
+        missing = missing_edges()
         assert not missing, missing
         topic = f"/{r}/obstacle_sense/activation"
         pub = node.create_publisher(String, topic, DEFAULT_QOS)
