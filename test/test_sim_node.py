@@ -45,7 +45,8 @@ class Harness:
         self.executor.add_node(self.sim)
         self.executor.add_node(self.probe)
 
-    def spin_until(self, cond, timeout=10.0):
+    def spin_until(self, cond, timeout=60.0):
+        """Spin until ``cond()``; ``timeout`` is a hang guard only (a loaded machine is slow, not wrong)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if cond():
@@ -108,7 +109,8 @@ def test_topics_types_and_lockstep(harness):
         return all(type_name(t) in found.get(n, []) for n, t in expected.items())
 
     assert h.spin_until(all_there), dict(h.probe.get_topic_names_and_types())
-    assert "/khepera_sim/reset" in dict(h.probe.get_service_names_and_types())
+    # Discovery is asynchronous: the service may be learnt of after the topics.
+    assert h.spin_until(lambda: "/khepera_sim/reset" in dict(h.probe.get_service_names_and_types()))
     markers = []
     h.probe.create_subscription(MarkerArray, "/sim/markers", markers.append, LATCHED_QOS)   # the scenery
     assert h.spin_until(lambda: markers)
@@ -153,7 +155,7 @@ def test_command_timeout_advances_with_zero_command(harness):
     h = harness
     assert h.spin_until(lambda: h.saw_tick(0))
     pose0 = h.sim.world.robot("khepera1").pose
-    assert h.spin_until(lambda: h.saw_tick(1), timeout=10)
+    assert h.spin_until(lambda: h.saw_tick(1))
     assert h.sim.timeouts >= 1
     assert h.spin_until(lambda: any(e["type"] == "command_timeout" and e["robot"] == "khepera1" for e in h.events))
     assert h.sim.world.robot("khepera1").pose == pytest.approx(pose0, abs=1e-9)
