@@ -290,6 +290,60 @@ def test_a_source_in_its_own_process_that_leaves_the_graph_is_gone_not_waited_fo
     assert "obstacle_sense is gone from tick" in err
 
 
+def test_a_node_that_cannot_ack_yet_sends_notes_of_growing_readiness_then_its_ack(tmp_path):
+    """obstacle_sense (its own process, as a user's schema would be) starts only after the rest
+    has received the trial: the nodes that need it cannot ack and tell the simulator, on
+    /sim/trial_ack, how many of their start conditions hold and what they wait for - each
+    node's notes with ever more readiness, all before its ack (the simulator's start_timeout
+    counts from such progress); once it runs, every node acks and the trial runs."""
+    import subprocess
+    import sys
+    graph = toy_graph()
+    path = tmp_path / "toy.json"
+    path.write_text(json.dumps(graph.to_dict()))
+    nodes, acks = {}, []
+
+    def driver(ctx):
+        nodes["d"] = LockstepDriver(ctx, "toy", [FREE] * 8, start_tick=START, expected_acks=graph.schema_count())
+        return nodes["d"]
+
+    def listener(ctx):
+        node = Node("ack_listener", context=ctx, start_parameter_services=False, enable_rosout=False)
+        node.create_subscription(String, "/sim/trial_ack", lambda m: acks.append(json.loads(m.data)), LOCKSTEP_QOS)
+        return node
+
+    def waiting_for_it(m):
+        return m["node"] == "/toy/avoid_drive" and "waiting" in m and "obstacle_sense" in m["waiting"]
+    only = [f"toy/{n}" for n in graph.schemas if n != "obstacle_sense"]
+    child = None
+    try:
+        with Host(graph, mode="single", extra_nodes=[listener, driver], only=only) as host:
+            assert host.spin_until(lambda: any(waiting_for_it(m) for m in acks), 60), acks
+            child = subprocess.Popen([sys.executable, "-m", "schema_nodes.host", "--graph", str(path),
+                                      "--only", "toy/obstacle_sense"], start_new_session=True,
+                                     env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+            assert host.spin_until(lambda: nodes["d"].done, 90), (nodes["d"].acks, acks[-3:])
+    finally:
+        if child is not None:
+            os.killpg(child.pid, signal.SIGTERM)
+            try:
+                child.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.pid, signal.SIGKILL)
+                child.wait(10)
+    by_node = {}
+    for m in acks:
+        by_node.setdefault(m["node"], []).append(m)
+    assert set(by_node) == {f"/toy/{n}" for n in graph.schemas}
+    for node, msgs in by_node.items():
+        *notes, last = msgs
+        assert "waiting" not in last, (node, msgs)                 # the ack comes last, once
+        assert all("waiting" in m for m in notes), (node, msgs)
+        readiness = [m["ready"] for m in notes]
+        assert readiness == sorted(set(readiness)), (node, readiness)   # strictly growing
+    assert len(nodes["d"].commands) == 8 and nodes["d"].timeouts == 0
+
+
 def test_killing_a_child_stops_all_and_reports_failure():
     graph = toy_graph()
     nodes = {}

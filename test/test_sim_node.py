@@ -255,6 +255,49 @@ def test_start_timeout_counts_from_the_last_ack_so_a_slow_start_is_waited_for(ha
     assert h.sim.degraded == []
 
 
+def note(node, ready, waiting="the subscribers of /k/x/activation (1 matched of 2 in the graph)", trial=0):
+    """A schema node's progress note: it cannot ack yet; ``ready`` of its start conditions hold."""
+    return String(data=json.dumps({"trial": trial, "node": node, "ready": ready, "waiting": waiting}))
+
+
+@pytest.mark.parametrize("harness", [{"expected_nodes": ["/k/a"], "robot_overrides": {"start_timeout": 6.0}}],
+                         indirect=True)
+def test_a_node_still_matching_is_waited_for_while_its_notes_show_more_readiness(harness):
+    """No ack for 7.5 s, longer than start_timeout, but a note of more readiness every 2.5 s
+    (what a node whose discovery a busy machine slows down sends): a note is not an ack,
+    and the start waits for the ack without being degraded."""
+    h = harness
+    assert h.spin_until(lambda: h.trials)
+    for ready in (1, 2, 3):
+        h.ack.publish(note("/k/a", ready))
+        h.spin_for(2.5)
+    assert not h.clock and h.sim.degraded == []          # still waiting: a note is no ack
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "/k/a"})))
+    assert h.spin_until(lambda: h.saw_tick(0))
+    assert h.sim.degraded == []
+
+
+@pytest.mark.parametrize("harness", [{"expected_nodes": ["/k/a", "/k/b"], "robot_overrides": {"start_timeout": 1.0}}],
+                         indirect=True)
+def test_notes_without_more_readiness_do_not_hold_a_start_and_its_timeout_says_what_was_awaited(harness):
+    """The same readiness again (or less, or a malformed note) is no progress: a stuck start
+    still ends at start_timeout, and its degraded reason says what each node waited for."""
+    h = harness
+    assert h.spin_until(lambda: h.trials)
+    h.ack.publish(note("/k/a", 4, "the percept service of obstacle_sense"))
+    h.ack.publish(String(data=json.dumps({"trial": 0, "node": "/k/b"})))
+    end = time.monotonic() + 60                           # hang guard: repeated notes must not hold it
+    while not h.saw_tick(0) and time.monotonic() < end:
+        for ready in (4, 3):
+            h.ack.publish(note("/k/a", ready, "something else"))
+        h.ack.publish(String(data=json.dumps({"trial": 0, "node": "/k/a", "ready": "5", "waiting": "x"})))
+        h.spin_for(0.2)
+    assert h.saw_tick(0)
+    (entry,) = h.sim.degraded
+    assert "1/2 acks" in entry["reason"]
+    assert "no ack from /k/a (waiting for the percept service of obstacle_sense)" in entry["reason"]
+
+
 @pytest.mark.parametrize("harness", [{"duration": 0.64}], indirect=True)
 def test_duration_ends_the_trial(harness):
     h = harness

@@ -170,7 +170,11 @@ class KheperaSimNode(Node):
         self._reported = set()     # robots with a bad_command event this trial
         self._tick_wall = 0.0
         self._ack_deadline = 0.0
-        self._start_progress = None       # (acks, readers matched) at the last look (a trial start)
+        self._start_progress = None       # (acks, readers matched, notes) at the last look (a trial start)
+        # Nodes still matching: node -> (ready, waiting) of its best progress note this trial
+        # (see _on_ack), and how many notes showed more readiness than the node's one before.
+        self._start_notes = {}
+        self._start_note_count = 0
         self._pace_t0 = 0.0
         self._pace_k0 = 0
         self._local = None         # attach_local_inputs: the sink, if it takes any topic
@@ -334,6 +338,8 @@ class KheperaSimNode(Node):
         self._trial_pub.publish(String(data=json.dumps(info)))
         self._publish_markers(self._stamp(), always=True)
         self._acks = set()
+        self._start_notes = {}
+        self._start_note_count = 0
         if self.expected_acks > 0 or self._readers:
             self._state = "acks"
             self._start_progress = None
@@ -430,9 +436,30 @@ class KheperaSimNode(Node):
             return
         if trial != self.trial:
             return  # stale ack of an earlier trial
+        if "waiting" in ack:
+            self._on_start_note(node, ack)
+            return
         self._acks.add(node)
         if self._state == "acks":
             self._try_begin()
+
+    def _on_start_note(self, node: str, note: dict) -> None:
+        """A node's progress note (``"ready"``: how many of its start conditions hold, never
+        fewer in one trial; ``"waiting"``: what it still waits for): more readiness than the
+        node showed before is progress of the start (``_start_progressed``), so a node that a
+        busy machine's discovery slows down is waited for like a late ack. The same or less
+        is not: a start that is stuck still times out, and then names what it waited for."""
+        ready, waiting = note.get("ready"), note.get("waiting")
+        if isinstance(ready, bool) or not isinstance(ready, int) or not isinstance(waiting, str):
+            self.get_logger().warning(f"malformed /sim/trial_ack progress note ignored: {str(note)[:200]!r}",
+                                      throttle_duration_sec=self._throttle)
+            return
+        if node in self._acks:
+            return
+        best = self._start_notes.get(node)
+        if best is None or ready > best[0]:
+            self._start_notes[node] = (ready, waiting[:300])
+            self._start_note_count += 1
 
     def _on_trial_seen(self, msg: String):
         if self.guard.token is None:
@@ -657,9 +684,9 @@ class KheperaSimNode(Node):
 
     def _start_progressed(self) -> bool:
         """True when a trial start has come closer since the last look (another ack, another
-        lockstep reader matched): start_timeout counts from the last progress, so a start
+        lockstep reader matched, a node's note of more readiness): start_timeout counts from the last progress, so a start
         that a busy machine only slows down is waited for, and only a stuck one gives up."""
-        progress = (len(self._acks), sum(have for _, have, _ in self._unmatched_readers()))
+        progress = (len(self._acks), sum(have for _, have, _ in self._unmatched_readers()), self._start_note_count)
         if progress == self._start_progress:
             return False
         first = self._start_progress is None
@@ -672,7 +699,9 @@ class KheperaSimNode(Node):
         if self.expected_nodes:
             unheard = sorted(set(self.expected_nodes) - self._acks)
             if unheard:
-                parts.append("no ack from " + ", ".join(unheard))
+                parts.append("no ack from " + ", ".join(
+                    f"{n} (waiting for {self._start_notes[n][1]})" if n in self._start_notes else n
+                    for n in unheard))
         elif len(self._acks) < self.expected_acks:
             parts.append(f"{self.expected_acks - len(self._acks)} acks missing")
         parts += [f"{topic}: {have}/{need} readers matched" for topic, have, need in self._unmatched_readers()]

@@ -242,7 +242,7 @@ def LockstepDriver(context, robot: str, script: Sequence[Sequence[float]], start
 
         def _on_ack(self, msg):
             data = json.loads(msg.data)
-            if data.get("trial") == self.trial:
+            if data.get("trial") == self.trial and "waiting" not in data:    # not a progress note
                 self.acks.add(data["node"])
             if self.tick is None and len(self.acks) >= expected_acks and self._matched():
                 self._publish(self.start_tick)

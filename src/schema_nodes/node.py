@@ -12,7 +12,7 @@ import json
 import time
 import weakref
 from functools import partial
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
@@ -167,6 +167,7 @@ class SchemaNode(Node):
         self._trial = None
         self._ack_pending = None
         self._ack_since = None          # wall time the pending ack began to wait
+        self._ack_ready = -1
         self._gate = TrialGate(run_token)    # only the run's own trials reset this node
         self._sign = run_token.sign_command if run_token is not None else None
         self._dead = False
@@ -414,6 +415,7 @@ class SchemaNode(Node):
             self._percept_clients[prov].remove_pending_request(future)
         self._ack_pending = trial["trial"]
         self._ack_since = None                       # a slow ack is timed per trial
+        self._ack_ready = -1                         # readiness last told (a progress note)
         self._try_ack()
 
     def _on_dead(self, msg: String) -> None:
@@ -492,39 +494,55 @@ class SchemaNode(Node):
 
     def unmatched(self) -> Optional[str]:
         """What :meth:`matched` still waits for, in words (None: nothing)."""
+        return self.start_state()[1]
+
+    def start_state(self) -> Tuple[int, Optional[str]]:
+        """(ready, waiting): how much of what :meth:`matched` needs holds already - a count
+        that only grows while discovery goes on (matched publishers and services, watched
+        nodes in the graph, each writer's matched and named subscriptions) - and the first
+        thing it still waits for, in words (None: nothing; the node can ack)."""
+        ready, waiting = 0, []
         for sub in self._subs:
-            if sub.get_publisher_count() < 1:
-                return f"a publisher on {sub.topic_name}"
+            if sub.get_publisher_count() >= 1:
+                ready += 1
+            else:
+                waiting.append(f"a publisher on {sub.topic_name}")
         for prov, client in self._percept_clients.items():
-            if not client.service_is_ready():
-                return f"the percept service of {prov}"
+            if client.service_is_ready():
+                ready += 1
+            else:
+                waiting.append(f"the percept service of {prov}")
         if self._departures:
             # By name too: a source that leaves the graph later is known to have been there.
             present = set(self._graph_nodes())
             missing = sorted(n for n in self._departures.watched if n not in present)
+            ready += len(self._departures.watched) - len(missing)
             if missing:
-                return f"{', '.join(missing)} in the ROS graph"
+                waiting.append(f"{', '.join(missing)} in the ROS graph")
         writers = [(p.pub, p.topic, self._readers.get(p, ()), 0)
                    for p in (self._act_pub, self._percept_pub, self._supp_pub, self._dic_pub) if p is not None]
         writers += [(p, p.topic_name, (), 1) for p in self._out_pubs.values()]
         writers.append((self._ack_pub.pub, self._ack_pub.topic, (), 1))
         for pub, topic, needed, at_least in writers:
-            waiting = self._writer_unmatched(pub, topic, needed, at_least)
-            if waiting is not None:
-                return f"the subscribers of {topic} ({waiting})"
-        return None
+            names = self._subscribers(pub, topic)
+            count = pub.get_subscription_count()
+            ready += min(count, len(names)) + len(set(needed) & set(names))
+            why = self._writer_unmatched(pub, topic, needed, at_least, names, count)
+            if why is None:
+                ready += 1
+            else:
+                waiting.append(f"the subscribers of {topic} ({why})")
+        return ready, (waiting[0] if waiting else None)
 
     def _subscribers(self, pub, topic: str) -> List[str]:
         """Node names ("/ns/name") of the QoS-compatible subscriptions the graph shows on ``topic``."""
         return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_subscriptions_info_by_topic(topic)
                 if _can_match(pub.qos_profile, i.qos_profile)]
 
-    def _writer_unmatched(self, pub, topic: str, needed, at_least: int) -> Optional[str]:
+    def _writer_unmatched(self, pub, topic: str, needed, at_least: int, names, count: int) -> Optional[str]:
         """None if ``pub`` has matched every QoS-compatible subscription the graph shows on
-        ``topic`` (at least ``at_least``) and those include one of each node in ``needed``;
-        else what the graph shows, in words (one graph query either way)."""
-        names = self._subscribers(pub, topic)
-        count = pub.get_subscription_count()
+        ``topic`` (``names``; ``count`` matched, at least ``at_least``) and those include one
+        of each node in ``needed``; else what the graph shows, in words."""
         if len(names) >= at_least and covers(names, needed) and count >= len(names):
             return None
         missing = sorted(set(needed) - set(names))
@@ -532,14 +550,20 @@ class SchemaNode(Node):
                 + (f"; not in the graph by name: {', '.join(missing)}" if missing else ""))
 
     def _try_ack(self) -> None:
-        waiting = self.unmatched()
+        ready, waiting = self.start_state()
+        me = f"/{self.robot}/{self.schema.name}"
         if waiting is None:
-            # unmatched() found every watched node in the graph: missed later, it is gone.
+            # start_state() found every watched node in the graph: missed later, it is gone.
             self._departures.saw(self._departures.watched)
-            self._transport.ack(self._gate.ack(self._ack_pending, f"/{self.robot}/{self.schema.name}"))
+            self._transport.ack(self._gate.ack(self._ack_pending, me))
             self._ack_pending = None
             self._ack_since = None
             return
+        if ready > self._ack_ready:
+            # The simulator's start_timeout counts from the last progress it sees: a node
+            # whose matching a busy machine slows down tells it that it is getting closer.
+            self._ack_ready = ready
+            self._transport.ack(self._gate.progress(self._ack_pending, me, ready, waiting))
         now = time.monotonic()
         if self._ack_since is None:
             self._ack_since = now

@@ -152,3 +152,11 @@ class TrialGate:
             from . import codec
             return codec.encode_trial_ack(trial, node)
         return json.dumps(self.token.sign({"trial": trial, "node": node}), separators=(",", ":"))
+
+    def progress(self, trial, node: str, ready: int, waiting: str) -> str:
+        """The ``/sim/trial_ack`` progress note of ``node`` for ``trial``, not yet acked:
+        ``ready`` start conditions hold, ``waiting`` in words (signed if we have a token)."""
+        from . import codec
+        if self.token is None:
+            return codec.encode_trial_progress(trial, node, ready, waiting)
+        return json.dumps(self.token.sign(codec.trial_progress(trial, node, ready, waiting)), separators=(",", ":"))
