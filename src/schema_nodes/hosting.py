@@ -17,6 +17,7 @@ from typing import Callable, Dict, Iterable, List, Optional, Sequence
 
 import rclpy
 
+from . import middleware
 from .graph import Graph
 from .node import SchemaNode, graph_specs
 from .transport import LocalBus
@@ -31,9 +32,11 @@ def default_executor(context=None):
 
 
 def ros_env(env: Optional[dict] = None) -> dict:
-    """Environment for a child: LOCALHOST discovery and this process's ROS_DOMAIN_ID."""
+    """Environment for a child: LOCALHOST discovery, this process's ROS_DOMAIN_ID and the
+    run's middleware transport (schema_nodes.middleware)."""
     env = dict(os.environ if env is None else env)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    middleware.transport_env(env)
     env.setdefault("ROS_DOMAIN_ID", os.environ.get("ROS_DOMAIN_ID", "0"))
     src = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -226,6 +229,7 @@ class Host:
         self._own_context = context is None
         self.context = context if context is not None else rclpy.Context()
         if not self.context.ok():
+            middleware.configure_process()
             rclpy.init(context=self.context)
         self.executor = (executor or default_executor)(context=self.context)
         self.nodes = []

@@ -145,7 +145,9 @@ def main(argv=None):
     from rclpy.signals import SignalHandlerOptions
 
     from recording.recorder import DEFAULT_EXCLUDE, Recorder, RecorderError
+    from schema_nodes import middleware
 
+    middleware.configure_process()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
         from rclpy.experimental import EventsExecutor
