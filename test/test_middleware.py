@@ -1,5 +1,6 @@
-"""The run's middleware transport (schema_nodes.middleware): Fast DDS over UDPv4 only, in
-every process of a run, unless the user configured Fast DDS's transports or a profile."""
+"""The run's middleware set-up (schema_nodes.middleware): every process of a run loads the
+packaged Fast DDS profile (UDPv4 only, discovery announced to every participant id of the
+domain), unless the user configured Fast DDS."""
 import os
 from pathlib import Path
 
@@ -10,12 +11,29 @@ from schema_nodes import middleware
 pytestmark = pytest.mark.timeout(120)
 
 
-def test_udp_only_unless_the_user_chose_transports_or_a_profile():
-    assert middleware.transport_env({})["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
-    assert middleware.transport_env({"FASTDDS_BUILTIN_TRANSPORTS": ""})["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
-    assert middleware.transport_env({"FASTDDS_BUILTIN_TRANSPORTS": "SHM"}) == {"FASTDDS_BUILTIN_TRANSPORTS": "SHM"}
-    for profile in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
-        assert middleware.transport_env({profile: "/etc/my.xml"}) == {profile: "/etc/my.xml"}
+def test_the_profile_unless_the_user_configured_fast_dds():
+    mine = middleware.profile_path()
+    assert middleware.transport_env({})["FASTRTPS_DEFAULT_PROFILES_FILE"] == mine
+    assert middleware.transport_env({"FASTRTPS_DEFAULT_PROFILES_FILE": ""})["FASTRTPS_DEFAULT_PROFILES_FILE"] == mine
+    for name, value in (("FASTRTPS_DEFAULT_PROFILES_FILE", "/etc/my.xml"), ("FASTDDS_DEFAULT_PROFILES_FILE", "/etc/my.xml"),
+                        ("FASTDDS_BUILTIN_TRANSPORTS", "SHM")):
+        assert middleware.transport_env({name: value}) == {name: value}
+
+
+def test_the_profile_is_udp_only_and_announces_to_every_participant_id_of_a_domain():
+    """A domain's ports hold participant ids 0-119 (7400 + 250 domain + 10 + 2 id < the next
+    domain's); with LOCALHOST discovery only announced ids can be found."""
+    import xml.etree.ElementTree as ET
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(middleware.profile_path()).getroot()
+    (transport,) = root.findall(".//d:transport_descriptor", ns)
+    assert transport.findtext("d:type", namespaces=ns) == "UDPv4"
+    assert int(transport.findtext("d:maxInitialPeersRange", namespaces=ns)) == (250 - 10) // 2
+    (participant,) = root.findall(".//d:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    assert participant.findtext("d:rtps/d:useBuiltinTransports", namespaces=ns) == "false"
+    assert participant.findtext("d:rtps/d:userTransports/d:transport_id", namespaces=ns) == \
+        transport.findtext("d:transport_id", namespaces=ns)
 
 
 def _environ(pid: int) -> dict:
@@ -25,18 +43,60 @@ def _environ(pid: int) -> dict:
 
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="reads /proc/<pid>/environ (Linux)")
 def test_a_multi_process_host_and_its_children_talk_over_udp_only(monkeypatch):
-    """Host (per-layer) sets the transport for its own context before creating it and hands
-    it to every child: no process of the run opens Fast DDS's shared-memory ports, whose
-    mutexes a killed process can leave locked for every later run on the machine."""
+    """Host (per-layer) sets the profile for its own context before creating it and hands it
+    to every child: no process of the run opens Fast DDS's shared-memory ports (whose
+    mutexes a killed process can leave locked for every later run on the machine), and
+    the run's children discover each other however many there are."""
     pytest.importorskip("rclpy")
     from schema_nodes.examples import toy_graph
     from schema_nodes.hosting import Host
-    monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
     for name in middleware.USER_CHOICES:
         monkeypatch.delenv(name, raising=False)
     with Host(toy_graph(), mode="per-layer") as host:
-        assert os.environ["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+        assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == middleware.profile_path()
         pids = host.pids()
         assert pids
         for pid in pids:
-            assert _environ(pid).get("FASTDDS_BUILTIN_TRANSPORTS") == "UDPv4", pid
+            assert _environ(pid).get("FASTRTPS_DEFAULT_PROFILES_FILE") == middleware.profile_path(), pid
+
+
+def _participants_discover(count: int, timeout: float = 60.0) -> bool:
+    """``count`` participants (one rclpy context each, in this process); True once the nodes
+    of the last two, whose participant ids are the highest, see each other's endpoints."""
+    import time
+
+    import rclpy
+    from std_msgs.msg import String
+    contexts, nodes = [], []
+    try:
+        for i in range(count):
+            ctx = rclpy.Context()
+            rclpy.init(context=ctx)
+            contexts.append(ctx)
+            nodes.append(rclpy.create_node(f"participant_{i}", context=ctx, start_parameter_services=False,
+                                           enable_rosout=False))
+        pub = nodes[-2].create_publisher(String, "/middleware_probe", 10)
+        sub = nodes[-1].create_subscription(String, "/middleware_probe", lambda m: None, 10)
+        end = time.monotonic() + timeout                    # a hang guard: success ends it
+        while time.monotonic() < end:
+            if pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1:
+                return True
+            time.sleep(0.1)
+        return False
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        for ctx in contexts:
+            rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.timeout(240)
+def test_participants_beyond_fast_dds_default_peer_range_discover_each_other(monkeypatch):
+    """40 participants on one domain (per-node conflict hosting has 73): the two with the
+    highest ids find each other under the run's profile."""
+    pytest.importorskip("rclpy")
+    for name in middleware.USER_CHOICES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    middleware.configure_process()
+    assert _participants_discover(40)
