@@ -60,43 +60,49 @@ def test_a_multi_process_host_and_its_children_talk_over_udp_only(monkeypatch):
             assert _environ(pid).get("FASTRTPS_DEFAULT_PROFILES_FILE") == middleware.profile_path(), pid
 
 
-def _participants_discover(count: int, timeout: float = 60.0) -> bool:
-    """``count`` participants (one rclpy context each, in this process); True once the nodes
-    of the last two, whose participant ids are the highest, see each other's endpoints."""
-    import time
 
-    import rclpy
-    from std_msgs.msg import String
-    contexts, nodes = [], []
-    try:
-        for i in range(count):
-            ctx = rclpy.Context()
-            rclpy.init(context=ctx)
-            contexts.append(ctx)
-            nodes.append(rclpy.create_node(f"participant_{i}", context=ctx, start_parameter_services=False,
-                                           enable_rosout=False))
-        pub = nodes[-2].create_publisher(String, "/middleware_probe", 10)
-        sub = nodes[-1].create_subscription(String, "/middleware_probe", lambda m: None, 10)
-        end = time.monotonic() + timeout                    # a hang guard: success ends it
-        while time.monotonic() < end:
-            if pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1:
-                return True
-            time.sleep(0.1)
-        return False
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        for ctx in contexts:
-            rclpy.shutdown(context=ctx)
+# Run in a process of its own: Fast DDS reads its XML profile once per process, when the
+# first participant is created, so a worker whose earlier tests made contexts would not.
+DISCOVER = """
+import sys, time
+import rclpy
+from std_msgs.msg import String
+count = int(sys.argv[1])
+contexts, nodes = [], []
+for i in range(count):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    contexts.append(ctx)
+    nodes.append(rclpy.create_node(f"participant_{i}", context=ctx, start_parameter_services=False,
+                                   enable_rosout=False))
+# The last two participants have the highest ids: they find each other only if announced to.
+pub = nodes[-2].create_publisher(String, "/middleware_probe", 10)
+sub = nodes[-1].create_subscription(String, "/middleware_probe", lambda m: None, 10)
+end = time.monotonic() + float(sys.argv[2])          # a hang guard: success ends it
+while time.monotonic() < end and not (pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1):
+    time.sleep(0.1)
+found = pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1
+for node in nodes:
+    node.destroy_node()
+for ctx in contexts:
+    rclpy.shutdown(context=ctx)
+sys.exit(0 if found else 3)
+"""
 
 
 @pytest.mark.timeout(240)
-def test_participants_beyond_fast_dds_default_peer_range_discover_each_other(monkeypatch):
-    """40 participants on one domain (per-node conflict hosting has 73): the two with the
-    highest ids find each other under the run's profile."""
+def test_participants_beyond_fast_dds_default_peer_range_discover_each_other():
+    """40 participants on one domain (per-node conflict hosting has 73), in a process started
+    with a run's environment: the two with the highest ids find each other (without the
+    profile they do not: Fast DDS announces to the first few ids only)."""
+    import subprocess
+    import sys
     pytest.importorskip("rclpy")
+    from schema_nodes.hosting import ros_env
+    env = ros_env()
     for name in middleware.USER_CHOICES:
-        monkeypatch.delenv(name, raising=False)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    middleware.configure_process()
-    assert _participants_discover(40)
+        env.pop(name, None)
+    middleware.transport_env(env)
+    proc = subprocess.run([sys.executable, "-c", DISCOVER, "40", "120"], env=env, capture_output=True,
+                          text=True, timeout=200)
+    assert proc.returncode == 0, proc.stderr[-3000:]

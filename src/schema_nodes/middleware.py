@@ -48,6 +48,7 @@ def transport_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
 
 
 def configure_process() -> None:
-    """The same for this process: call before its first rclpy context is initialised (Fast
-    DDS reads the variable when a context's participant is created)."""
+    """The same for this process: call before its first rclpy context is initialised. Fast
+    DDS reads its XML profile once per process, at the first participant: a process that
+    made a context before this call keeps Fast DDS's defaults for all of them."""
     transport_env(os.environ)
