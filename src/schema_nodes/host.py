@@ -28,7 +28,9 @@ TEARDOWN_LIMIT = 20
 def watch_parent(parent: int) -> None:
     """A daemon thread that arms the teardown limit once the parent is gone: the main loop
     notices that too, unless the main thread is stuck in the middleware, where a Python
-    signal handler never runs (SIGALRM's default action needs none)."""
+    signal handler never runs (SIGALRM's default action needs none). The thread itself
+    needs Python's lock: a call stuck while holding it (seen in Fast DDS's shared-memory
+    transport, which runs no longer use) keeps it from running too."""
     def watch():
         while os.getppid() == parent:
             time.sleep(1.0)
