@@ -314,21 +314,11 @@ def decode_trial(text: str) -> dict:
     return data
 
 
-def encode_trial_ack(trial, node: str) -> str:
-    """``/sim/trial_ack`` JSON."""
-    return dumps({"trial": trial, "node": node})
-
-
 def trial_progress(trial, node: str, ready: int, waiting: str) -> dict:
     """A ``/sim/trial_ack`` progress note of a node that cannot ack ``trial`` yet: ``ready``
     of its start conditions hold (a count that only grows), ``waiting`` says for what (at
     most 300 characters). The ``"waiting"`` field tells it from an ack."""
     return {"trial": trial, "node": node, "ready": int(ready), "waiting": str(waiting)[:300]}
-
-
-def encode_trial_progress(trial, node: str, ready: int, waiting: str) -> str:
-    """:func:`trial_progress` as JSON."""
-    return dumps(trial_progress(trial, node, ready, waiting))
 
 
 # ---------------------------------------------------------------------------- logging

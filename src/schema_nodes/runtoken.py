@@ -148,15 +148,16 @@ class TrialGate:
 
     def ack(self, trial, node: str) -> str:
         """The ``/sim/trial_ack`` JSON for ``trial`` from ``node`` (signed if we have a token)."""
-        if self.token is None:
-            from . import codec
-            return codec.encode_trial_ack(trial, node)
-        return json.dumps(self.token.sign({"trial": trial, "node": node}), separators=(",", ":"))
+        return self._text({"trial": trial, "node": node})
 
     def progress(self, trial, node: str, ready: int, waiting: str) -> str:
         """The ``/sim/trial_ack`` progress note of ``node`` for ``trial``, not yet acked:
         ``ready`` start conditions hold, ``waiting`` in words (signed if we have a token)."""
         from . import codec
+        return self._text(codec.trial_progress(trial, node, ready, waiting))
+
+    def _text(self, data: dict) -> str:
         if self.token is None:
-            return codec.encode_trial_progress(trial, node, ready, waiting)
-        return json.dumps(self.token.sign(codec.trial_progress(trial, node, ready, waiting)), separators=(",", ":"))
+            from . import codec
+            return codec.dumps(data)
+        return json.dumps(self.token.sign(data), separators=(",", ":"))
