@@ -50,7 +50,7 @@ paper_trees.vision._run_table_kernel()
 _K = np.zeros((2, 2))
 _K.setflags(write=False)
 paper_trees.localization._panel_split_kernel(_K)
-paper_trees.localization._terms(np.zeros(3), np.zeros(3), np.ones((3, 2)))
+paper_trees.localization.load_kernels()
 
 
 _DOMAINS = itertools.count()

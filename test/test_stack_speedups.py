@@ -297,19 +297,36 @@ def test_edges_in_python_floats_are_the_numpy_edges():
     assert vision.edge_u(px, 2, 3, px[2], px[2]) == _reference_edge_u(px, 2, 3, px[2], px[2])   # dd = 0
 
 
-def test_compiled_resection_terms_are_the_numpy_ones_bit_for_bit():
+def test_compiled_resection_is_the_numpy_one_bit_for_bit():
+    """The kernels of resect (the svd and the Gauss-Newton steps) against _resect_numpy, on
+    noisy and outlier bearings, repeated points, a point at the pose and few iterations.
+    Bit for bit with the pinned numpy and scipy (numba's linear algebra is scipy's LAPACK)."""
+    assert localization.compiled(localization._gauss_newton_loop, localization._GAUSS_NEWTON_SIGNATURE) is not None
     rng = np.random.default_rng(13)
+    solved = 0
     for t in range(3000):
         n = int(rng.integers(3, 13))
-        points = rng.uniform(-0.6, 0.6, size=(n, 2))
-        beta = rng.uniform(-1.1, 1.1, size=n)
-        pose = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-7.0, 7.0)])
+        pose = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi)])
+        points = rng.uniform(-0.7, 0.7, size=(n, 2))
         if t % 50 == 0:
             points[0] = pose[:2]                              # rho^2 below its floor
-        r, jac = localization._terms(pose, beta, points)
-        ref_r, d = localization._residuals(pose, beta, points)
-        ref_jac = localization._jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
-        assert r.tobytes() == ref_r.tobytes() and jac.tobytes() == ref_jac.tobytes()
+        if t % 70 == 0:
+            points[1] = points[2]
+        d = points - pose[:2]
+        beta = np.arctan2(d[:, 1], d[:, 0]) - pose[2] + rng.normal(size=n) * (0.005 if t % 3 else 0.3)
+        beta = (beta + math.pi) % (2 * math.pi) - math.pi
+        iterations = 8 if t % 5 else int(rng.integers(0, 4))
+        ref = localization._resect_numpy(beta, points, iterations)
+        got = localization.resect(beta, points, iterations)
+        assert (got is None) == (ref is None)
+        if ref is not None:
+            solved += 1
+            assert all(a.tobytes() == b.tobytes() for a, b in zip(got, ref)), t
+    assert solved > 2900
+    assert localization.resect(np.array([0.1, 0.2, np.nan]), np.ones((3, 2))) is None
+    same = localization.resect(np.zeros(3), np.zeros((3, 2)))               # all points at one place
+    ref = localization._resect_numpy(np.zeros(3), np.zeros((3, 2)))
+    assert (same is None) == (ref is None) and (ref is None or all(a.tobytes() == b.tobytes() for a, b in zip(same, ref)))
 
 
 def test_compiled_run_table_is_the_python_runs_bit_for_bit():

@@ -413,56 +413,137 @@ def _jacobian(d, rho2):
     return J
 
 
-def _terms_loop(pose, beta, P, r_out, J_out):
-    """_residuals and _jacobian in one loop (compiled, see _terms): per point the same float
-    operations in numpy's order (atan2 is the C library's, as numpy's; the wrap is
-    Python's/numpy's floor modulo), so r and J are bit-identical."""
-    x, y, yaw = pose[0], pose[1], pose[2]
-    for i in range(P.shape[0]):
-        dx = P[i, 0] - x
-        dy = P[i, 1] - y
-        r_out[i] = (math.atan2(dy, dx) - yaw - beta[i] + math.pi) % _TWO_PI - math.pi
-        rho2 = dx * dx + dy * dy
-        if not rho2 >= 1e-12:          # np.maximum(rho2, 1e-12), which keeps a NaN
-            rho2 = rho2 if rho2 != rho2 else 1e-12
-        J_out[i, 0] = dy / rho2
-        J_out[i, 1] = -dx / rho2
-        J_out[i, 2] = -1.0
-
-
-_TERMS_SIGNATURE = "void(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[:, ::1])"
-
-
 def load_kernels() -> None:
     """Compile (or load from numba's disk cache) every kernel localisation uses, the
     camera's included, now rather than at the first image (PositionSense.warm_up)."""
     load_vision_kernels()
-    compiled(_terms_loop, _TERMS_SIGNATURE)
+    compiled(_guess_loop, _GUESS_SIGNATURE)
+    compiled(_gauss_newton_loop, _GAUSS_NEWTON_SIGNATURE)
+    compiled(_inverse_loop, _INVERSE_SIGNATURE)
     K = np.zeros((1, 1))
     K.flags.writeable = False            # the classification's arrays are read-only
     _panel_split_kernel(K)
 
 
 def _terms(pose, beta, P):
-    """(residuals r (N,), Jacobian J (N, 3)) at ``pose``: one compiled call for the
-    ~20 numpy calls of _residuals, the rho^2 and _jacobian (their fallback)."""
-    kernel = compiled(_terms_loop, _TERMS_SIGNATURE)
-    if kernel is None:
-        r, d = _residuals(pose, beta, P)
-        return r, _jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
-    r, J = np.empty(len(P)), np.empty((len(P), 3))
-    kernel(pose, beta, P, r, J)
-    return r, J
+    """(residuals r (N,), Jacobian J (N, 3)) at ``pose`` (numpy: the reference)."""
+    r, d = _residuals(pose, beta, P)
+    return r, _jacobian(d, np.maximum(np.add.reduce(d * d, axis=1), 1e-12))
 
 
 def resect(beta, P, iterations: int = 8):
     """Least-squares pose (x, y, yaw) from bearings `beta` (N,) to world points `P` (N, 2).
 
     Returns (pose (3,), residuals (N,), JtJ (3, 3)) or None if degenerate. Gauss-Newton on
-    the wrapped angular residuals, started from the linear closed-form solution.
+    the wrapped angular residuals, started from the linear closed-form solution. Runs as
+    two compiled kernels (_guess_loop, _gauss_newton_loop: ~15 us instead of ~150 us a
+    call, bit for bit the same numbers) where numba is there, else :func:`_resect_numpy`.
     """
     beta = np.ascontiguousarray(beta, dtype=float)
     P = np.ascontiguousarray(P, dtype=float)
+    guess = compiled(_guess_loop, _GUESS_SIGNATURE)
+    refine = compiled(_gauss_newton_loop, _GAUSS_NEWTON_SIGNATURE)
+    if guess is None or refine is None or P.ndim != 2 or P.shape[1:] != (2,) or beta.shape != P.shape[:1]:
+        return _resect_numpy(beta, P, iterations)
+    # numpy's sin and cos (numba's are the C library's, which numpy need not use everywhere)
+    sb, cb = np.sin(beta), np.cos(beta)
+    v = np.empty(4)
+    pose, r, JtJ = np.empty(3), np.empty(len(P)), np.empty((3, 3))
+    try:
+        guess(P, sb, cb, v)
+        # Python's hypot, as _linear_guess: its result is not always the C library's.
+        refine(beta, P, sb, cb, v, math.hypot(v[0], v[1]), int(iterations), pose, r, JtJ)
+    except np.linalg.LinAlgError:
+        return None
+    return pose, r, JtJ
+
+
+def _guess_loop(P, sb, cb, v_out):
+    """_linear_guess up to its normalisation, compiled: the matrix A of the sines ``sb`` and
+    cosines ``cb`` of the bearings and the last row of A's V^T (numba's svd calls the
+    LAPACK routine numpy's does, gesdd)."""
+    n = P.shape[0]
+    A = np.empty((n, 4))
+    for i in range(n):
+        A[i, 0] = P[i, 0] * sb[i] - P[i, 1] * cb[i]
+        A[i, 1] = P[i, 1] * sb[i] + P[i, 0] * cb[i]
+        A[i, 2] = -sb[i]
+        A[i, 3] = cb[i]
+    vt = np.linalg.svd(A)[2]
+    for j in range(4):
+        v_out[j] = vt[3, j]
+
+
+def _gauss_newton_loop(beta, P, sb, cb, v, h, iterations, pose_out, r_out, JtJ_out):
+    """The rest of :func:`_resect_numpy` after the svd, compiled: the same float operations
+    in numpy's order (add.reduce of a short array sums from its first element on; J.T @ J
+    and J.T @ r as BLAS computes them; solve is LAPACK's gesv, as numpy's)."""
+    n = P.shape[0]
+    c, s, m, nn = v[0] / h, v[1] / h, v[2] / h, v[3] / h
+    # Sign: the points must lie in front of the rays, not behind.
+    total = 0.0
+    for i in range(n):
+        qx = c * P[i, 0] + s * P[i, 1] - m
+        qy = -s * P[i, 0] + c * P[i, 1] - nn
+        term = qx * cb[i] + qy * sb[i]
+        total = term if i == 0 else total + term
+    if total < 0:
+        c, s, m, nn = -c, -s, -m, -nn
+    x, y, yaw = c * m - s * nn, s * m + c * nn, math.atan2(s, c)
+    J = np.empty((n, 3))
+    steps, done = 0, iterations <= 0
+    while True:
+        # _terms at (x, y, yaw): per point the operations of _residuals and _jacobian
+        # (atan2 is the C library's, as numpy's; the wrap is Python's/numpy's floor modulo).
+        for i in range(n):
+            dx = P[i, 0] - x
+            dy = P[i, 1] - y
+            r_out[i] = (math.atan2(dy, dx) - yaw - beta[i] + math.pi) % _TWO_PI - math.pi
+            rho2 = dx * dx + dy * dy
+            if not rho2 >= 1e-12:          # np.maximum(rho2, 1e-12), which keeps a NaN
+                rho2 = rho2 if rho2 != rho2 else 1e-12
+            J[i, 0] = dy / rho2
+            J[i, 1] = -dx / rho2
+            J[i, 2] = -1.0
+        if done:
+            break
+        JtJ = J.T @ J
+        for a in range(3):
+            for b in range(3):
+                JtJ[a, b] += 1e-12 if a == b else 0.0       # + _EPS_EYE
+        step = np.linalg.solve(JtJ, -(J.T @ r_out))
+        x, y, yaw = x + step[0], y + step[1], yaw + step[2]
+        steps += 1
+        done = steps >= iterations or (abs(step[0]) + abs(step[1]) < 1e-7 and abs(step[2]) < 1e-7)
+    JtJ_out[:, :] = J.T @ J
+    pose_out[0], pose_out[1] = x, y
+    pose_out[2] = (yaw + math.pi) % _TWO_PI - math.pi        # _wrap
+
+
+def _inverse_loop(A, out):
+    """np.linalg.inv of a 3 x 3 ``A`` into ``out``, compiled: numpy's inv is LAPACK's gesv
+    with the identity on the right, as here (bit for bit; ~1 us instead of ~12 us)."""
+    out[:, :] = np.linalg.solve(A, np.eye(3))
+
+
+def _inverse(A):
+    """The inverse of the 3 x 3 matrix ``A`` (LinAlgError if singular)."""
+    kernel = compiled(_inverse_loop, _INVERSE_SIGNATURE)
+    if kernel is None:
+        return np.linalg.inv(A)
+    out = np.empty((3, 3))
+    kernel(np.ascontiguousarray(A, dtype=float), out)
+    return out
+
+
+_INVERSE_SIGNATURE = "void(float64[:, ::1], float64[:, ::1])"
+_GUESS_SIGNATURE = "void(float64[:, ::1], float64[::1], float64[::1], float64[::1])"
+_GAUSS_NEWTON_SIGNATURE = ("void(float64[::1], float64[:, ::1], float64[::1], float64[::1], float64[::1], float64,"
+                           " int64, float64[::1], float64[::1], float64[:, ::1])")
+
+
+def _resect_numpy(beta, P, iterations: int = 8):
+    """:func:`resect` in numpy (the kernels' reference, and where numba is missing)."""
     try:
         pose = _linear_guess(beta, P)
     except np.linalg.LinAlgError:
@@ -483,6 +564,11 @@ def resect(beta, P, iterations: int = 8):
     r, J = _terms(pose, beta, P)
     pose[2] = _wrap(pose[2])
     return pose, r, J.T @ J
+
+
+def _worst(r) -> float:
+    """The largest absolute residual (NaN if any is NaN): np.max(np.abs(r)), minus the wrapper."""
+    return float(np.maximum.reduce(np.abs(r)))
 
 
 def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: float = 0.05,
@@ -512,28 +598,28 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
     limit = max_residual_px * pix
     sol = resect(beta, P)
     used = np.ones(len(feats), dtype=bool)
-    if sol is not None and np.max(np.abs(sol[1])) > limit and len(feats) >= 5:
+    if sol is not None and _worst(sol[1]) > limit and len(feats) >= 5:
         # One bad feature (e.g. an occluder edge that passed the grey test): drop the
         # worst-fitting one if the rest still over-determine the pose.
         best = None
         for drop in range(len(feats)):
             keep = np.arange(len(feats)) != drop
             s2 = resect(beta[keep], P[keep])
-            if s2 is not None and (best is None or np.max(np.abs(s2[1])) < np.max(np.abs(best[0][1]))):
+            if s2 is not None and (best is None or _worst(s2[1]) < _worst(best[0][1])):
                 best = (s2, keep)
         if best is not None:
             sol, used = best
     if sol is None:
         return None
     pose, r, JtJ = sol
-    if np.max(np.abs(r)) > limit:
+    if _worst(r) > limit:
         return None
     hx, hy = geo.half
     if abs(pose[0]) > hx + margin or abs(pose[1]) > hy + margin:
         return None
     # Quantisation noise of a point-sampled edge: uniform over one pixel, std pix / sqrt(12).
     try:
-        cov = np.linalg.inv(JtJ) * (pix * pix / 12.0)
+        cov = _inverse(JtJ) * (pix * pix / 12.0)
     except np.linalg.LinAlgError:
         return None
     std_xy = math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0))
@@ -541,6 +627,6 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
         return None
     names = sorted({feats[i][3] for i in range(len(feats)) if used[i] and feats[i][3]})
     return {"x": float(pose[0]), "y": float(pose[1]), "yaw": float(pose[2]),
-            "points": int(used.sum()), "residual": float(math.sqrt(np.mean(r * r))),
+            "points": int(used.sum()), "residual": math.sqrt(float(np.add.reduce(r * r)) / len(r)),   # = np.mean
             "std_xy": std_xy, "std_yaw": float(math.sqrt(max(cov[2, 2], 0.0))),
             "landmarks": names}
