@@ -627,7 +627,8 @@ class SchemaNode(Node):
     def _evaluate(self, ev: Evaluate) -> None:
         """Tick ``ev.tick`` is settled: fire or not, then report it - the percept (if fired),
         a drive's suppression, an actuator's command, and last our activation level."""
-        self._forget_requests(ev.tick)
+        if self._requests:
+            self._forget_requests(ev.tick)
         out = self.core.settle(ev)
         if out.fired:
             self._transport.percept(self.core.answer_text)
@@ -640,17 +641,20 @@ class SchemaNode(Node):
     def _forget_requests(self, tick: int) -> None:
         """Drop percept requests of ticks up to ``tick`` (timed out: the tick settled without
         them); a muted provider's probe stays out."""
-        if self._requests:
-            for (_, prov), future in self._requests.withdraw(keep=lambda k: k[0] > tick or self.protocol.muted(k[1])):
-                self._percept_clients[prov].remove_pending_request(future)
+        for (_, prov), future in self._requests.withdraw(keep=lambda k: k[0] > tick or self.protocol.muted(k[1])):
+            self._percept_clients[prov].remove_pending_request(future)
 
     def hear_activation(self, source: str, tick: int, level: float) -> None:
         """An activation report delivered in-process (LocalBus)."""
-        self._run(self.protocol.on_activation(source, tick, level, time.monotonic()))
+        actions = self.protocol.on_activation(source, tick, level, time.monotonic())
+        if actions:                      # most reports only fill a tick still waiting for others
+            self._run(actions)
 
     def hear_suppression(self, sender: str, tick: int, active: bool, suppresses) -> None:
         """A drive's suppression report delivered in-process (LocalBus)."""
-        self._run(self.protocol.on_suppression(sender, tick, active, suppresses, time.monotonic()))
+        actions = self.protocol.on_suppression(sender, tick, active, suppresses, time.monotonic())
+        if actions:
+            self._run(actions)
 
     def destroy_node(self):
         """Unregister from in-process percept reads, then destroy."""

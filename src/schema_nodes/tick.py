@@ -166,9 +166,14 @@ class TickProtocol:
     # ------------------------------------------------------------------ feeding
     def _buffer(self, tick: int, now: float) -> Optional[_TickBuffer]:
         buf = self._buffers.get(tick)
-        if buf is not None:              # exists only if it passed the checks below
+        if buf is not None:              # exists only if it passed the checks of _open
             buf.first_seen = now
             return buf
+        return self._open(tick, now)
+
+    def _open(self, tick: int, now: float) -> Optional[_TickBuffer]:
+        """A buffer for a tick not open yet, or None for a refused one (stale, far future).
+        The reports call it only for a tick's first report (~80 reports a tick)."""
         if self.last_done is not None and tick <= self.last_done:
             return None                  # stale: an old trial or a tick we already settled
         if self.start_tick is not None and tick < self.start_tick:
@@ -188,12 +193,6 @@ class TickProtocol:
             out.append(Log(("back", source), f"{self.spec.name}: source {source.split(':', 1)[-1]} "
                                              "reports again; waiting for it again"))
 
-    def _incomplete(self, buf: _TickBuffer) -> bool:
-        """True if ``buf`` still misses a report and no known-silent source could fill it:
-        then a report to it cannot let any tick settle (the lower ones are waiting for
-        their own reports or percepts), so _advance need not run."""
-        return buf.missing > 0 and not self._silent and not self._gone
-
     def on_activation(self, sender: str, tick: int, level: float, now: float) -> List:
         """An activation report; returns actions."""
         out: List = []
@@ -205,14 +204,20 @@ class TickProtocol:
             return out
         if self._silent:
             self._heard(sender, out)     # even a stale report shows the source is alive
-        buf = self._buffer(tick, now)
-        if buf is None:
-            return out
+        buf = self._buffers.get(tick)
+        if buf is not None:
+            buf.first_seen = now
+        else:
+            buf = self._open(tick, now)
+            if buf is None:
+                return out
         got = buf.levels if is_source else buf.waits
         if sender not in got:
             got[sender] = float(level)
             buf.missing -= 1
-        if self._incomplete(buf):
+        # Still missing a report that no known-silent or gone source could fill: nothing
+        # can settle (the lower ticks wait for their own reports or percepts).
+        if buf.missing > 0 and not self._silent and not self._gone:
             return out
         return self._advance(now, out)
 
@@ -223,13 +228,17 @@ class TickProtocol:
             return out
         if self._silent:
             self._heard("suppression:" + sender, out)
-        buf = self._buffer(tick, now)
-        if buf is None:
-            return out
+        buf = self._buffers.get(tick)
+        if buf is not None:
+            buf.first_seen = now
+        else:
+            buf = self._open(tick, now)
+            if buf is None:
+                return out
         if sender not in buf.reports:
             buf.reports[sender] = (bool(active), tuple(suppresses))
             buf.missing -= 1
-        if self._incomplete(buf):
+        if buf.missing > 0 and not self._silent and not self._gone:     # as on_activation
             return out
         return self._advance(now, out)
 
@@ -245,7 +254,7 @@ class TickProtocol:
         if key not in buf.inputs:
             buf.missing -= 1
         buf.inputs[key] = message        # latest wins: a sensor keeps only its latest reading
-        if self._incomplete(buf):
+        if buf.missing > 0 and not self._silent and not self._gone:     # as on_activation
             return out
         return self._advance(now, out)
 
@@ -453,10 +462,12 @@ class TickProtocol:
     def _advance(self, now: float, out: List) -> List:
         """Settle as many ticks, in order, as the received reports allow."""
         spec = self.spec
+        buffers = self._buffers
         while True:
-            buf = self._lowest()
-            if buf is None:
+            if not buffers:
                 return out
+            # _lowest, inline: usually one tick is open
+            buf = buffers[min(buffers)] if len(buffers) > 1 else next(iter(buffers.values()))
             if not buf.requesting:
                 if buf.missing > 0:
                     if not (self._silent or self._gone) or not self._fill_known_silent(buf):

@@ -332,7 +332,8 @@ class Transport:
     def _send(self, outlet: Outlet, encode, *args) -> None:
         """Write ``encode(*args)`` to DDS if a reader may listen; show it to the taps either
         way (the text is made only if one of them takes it)."""
-        dds = outlet.dds()
+        # outlet.dds(), inline for the usual case (a count kept by matched events): ~45 reports a tick
+        dds = outlet.dds() if outlet.always or outlet.ask else outlet.pub.count > outlet.pub.local
         taps = self.bus.taps if self.bus is not None else ()
         if dds or taps:
             text = encode(*args)
