@@ -150,6 +150,7 @@ class TickProtocol:
         self._expected = len(self._sources) + len(self._waits) + len(self._suppressors) + len(self._inputs)
         self._weights = tuple(spec.sources.items())
         self._provider_modes = tuple(spec.providers.items())
+        self._sensor, self._drive = spec.kind == "sensor", spec.kind == "drive"
         self.reset(None)
 
     # ------------------------------------------------------------------ trial
@@ -472,16 +473,20 @@ class TickProtocol:
                 if buf.missing > 0:
                     if not (self._silent or self._gone) or not self._fill_known_silent(buf):
                         return out
-                levels = buf.levels
-                level = 0                 # summed in the sources' order, as sum() would
-                for s, weight in self._weights:
-                    level += weight * levels.get(s, 0.0)
-                suppressed = spec.kind == "drive" and any(
-                    active and spec.name in targets for active, targets in buf.reports.values())
-                if spec.kind == "sensor":
+                suppressed = False
+                if self._sensor:
                     run = all(buf.inputs.get(k) is not None for k in spec.inputs)
                     level = 1.0 if run else 0.0
                 else:
+                    levels = buf.levels
+                    level = 0                 # summed in the sources' order, as sum() would
+                    for s, weight in self._weights:
+                        level += weight * levels.get(s, 0.0)
+                    if self._drive:
+                        for active, targets in buf.reports.values():
+                            if active and spec.name in targets:
+                                suppressed = True
+                                break
                     run = not suppressed and level >= spec.threshold
                 buf.decision = (run, level, suppressed)
                 wanted = []
