@@ -61,6 +61,27 @@ def test_reports_reach_in_process_receivers_and_taps_but_not_dds_without_readers
     assert all(not p.written for p in pubs.values())
 
 
+def test_the_receivers_of_one_report_hear_it_in_turn_before_what_they_post_and_a_failing_one_stops_none():
+    bus = LocalBus(set())
+    order = []
+
+    def receiver(name, then=None, fail=False):
+        def hear(tick):
+            order.append((name, tick))
+            if then is not None:
+                bus.post(order.append, (then, tick))      # what a receiver sends on
+            if fail:
+                raise RuntimeError("a schema node's bug")
+        return hear
+    first = (receiver("a", then="a's report"), receiver("b", fail=True), receiver("c", then="c's report"))
+    bus.post(lambda: (bus.post_each(first, 1), bus.post(order.append, ("queued before", 1))))
+    assert order == [("a", 1), ("b", 1), ("c", 1), ("queued before", 1), ("a's report", 1), ("c's report", 1)]
+    # the same order as one post per receiver
+    order.clear()
+    bus.post(lambda: ([bus.post(fn, 2) for fn in first], bus.post(order.append, ("queued before", 2))))
+    assert order == [("a", 2), ("b", 2), ("c", 2), ("queued before", 2), ("a's report", 2), ("c's report", 2)]
+
+
 def test_dds_is_written_when_a_reader_listens_or_always():
     bus = LocalBus({("r", "drive_a")})
     transport, pubs = _transport(bus, activation=1)

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, compiled, edge_u,
-                                    edge_u_rows, landmark_label, palette)
+                                    edge_u_rows, landmark_label, palette, run_table)
 from paper_trees.vision import load_kernels as load_vision_kernels
 
 _TWO_PI = 2.0 * math.pi
@@ -278,12 +278,15 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
     # where numpy scalars cost more than the work.
     cls_list = cls.tolist()
     kwall_list = kwall.tolist()
-    rows = px.tolist()                  # edge_u_rows: the same edges in Python floats
-    starts = np.flatnonzero(np.diff(cls) != 0) + 1
-    bounds = [0] + starts.tolist() + [n]
+    starts, ends, classes, _, _ = run_table(pal, cls, px)     # memoised: the finders read it too
     runs_of: dict = {}
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        runs_of.setdefault(cls_list[a], []).append((a, b - 1))
+    for s, e, c in zip(starts, ends, classes):
+        runs_of.setdefault(c, []).append((s, e))
+
+    def edge(last_left, first_right, left, right):
+        # edge_u_rows on the few pixels it reads (the same Python floats as px.tolist())
+        return edge_u_rows(px[last_left:first_right + 1].tolist(), last_left, first_right, left, right,
+                           first_row=last_left)
     panel_split = _panel_split_kernel(K) or _panel_split
     for lm, j, grey_l, grey_r, col_l, col_r, distinct in _landmark_constants(pal, geo):
         runs = runs_of.get(j)
@@ -302,16 +305,16 @@ def _features(cls, K, px, pal: Palette, geo: LandmarkGeometry, n):
             if has_left:
                 i = _grey_neighbour(cls_list, kwall_list, wall_idx, s, -1, lm["s_left"], tol, n)
                 if i is not None:
-                    u = edge_u_rows(rows, i, s, grey_l, col_l)
+                    u = edge(i, s, grey_l, col_l)
                     feats.append((u, lm["left_end"], "left_end", lm["name"]))
             if has_right:
                 i = _grey_neighbour(cls_list, kwall_list, wall_idx, e, +1, lm["s_right"], tol, n)
                 if i is not None:
-                    u = edge_u_rows(rows, e, i, col_r, grey_r)
+                    u = edge(e, i, col_r, grey_r)
                     feats.append((u, lm["right_end"], "right_end", lm["name"]))
             if distinct and has_left and has_right and lm["corner"] is not None:
                 c = s + m
-                u = edge_u_rows(rows, c - 1, c, col_l, col_r)
+                u = edge(c - 1, c, col_l, col_r)
                 feats.append((u, lm["corner"], "corner", lm["name"]))
     if geo.plain_corners:
         feats.extend(_plain_corner_features(cls, kwall, px, wall_idx, wall_grey, geo, tol, n))

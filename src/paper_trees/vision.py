@@ -658,15 +658,22 @@ def _table(image, world, camera):
     width, fov, noise = camera_params(camera, image)
     pal = palette(world, noise)
     cls, _, _, px = pal.classify(image)
+    return width, fov, pal, run_table(pal, cls, px)
+
+
+def run_table(pal: Palette, cls, px):
+    """The run table (see :func:`_run_table`) of the classification ``cls``, ``px`` that
+    ``pal.classify`` returned, memoised beside it: the feeder and landmark finders and the
+    localisation's features read the same image each tick."""
     key = ("table", id(cls))
     hit = pal._memo.get(key)
     if hit is not None and hit[0] is cls:
-        return width, fov, pal, hit[1]
+        return hit[1]
     table = _run_table(cls, px)
     if len(pal._memo) >= 8:
         pal._memo.pop(next(iter(pal._memo)))
     pal._memo[key] = (cls, table)          # holding cls keeps its id unique
-    return width, fov, pal, table
+    return table
 
 
 # ---------------------------------------------------------------- object finders

@@ -202,20 +202,20 @@ class LocalBus:
             for _, fn in self._inputs.get(topic, ()):
                 self.post(fn, msg)
 
-    def activation_listeners(self, robot: str, name: str) -> list:
-        """Nodes on this bus that wait for ``name``'s activation."""
+    def activation_listeners(self, robot: str, name: str) -> tuple:
+        """``hear_activation`` of each node on this bus that waits for ``name``'s activation."""
         key = (robot, name)
         if key not in self._act_listeners:
-            self._act_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
-                                        if r == robot and (name in n.spec.sources or name in n.spec.waits)]
+            self._act_listeners[key] = tuple(n.hear_activation for (r, _), n in sorted(self.nodes.items())
+                                             if r == robot and (name in n.spec.sources or name in n.spec.waits))
         return self._act_listeners[key]
 
-    def suppression_listeners(self, robot: str, name: str) -> list:
-        """Nodes on this bus that wait for drive ``name``'s suppression report."""
+    def suppression_listeners(self, robot: str, name: str) -> tuple:
+        """``hear_suppression`` of each node on this bus that waits for drive ``name``'s report."""
         key = (robot, name)
         if key not in self._sup_listeners:
-            self._sup_listeners[key] = [n for (r, _), n in sorted(self.nodes.items())
-                                        if r == robot and name in n.spec.suppressors]
+            self._sup_listeners[key] = tuple(n.hear_suppression for (r, _), n in sorted(self.nodes.items())
+                                             if r == robot and name in n.spec.suppressors)
         return self._sup_listeners[key]
 
     # The nodes on this bus also subscribe to each other's topics over DDS, so that the ROS
@@ -240,8 +240,26 @@ class LocalBus:
     def post(self, fn, *args) -> None:
         """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
         self._queue.append((fn, args))
-        if self._draining:
-            return
+        if not self._draining:
+            self._drain()
+
+    def post_each(self, fns, *args) -> None:
+        """Run ``fn(*args)`` for each of ``fns`` in turn, after the deliveries already
+        queued: one queue entry for all receivers of a report. What they post runs after
+        all of them, as it would with one post each."""
+        self._queue.append((self._each, (fns, args)))
+        if not self._draining:
+            self._drain()
+
+    @staticmethod
+    def _each(fns, args) -> None:
+        for fn in fns:
+            try:
+                fn(*args)
+            except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
+                traceback.print_exc()
+
+    def _drain(self) -> None:
         self._draining = True
         try:
             while self._queue:
@@ -348,16 +366,18 @@ class Transport:
         """Our level for ``tick`` to every receiver (and every schema that waits for us)."""
         bus = self.bus
         if bus is not None:
-            for node in bus.activation_listeners(self.robot, self.name):
-                bus.post(node.hear_activation, self.name, tick, level)
+            hear = bus.activation_listeners(self.robot, self.name)
+            if hear:
+                bus.post_each(hear, self.name, tick, level)
         self._send(self._out["activation"], codec.encode_activation, tick, self.name, level)
 
     def suppression(self, tick: int, active: bool, suppresses) -> None:
         """A drive's report for ``tick``: whether it is active, whom it suppresses."""
         bus = self.bus
         if bus is not None:
-            for node in bus.suppression_listeners(self.robot, self.name):
-                bus.post(node.hear_suppression, self.name, tick, active, suppresses)
+            hear = bus.suppression_listeners(self.robot, self.name)
+            if hear:
+                bus.post_each(hear, self.name, tick, active, suppresses)
         self._send(self._out["suppression"], codec.encode_suppression, tick, self.name, active, suppresses)
 
     def percept(self, text) -> None:
