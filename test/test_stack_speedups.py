@@ -149,10 +149,11 @@ def test_the_frameworks_context_is_the_keyword_one():
         ref = Context(**args, percepts_frozen=True)
         for ctx in (Context.settled(*args.values()), Context.settled(*{**args, "levels": {"s": 1.0}}.values())):
             assert type(ctx) is Context
-            for key in Context.__slots__:
+            for key in Context.FIELDS:
                 a, b = getattr(ctx, key), getattr(ref, key)
                 assert a == b and type(a) is type(b), key
             assert ctx.percept("p") is percepts["p"] and ctx.stamp == codec.stamp_s(tick)
+            assert sorted(vars(ctx)) == sorted(Context.FIELDS) == sorted(vars(ref))
             with pytest.raises(AttributeError):
                 ctx.tick = 1
 

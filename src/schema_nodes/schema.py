@@ -187,8 +187,10 @@ class Context:
     that every percept value is already the output of :func:`freeze`.
     """
 
-    __slots__ = ("tick", "time", "stamp", "level", "levels", "weights", "params", "robot",
-                 "name", "inputs", "warn", "_percepts", "_sealed")
+    # Its attributes (an instance __dict__, not slots: Context.settled fills it in one
+    # update instead of 13 guarded attribute sets, once per schema and tick).
+    FIELDS = ("tick", "time", "stamp", "level", "levels", "weights", "params", "robot",
+              "name", "inputs", "warn", "_percepts", "_sealed")
 
     def __init__(self, *, tick: int, start_tick: int = 0, level: float = 0.0, levels=None, weights=None,
                  params=None, robot: str = "", name: str = "", percepts=None, inputs=None, warn=None,
@@ -226,21 +228,12 @@ class Context:
             return cls(tick=tick, start_tick=start_tick, level=level, levels=levels, weights=weights, params=params,
                        robot=robot, name=name, percepts=percepts, inputs=inputs, warn=warn, percepts_frozen=True)
         self = object.__new__(cls)
-        setter = object.__setattr__
         tick = int(tick)
-        setter(self, "tick", tick)
-        setter(self, "stamp", tick * codec.TICK_NS / 1e9)                 # codec.stamp_s(tick)
-        setter(self, "time", (tick - int(start_tick)) * codec.TICK_S)
-        setter(self, "level", float(level))
-        setter(self, "levels", levels)
-        setter(self, "weights", weights)
-        setter(self, "params", params)
-        setter(self, "robot", robot)
-        setter(self, "name", name)
-        setter(self, "inputs", inputs)
-        setter(self, "warn", warn)
-        setter(self, "_percepts", MappingProxyType(dict(percepts or {})))
-        setter(self, "_sealed", True)
+        self.__dict__.update({
+            "tick": tick, "stamp": tick * codec.TICK_NS / 1e9,              # codec.stamp_s(tick)
+            "time": (tick - int(start_tick)) * codec.TICK_S, "level": float(level), "levels": levels,
+            "weights": weights, "params": params, "robot": robot, "name": name, "inputs": inputs, "warn": warn,
+            "_percepts": MappingProxyType(dict(percepts or {})), "_sealed": True})
         return self
 
     def __setattr__(self, key, value):
