@@ -8,6 +8,7 @@ its own layer plus the layers of the strategies supporting it; shared schemas ex
 from __future__ import annotations
 
 import math
+from types import MappingProxyType
 
 from schema_nodes import Drive, Memory
 from schema_nodes.schema import thaw
@@ -41,10 +42,35 @@ from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 def landmark_point(world, name) -> tuple[float, float]:
     """The reference point of landmark `name` (x, y): where the robot is "at" it (a corner
     panel's corner, a wall panel's centre)."""
+    points = _points_of(world)
+    if points is not None:
+        point = points.get(name)
+        if point is not None:
+            return point
     for landmark in world["landmarks"]:
         if landmark["name"] == name:
             return localization.landmark_point(landmark, world)
     raise KeyError(f"unknown landmark {name!r}")
+
+
+_POINTS: dict = {}
+
+
+def _points_of(world):
+    """{name: reference point} of a read-only world (a schema's frozen parameter, the same
+    object every tick; the strategies ask for the landmarks' points ~10 times a tick), made
+    once; None for a world that may change (a plain dict)."""
+    if type(world) is not MappingProxyType:
+        return None
+    known = _POINTS.get(id(world))
+    if known is None or known[0] is not world:
+        points: dict = {}
+        for landmark in world["landmarks"]:
+            points.setdefault(landmark["name"], localization.landmark_point(landmark, world))   # the first, as the loop
+        if len(_POINTS) > 32:
+            _POINTS.clear()
+        known = _POINTS[id(world)] = (world, points)         # holding it keeps its id unique
+    return known[1]
 
 
 def arena_extent(world) -> tuple[float, float, float, float]:

@@ -185,6 +185,8 @@ class Palette:
         gap = np.min(np.diff(levels)) if len(levels) > 1 else 1.0
         self.level_tol = np.clip(4.5 * self.noise_sd / norm, 0.03, max(gap / 2.0, 0.03))
         self._disc_tol = self.level_tol[self._disc]
+        self._colours = np.ascontiguousarray(self.colours)           # for the kernel, as it expects them
+        self._disc_levels_c = np.ascontiguousarray(self._disc_levels)
         self._thr0 = 4.0 * self.noise_sd * 1.4143
         self.index = {lab: j for j, lab in enumerate(labels)}
         # For the finders that read the run table: feeder classes (-> full?), landmark names.
@@ -215,21 +217,24 @@ class Palette:
         return result
 
     def _classify(self, image):
-        rgb8 = np.asarray(image).dtype == np.uint8
+        image = np.asarray(image)
+        kernel = _classify_kernel() if image.dtype == np.uint8 and image.size % 3 == 0 else None
+        if kernel is not None:
+            # The same arithmetic per pixel and class, the pixels' conversion and products
+            # included, compiled (one call instead of ~25); for rgb8 images (finite pixels:
+            # no NaN to order in the argmin).
+            rgb = _read_only(np.ascontiguousarray(image.reshape(-1, 3)))
+            n = len(rgb)
+            p = np.empty((n, 3))
+            k = np.empty((n, len(self.colours)))
+            cls = np.empty(n, dtype=np.int64)
+            kk = np.empty(n)
+            kernel(rgb, self._colours, self.cc, self.kmin, self.kmax, self.priority, self._disc,
+                   self._disc_levels_c, self._disc_tol, self._thr0, p, k, cls, kk)
+            return cls, kk, k, p
         p = np.asarray(image, dtype=float).reshape(-1, 3)
         dot = p @ self.colours.T                      # (W, K)
         pp = np.add.reduce(p * p, axis=1)              # = .sum(axis=1), minus the wrapper
-        kernel = _classify_kernel() if rgb8 else None
-        if kernel is not None and dot.flags.c_contiguous:
-            # The same arithmetic per pixel and class, compiled (one call instead of ~25);
-            # for rgb8 images (finite pixels: no NaN to order in the argmin).
-            n = len(p)
-            k = np.empty_like(dot)
-            cls = np.empty(n, dtype=np.int64)
-            kk = np.empty(n)
-            kernel(dot, pp, self.cc, self.kmin, self.kmax, self.priority, self._disc,
-                   np.ascontiguousarray(self._disc_levels), self._disc_tol, self._thr0, k, cls, kk)
-            return cls, kk, k, p
         return self._classify_numpy(p, dot, pp)
 
     def _classify_numpy(self, p, dot, pp):
@@ -256,11 +261,21 @@ class Palette:
         return cls, kk, k, p
 
 
-def _classify_loop(dot, pp, cc, kmin, kmax, priority, disc, disc_levels, disc_tol, thr0, k_out, cls_out, kk_out):
+def _classify_loop(rgb, colours, cc, kmin, kmax, priority, disc, disc_levels, disc_tol, thr0, p_out, k_out,
+                   cls_out, kk_out):
     """Palette._classify_numpy as one loop over pixels and classes (compiled by numba, see
-    _classify_kernel): every float operation is the numpy code's, in its order - a
-    division, products, differences, a square root, comparisons, minima - so the result
-    is bit-identical (test/test_stack_speedups.py)."""
+    _classify_kernel), from the rgb8 pixels on: every float operation is the numpy code's,
+    in its order - the pixels as floats, their products with the colours (BLAS, as numpy's
+    matmul), |p|^2 summed left to right (numpy's reduce of 3 terms), a division, products,
+    differences, a square root, comparisons, minima - so the result is bit-identical
+    (test/test_stack_speedups.py)."""
+    for i in range(rgb.shape[0]):
+        for c in range(3):
+            p_out[i, c] = float(rgb[i, c])
+    dot = p_out @ colours.T
+    pp = np.empty(rgb.shape[0])
+    for i in range(rgb.shape[0]):
+        pp[i] = p_out[i, 0] * p_out[i, 0] + p_out[i, 1] * p_out[i, 1] + p_out[i, 2] * p_out[i, 2]
     n, m = dot.shape
     nd = disc.shape[0]
     nl = disc_levels.shape[1]
@@ -330,10 +345,19 @@ def load_kernels() -> None:
 
 
 def _classify_kernel():
-    """The compiled _classify_loop (see :func:`compiled`)."""
-    return compiled(_classify_loop, "void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1],"
-                                    " float64[::1], int64[::1], float64[:, ::1], float64[::1], float64,"
-                                    " float64[:, ::1], int64[::1], float64[::1])")
+    """The compiled _classify_loop (see :func:`compiled`); the pixels are read-only."""
+    if _classify_loop not in _KERNELS:
+        try:
+            from numba import types
+        except ImportError:            # pragma: no cover - numba is a dependency
+            _KERNELS[_classify_loop] = None
+            return None
+        f64, i64 = types.float64, types.int64
+        c1, c2 = types.Array(f64, 1, "C"), types.Array(f64, 2, "C")
+        compiled(_classify_loop, types.void(types.Array(types.uint8, 2, "C", readonly=True), c2, c1, c1, c1, c1,
+                                            types.Array(i64, 1, "C"), c2, c1, f64, c2, c2,
+                                            types.Array(i64, 1, "C"), c1))
+    return _KERNELS[_classify_loop]
 
 
 _PALETTES: dict = {}
@@ -766,6 +790,6 @@ def visible_landmarks(image, world: dict, camera):
         s[0] = min(s[0], su)
         s[1] = max(s[1], eu)
         s[2] = s[2] or s_ == 0 or e_ == width - 1
-    return {name: {"bearing": float(bearing_of_u(0.5 * (a + b), width, fov)),
+    return {name: {"bearing": fov / 2.0 - float(0.5 * (a + b)) * fov / width,     # bearing_of_u
                    "width": float((b - a) * fov / width), "clipped": bool(c)}
             for name, (a, b, c) in spans.items()}
