@@ -608,6 +608,43 @@ def test_in_process_sensor_inputs_give_the_same_trial_and_still_publish():
     assert len(common) >= 60 and all(commands[True][k] == commands[False][k] for k in common)
 
 
+@pytest.mark.timeout(120)
+def test_a_simulator_delivering_in_process_writes_its_other_topics_to_subscribers_only():
+    """The pose, which no sensor of the foraging graph reads: in single hosting not written
+    to DDS while nobody subscribes, written every tick while a default-QoS subscriber (what
+    ``ros2 topic echo`` makes) listens; the same trial either way."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+
+    from experiment_harness import runconfig
+    from experiment_harness.session import Session
+
+    cfg = runconfig.load("foraging")
+    runs = {}
+    for watched in (False, True):
+        heard = []
+
+        def echo(ctx, heard=heard):
+            node = Node("pose_echo", context=ctx, start_parameter_services=False, enable_rosout=False)
+            node.create_subscription(PoseStamped, "/khepera1/pose", heard.append, 10)
+            return node
+        with Session("foraging", "approach_general_feeder_position", cfg, duration=3.0, seed=2,
+                     extra_nodes=[echo] if watched else []) as session:
+            pose = session.sim._outs["khepera1"]["pose"]
+            assert pose.gated and not pose.local
+            writes = []
+            real = pose.write
+            pose.write = lambda data, real=real: (writes.append(data), real(data))
+            summary = session.run_trial()
+            session.host.spin_until(lambda: len(heard) >= len(writes), 10.0)
+        runs[watched] = summary["trajectory_sha256"]
+        if watched:
+            assert len(writes) >= 40 and len(heard) == len(writes)
+        else:
+            assert writes == [] and not heard
+    assert runs[True] == runs[False]
+
+
 @settings(max_examples=300, deadline=None)
 @given(tick=st.integers(min_value=0, max_value=2**53), sender=st.text(min_size=1, max_size=20),
        level=st.floats(allow_nan=False, allow_infinity=False),

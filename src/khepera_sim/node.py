@@ -57,18 +57,21 @@ class SensorOutput:
     """One per-tick topic of the simulator: its publisher, the CDR packer of its messages,
     and whether a DDS write has a reader.
 
-    The write is skipped only for a topic delivered in-process (attach_local_inputs) while
-    no DDS subscriber is matched: its lockstep readers are in this process then. Any other
-    topic is always written (cheap next to the readers' work); a trial's first tick waits
-    until the writer has matched its lockstep readers (KheperaSimNode.expect_readers).
+    ``local``: delivered in-process (attach_local_inputs). ``gated``: written to DDS only
+    while a subscriber is matched - every topic of a simulator that delivers in-process,
+    whose lockstep readers are then in its own process (an observer, ``ros2 topic echo`` or
+    a recorder, and a schema node in another process are matched by a trial's start: the
+    counts are re-read then). Without in-process delivery every topic is always written
+    (readers in other processes may match at any time; a trial's first tick waits until
+    the writer has matched its lockstep readers, KheperaSimNode.expect_readers).
     """
 
-    __slots__ = ("topic", "msgtype", "pub", "write", "pack", "count", "local", "_events", "__weakref__")
+    __slots__ = ("topic", "msgtype", "pub", "write", "pack", "count", "local", "gated", "_events", "__weakref__")
 
     def __init__(self, node: Node, msg_type, topic: str, qos, pack):
         self.topic, self.pack = topic, pack
         self.msgtype = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"   # "sensor_msgs/msg/Range"
-        self.count, self.local, self._events = 0, False, True
+        self.count, self.local, self.gated, self._events = 0, False, False, True
         ref = weakref.ref(self)
 
         def on_matched(info, ref=ref):      # weak: the publisher must not keep us alive
@@ -91,7 +94,7 @@ class SensorOutput:
     @property
     def needed(self) -> bool:
         """Whether a DDS write of this tick's message can reach anyone."""
-        return not self.local or self.count > 0 or not self._events
+        return not self.gated or self.count > 0 or not self._events
 
 
 class KheperaSimNode(Node):
@@ -281,7 +284,9 @@ class KheperaSimNode(Node):
         ``sink.set_clock(stamp)`` gets each tick's time first (before its sensor
         messages, so the readers' clocks show the tick they settle). Those topics are written
         to DDS only while a DDS subscriber is matched (``ros2 topic echo``, a recorder in
-        another process): nothing else can read them. The message objects are reused next
+        another process): nothing else can read them. So are the other per-tick topics
+        (poses, injuries that no sensor here reads): their readers are observers, or
+        schema nodes of another process that a trial's start matched. The message objects are reused next
         tick: the sink must be done with them by then (lockstep sensors settle within the
         tick). If the sink has ``add_source``, it is called with this node: in-process
         observers (an embedded recorder) may then add themselves to :attr:`taps`. Attach
@@ -297,6 +302,7 @@ class KheperaSimNode(Node):
         self._local_clock = self._clock_out.topic in topics
         for out in self._all_outputs():
             out.local = out.topic in topics
+            out.gated = bool(topics)
         take = getattr(sink, "take_commands", None)
         if take is not None:
             # Every robot of world.yaml, as the DDS subscriptions (one each: ``readers``).
