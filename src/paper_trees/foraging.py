@@ -59,7 +59,8 @@ _POINTS: dict = {}
 def _points_of(world):
     """{name: reference point} of a read-only world (a schema's frozen parameter, the same
     object every tick; the strategies ask for the landmarks' points ~10 times a tick), made
-    once; None for a world that may change (a plain dict)."""
+    once, beside their directions from the centre (landmark_angle); None for a world that
+    may change (a plain dict)."""
     if type(world) is not MappingProxyType:
         return None
     known = _POINTS.get(id(world))
@@ -69,7 +70,7 @@ def _points_of(world):
             points.setdefault(landmark["name"], localization.landmark_point(landmark, world))   # the first, as the loop
         if len(_POINTS) > 32:
             _POINTS.clear()
-        known = _POINTS[id(world)] = (world, points)         # holding it keeps its id unique
+        known = _POINTS[id(world)] = (world, points, {})     # holding it keeps its id unique; angles
     return known[1]
 
 
@@ -87,6 +88,12 @@ def centre_angle(world, x, y) -> float:
 
 def landmark_angle(world, name) -> float:
     """The direction of landmark `name`'s reference point from the arena centre [rad]."""
+    points = _points_of(world)
+    if points is not None and name in points:
+        angles = _POINTS[id(world)][2]
+        if name not in angles:
+            angles[name] = centre_angle(world, *points[name])
+        return angles[name]
     return centre_angle(world, *landmark_point(world, name))
 
 

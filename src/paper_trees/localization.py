@@ -29,7 +29,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from paper_trees.vision import (WALL, Palette, bearing_of_u, camera_params, compiled, edge_u,
+from paper_trees.vision import (WALL, Palette, camera_params, compiled, edge_u,
                                     edge_u_rows, landmark_label, palette, run_table)
 from paper_trees.vision import load_kernels as load_vision_kernels
 
@@ -594,8 +594,8 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
     feats = _features(cls, K, px, pal, geo, width)
     if len(feats) < 3:
         return None
-    u = np.array([f[0] for f in feats])
-    beta = bearing_of_u(u, width, fov)
+    # bearing_of_u of each feature's column, in Python floats (the same operations)
+    beta = np.array([fov / 2.0 - f[0] * fov / width for f in feats])
     P = np.array([f[1] for f in feats], dtype=float)
     pix = fov / width
     limit = max_residual_px * pix
