@@ -205,7 +205,7 @@ class TickProtocol:
             return out
         if self._silent:
             self._heard(sender, out)     # even a stale report shows the source is alive
-        buf = self._buffers.get(tick)
+        buf = self._buffers.get(tick)          # _buffer, inline: the most frequent report
         if buf is not None:
             buf.first_seen = now
         else:
@@ -229,13 +229,9 @@ class TickProtocol:
             return out
         if self._silent:
             self._heard("suppression:" + sender, out)
-        buf = self._buffers.get(tick)
-        if buf is not None:
-            buf.first_seen = now
-        else:
-            buf = self._open(tick, now)
-            if buf is None:
-                return out
+        buf = self._buffer(tick, now)
+        if buf is None:
+            return out
         if sender not in buf.reports:
             buf.reports[sender] = (bool(active), tuple(suppresses))
             buf.missing -= 1
