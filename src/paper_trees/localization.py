@@ -570,8 +570,11 @@ def _resect_numpy(beta, P, iterations: int = 8):
 
 
 def _worst(r) -> float:
-    """The largest absolute residual (NaN if any is NaN): np.max(np.abs(r)), minus the wrapper."""
-    return float(np.maximum.reduce(np.abs(r)))
+    """The largest absolute residual, NaN if any is NaN: np.max(np.abs(r)) in Python floats
+    (r has a few entries, at least one)."""
+    values = r.tolist()
+    worst = max(map(abs, values))
+    return worst if all(v == v for v in values) else math.nan
 
 
 def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: float = 0.05,
@@ -600,7 +603,7 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
     pix = fov / width
     limit = max_residual_px * pix
     sol = resect(beta, P)
-    used = np.ones(len(feats), dtype=bool)
+    used = None                          # every feature, unless one is dropped
     if sol is not None and _worst(sol[1]) > limit and len(feats) >= 5:
         # One bad feature (e.g. an occluder edge that passed the grey test): drop the
         # worst-fitting one if the rest still over-determine the pose.
@@ -617,19 +620,23 @@ def localize(image, world: dict, camera, max_residual_px: float = 1.0, max_std: 
     pose, r, JtJ = sol
     if _worst(r) > limit:
         return None
+    x, y, yaw = pose.tolist()
     hx, hy = geo.half
-    if abs(pose[0]) > hx + margin or abs(pose[1]) > hy + margin:
+    if abs(x) > hx + margin or abs(y) > hy + margin:
         return None
-    # Quantisation noise of a point-sampled edge: uniform over one pixel, std pix / sqrt(12).
+    # Quantisation noise of a point-sampled edge: uniform over one pixel, std pix / sqrt(12):
+    # the covariance is inv(JtJ) * q (its diagonal read in Python floats, the same products).
     try:
-        cov = _inverse(JtJ) * (pix * pix / 12.0)
+        inv = _inverse(JtJ).tolist()
     except np.linalg.LinAlgError:
         return None
-    std_xy = math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0))
+    q = pix * pix / 12.0
+    std_xy = math.sqrt(max(inv[0][0] * q + inv[1][1] * q, 0.0))
     if not math.isfinite(std_xy) or std_xy > max_std:
         return None
-    names = sorted({feats[i][3] for i in range(len(feats)) if used[i] and feats[i][3]})
-    return {"x": float(pose[0]), "y": float(pose[1]), "yaw": float(pose[2]),
-            "points": int(used.sum()), "residual": math.sqrt(float(np.add.reduce(r * r)) / len(r)),   # = np.mean
-            "std_xy": std_xy, "std_yaw": float(math.sqrt(max(cov[2, 2], 0.0))),
+    kept = feats if used is None else [f for f, u in zip(feats, used.tolist()) if u]
+    names = sorted({f[3] for f in kept if f[3]})
+    return {"x": x, "y": y, "yaw": yaw,
+            "points": len(kept), "residual": math.sqrt(float(np.add.reduce(r * r)) / len(r)),   # = np.mean
+            "std_xy": std_xy, "std_yaw": math.sqrt(max(inv[2][2] * q, 0.0)),
             "landmarks": names}
