@@ -70,7 +70,7 @@ def _points_of(world):
             points.setdefault(landmark["name"], localization.landmark_point(landmark, world))   # the first, as the loop
         if len(_POINTS) > 32:
             _POINTS.clear()
-        known = _POINTS[id(world)] = (world, points, {})     # holding it keeps its id unique; angles
+        known = _POINTS[id(world)] = (world, points, {}, {})  # holding it keeps its id unique; angles, places
     return known[1]
 
 
@@ -325,6 +325,21 @@ def location_landmarks(world, point, radius) -> tuple:
     boundary: the nearest counter-clockwise and the nearest clockwise by direction from
     the arena centre (the lap passes the first, then the point, then the second). A point
     in the interior is defined by no landmark: it is in view only by its own bearing."""
+    if _points_of(world) is None:
+        return _location_landmarks(world, point, radius)
+    # A read-only world: remembered per point (the remembered feeding position changes
+    # seldom, and two schemas ask each tick).
+    places = _POINTS[id(world)][3]
+    key = (point["x"], point["y"], radius)
+    known = places.get(key)
+    if known is None:
+        if len(places) > 64:
+            places.clear()
+        known = places[key] = _location_landmarks(world, point, radius)
+    return known
+
+
+def _location_landmarks(world, point, radius) -> tuple:
     near = landmark_near(world, point, radius)
     if near:
         return (near,)

@@ -355,7 +355,9 @@ class SchemaNode(Node):
         except (codec.CodecError, AttributeError) as err:
             self._log.warn(("bad-input", key), f"{self.schema.name}: ignoring input {key} with a bad stamp: {err}")
             return
-        self._run(self.protocol.on_input(key, tick, msg, time.monotonic()))
+        actions = self.protocol.on_input(key, tick, msg, time.monotonic())
+        if actions:                      # a sensor's inputs but its last only fill the tick
+            self._run(actions)
 
     def _on_published(self, provider: str, msg: String) -> None:
         try:
