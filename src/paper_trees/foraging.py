@@ -42,36 +42,42 @@ from strategy_trees import Layer, SchemaSpec, Strategy, StrategyTree
 def landmark_point(world, name) -> tuple[float, float]:
     """The reference point of landmark `name` (x, y): where the robot is "at" it (a corner
     panel's corner, a wall panel's centre)."""
-    points = _points_of(world)
-    if points is not None:
-        point = points.get(name)
-        if point is not None:
-            return point
+    known = _WorldMap.of(world)
+    if known is not None and name in known.points:
+        return known.points[name]
     for landmark in world["landmarks"]:
         if landmark["name"] == name:
             return localization.landmark_point(landmark, world)
     raise KeyError(f"unknown landmark {name!r}")
 
 
-_POINTS: dict = {}
+class _WorldMap:
+    """What the strategies derive from a read-only world (a schema's frozen parameter, the
+    same object every tick; they ask for the landmarks' points ~10 times a tick), made once:
+    the landmarks' reference points, their directions from the centre (landmark_angle) and
+    the landmarks that define remembered positions (location_landmarks)."""
 
+    _KNOWN: dict = {}                    # id(world) -> _WorldMap (holding the world keeps its id unique)
 
-def _points_of(world):
-    """{name: reference point} of a read-only world (a schema's frozen parameter, the same
-    object every tick; the strategies ask for the landmarks' points ~10 times a tick), made
-    once, beside their directions from the centre (landmark_angle); None for a world that
-    may change (a plain dict)."""
-    if type(world) is not MappingProxyType:
-        return None
-    known = _POINTS.get(id(world))
-    if known is None or known[0] is not world:
-        points: dict = {}
+    def __init__(self, world):
+        self.world = world
+        self.points: dict = {}
         for landmark in world["landmarks"]:
-            points.setdefault(landmark["name"], localization.landmark_point(landmark, world))   # the first, as the loop
-        if len(_POINTS) > 32:
-            _POINTS.clear()
-        known = _POINTS[id(world)] = (world, points, {}, {})  # holding it keeps its id unique; angles, places
-    return known[1]
+            self.points.setdefault(landmark["name"], localization.landmark_point(landmark, world))  # the first, as the loop
+        self.angles: dict = {}
+        self.places: dict = {}
+
+    @classmethod
+    def of(cls, world):
+        """The map of ``world``; None for a world that may change (a plain dict)."""
+        if type(world) is not MappingProxyType:
+            return None
+        known = cls._KNOWN.get(id(world))
+        if known is None or known.world is not world:
+            if len(cls._KNOWN) > 32:
+                cls._KNOWN.clear()
+            known = cls._KNOWN[id(world)] = cls(world)
+        return known
 
 
 def arena_extent(world) -> tuple[float, float, float, float]:
@@ -88,12 +94,11 @@ def centre_angle(world, x, y) -> float:
 
 def landmark_angle(world, name) -> float:
     """The direction of landmark `name`'s reference point from the arena centre [rad]."""
-    points = _points_of(world)
-    if points is not None and name in points:
-        angles = _POINTS[id(world)][2]
-        if name not in angles:
-            angles[name] = centre_angle(world, *points[name])
-        return angles[name]
+    known = _WorldMap.of(world)
+    if known is not None and name in known.points:
+        if name not in known.angles:
+            known.angles[name] = centre_angle(world, *known.points[name])
+        return known.angles[name]
     return centre_angle(world, *landmark_point(world, name))
 
 
@@ -325,11 +330,12 @@ def location_landmarks(world, point, radius) -> tuple:
     boundary: the nearest counter-clockwise and the nearest clockwise by direction from
     the arena centre (the lap passes the first, then the point, then the second). A point
     in the interior is defined by no landmark: it is in view only by its own bearing."""
-    if _points_of(world) is None:
+    known = _WorldMap.of(world)
+    if known is None:
         return _location_landmarks(world, point, radius)
     # A read-only world: remembered per point (the remembered feeding position changes
     # seldom, and two schemas ask each tick).
-    places = _POINTS[id(world)][3]
+    places = known.places
     key = (point["x"], point["y"], radius)
     known = places.get(key)
     if known is None:

@@ -439,7 +439,7 @@ def resect(beta, P, iterations: int = 8):
 
     Returns (pose (3,), residuals (N,), JtJ (3, 3)) or None if degenerate. Gauss-Newton on
     the wrapped angular residuals, started from the linear closed-form solution. Runs as
-    two compiled kernels (_guess_loop, _gauss_newton_loop: ~15 us instead of ~150 us a
+    two compiled kernels (_guess_loop, _gauss_newton_loop: ~25 us instead of ~150 us a
     call, bit for bit the same numbers) where numba is there, else :func:`_resect_numpy`.
     """
     beta = np.ascontiguousarray(beta, dtype=float)

@@ -178,15 +178,13 @@ class Palette:
         # For _classify: the discrete classes' columns and their levels with the padding as
         # +inf (|k - inf| = inf never wins a min, as nanmin skips the NaN padding).
         self._disc = np.flatnonzero(self.is_discrete)
-        self._disc_levels = np.where(np.isnan(self.levels), np.inf, self.levels)[self._disc]
+        self._disc_levels = np.ascontiguousarray(np.where(np.isnan(self.levels), np.inf, self.levels)[self._disc])
         # Half-width of a discrete level window in k: 4.5 noise sigmas of k* (k* noise is
         # noise_sd / |C|), at least 0.03 and at most half the closest level gap.
         norm = np.sqrt(self.cc)
         gap = np.min(np.diff(levels)) if len(levels) > 1 else 1.0
         self.level_tol = np.clip(4.5 * self.noise_sd / norm, 0.03, max(gap / 2.0, 0.03))
         self._disc_tol = self.level_tol[self._disc]
-        self._colours = np.ascontiguousarray(self.colours)           # for the kernel, as it expects them
-        self._disc_levels_c = np.ascontiguousarray(self._disc_levels)
         self._thr0 = 4.0 * self.noise_sd * 1.4143
         self.index = {lab: j for j, lab in enumerate(labels)}
         # For the finders that read the run table: feeder classes (-> full?), landmark names.
@@ -229,8 +227,8 @@ class Palette:
             k = np.empty((n, len(self.colours)))
             cls = np.empty(n, dtype=np.int64)
             kk = np.empty(n)
-            kernel(rgb, self._colours, self.cc, self.kmin, self.kmax, self.priority, self._disc,
-                   self._disc_levels_c, self._disc_tol, self._thr0, p, k, cls, kk)
+            kernel(rgb, self.colours, self.cc, self.kmin, self.kmax, self.priority, self._disc,
+                   self._disc_levels, self._disc_tol, self._thr0, p, k, cls, kk)
             return cls, kk, k, p
         p = np.asarray(image, dtype=float).reshape(-1, 3)
         dot = p @ self.colours.T                      # (W, K)

@@ -244,20 +244,11 @@ class LocalBus:
             self._drain()
 
     def post_each(self, fns, *args) -> None:
-        """Run ``fn(*args)`` for each of ``fns`` in turn, after the deliveries already
-        queued: one queue entry for all receivers of a report. What they post runs after
-        all of them, as it would with one post each."""
-        self._queue.append((self._each, (fns, args)))
+        """:meth:`post` of ``fn(*args)`` for each of ``fns``, in turn (a report's receivers):
+        queued at once, so what they post runs after all of them."""
+        self._queue.extend((fn, args) for fn in fns)
         if not self._draining:
             self._drain()
-
-    @staticmethod
-    def _each(fns, args) -> None:
-        for fn in fns:
-            try:
-                fn(*args)
-            except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
-                traceback.print_exc()
 
     def _drain(self) -> None:
         self._draining = True
@@ -350,8 +341,7 @@ class Transport:
     def _send(self, outlet: Outlet, encode, *args) -> None:
         """Write ``encode(*args)`` to DDS if a reader may listen; show it to the taps either
         way (the text is made only if one of them takes it)."""
-        # outlet.dds(), inline for the usual case (a count kept by matched events): ~45 reports a tick
-        dds = outlet.dds() if outlet.always or outlet.ask else outlet.pub.count > outlet.pub.local
+        dds = outlet.dds()
         taps = self.bus.taps if self.bus is not None else ()
         if dds or taps:
             text = encode(*args)
