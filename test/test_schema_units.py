@@ -7,8 +7,8 @@ import pytest
 from schema_nodes import Context, Drive, Memory, Sense, SchemaStateError
 from schema_nodes import codec
 from schema_nodes.schema import Schema
-from schema_nodes.tick import (MEMORY_CURRENT, MEMORY_PREVIOUS, PRECEDING, Evaluate, Log, ProtocolSpec, Request,
-                               TickProtocol)
+from schema_nodes.tick import (MEMORY_CURRENT, MEMORY_PREVIOUS, NOT_LOCAL, PRECEDING, Evaluate, Log, ProtocolSpec,
+                               Request, TickProtocol)
 
 
 class Near(Sense):
@@ -129,6 +129,33 @@ def test_percept_requests_skip_sources_that_did_not_fire():
     p.on_percept("b", 1, codec.Percept(1, "b", True, {"x": 1}, None), 0.0)
     [ev] = evaluations(p.on_percept("m", 1, codec.Percept(0, "m", False, {"s": 0}, (0, None)), 0.0))
     assert ev.percepts == {"a": None, "b": {"x": 1}, "m": {"s": 0}}
+
+
+def test_in_process_providers_are_read_when_the_tick_completes_and_only_others_are_requested():
+    p = TickProtocol(spec(sources={"a": 1.0, "b": 1.0}, threshold=1.0,
+                          providers={"a": PRECEDING, "b": PRECEDING, "m": MEMORY_PREVIOUS, "dead": PRECEDING}))
+    answers = {"a": codec.Percept(1, "a", True, {"y": 2}, None), "b": codec.Percept(1, "b", True, {"x": 1}, None),
+               "m": codec.Percept(1, "m", True, {"s": 1}, (0, {"s": 0})),     # settled 1: read its end of 0
+               "dead": None}                                                 # a killed in-process provider
+    asked = []
+
+    def local_answer(prov):
+        asked.append(prov)
+        return answers.get(prov, NOT_LOCAL)
+    p.local_answer = local_answer
+    p.on_activation("a", 1, 1.0, 0.0)
+    [ev] = evaluations(p.on_activation("b", 1, 1.0, 0.0))                 # no round trip
+    assert ev.percepts == {"a": {"y": 2}, "b": {"x": 1}, "m": {"s": 0}, "dead": None}
+    assert asked == ["a", "b", "m", "dead"]
+    # A provider not in this process is requested; the others are still read at once.
+    del answers["m"]
+    p.on_activation("a", 2, 0.0, 0.0)                                   # a did not fire: not read
+    acts = p.on_activation("b", 2, 1.0, 0.0)
+    assert [a.providers for a in acts if isinstance(a, Request)] == [("m",)]
+    [log] = [a for a in acts if isinstance(a, Log)]                     # b's answer is of tick 1
+    assert "expected 2" in log.message
+    [ev] = evaluations(p.on_percept("m", 2, codec.Percept(1, "m", False, {"s": 1}, (0, None)), 0.0))
+    assert ev.percepts == {"a": None, "b": None, "m": {"s": 1}, "dead": None}
 
 
 def test_percepts_from_topic_for_direct_sources():

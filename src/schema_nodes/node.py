@@ -30,7 +30,7 @@ from .schema import freeze
 from .settle import SchemaCore, raised_at  # noqa: F401 - raised_at: part of this module's API
 from .departures import DepartureWatch
 from .requests import PerceptRequests
-from .tick import Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
+from .tick import NOT_LOCAL, Degraded, Evaluate, Log, ProtocolSpec, Request, TickProtocol
 from .transport import CountedPublisher, LocalBus, Outlet, Transport
 
 LOCKSTEP_QOS = STREAM_QOS       # every per-tick stream, published and subscribed
@@ -158,10 +158,21 @@ class SchemaNode(Node):
         self.spec = spec._replace(topic_providers=tuple(p for p in spec.topic_providers if not local(p)))
         # In-process providers answer by a direct read of the same answer their service
         # would send (the protocol makes it timing-independent); others by ROS.
-        self._local_percepts = local_percepts
         self._local_key = (id(self.context), graph.robot, name)
         _LOCAL[self._local_key] = self
         self.protocol = TickProtocol(self.spec)
+        if local_percepts:
+            # (context, robot, provider) -> its node, looked up per read: a provider may be
+            # killed (_DEAD) or come later; one not in this process is asked by ROS.
+            keys = {p: (self._local_key[0], graph.robot, p) for p in self.spec.providers}
+            get = _LOCAL.get
+
+            def local_answer(prov, keys=keys, get=get):
+                node = get(keys[prov])
+                if node is None:
+                    return NOT_LOCAL
+                return None if node is _DEAD else node.core.answer
+            self.protocol.local_answer = local_answer
         self._subs = []
         self._requests = PerceptRequests()    # get_percept calls in flight
         self._trial = None
@@ -602,17 +613,12 @@ class SchemaNode(Node):
                      "reason": action.reason})))
 
     def _request(self, action: Request) -> None:
-        local = []
+        """get_percept calls to providers in other processes (the protocol reads the
+        in-process ones itself: TickProtocol.local_answer)."""
         for prov in action.providers:
-            node = _LOCAL.get((self._local_key[0], self.robot, prov)) if self._local_percepts else None
-            if node is not None:
-                local.append((prov, None if node is _DEAD else node.core.answer))
-                continue
             if self.protocol.muted(prov) and any(k[1] == prov for k in self._requests):
                 continue                 # known not to answer: one outstanding probe is enough
             self._requests.sent((action.tick, prov), self._call(prov, action.tick), time.monotonic())
-        for prov, answer in local:
-            self._run(self.protocol.on_percept(prov, action.tick, answer, time.monotonic()))
 
     def _call(self, provider: str, tick: int):
         future = self._percept_clients[provider].call_async(_TRIGGER)

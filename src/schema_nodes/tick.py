@@ -27,6 +27,16 @@ MEMORY_CURRENT = "memory_current"   # memory preceding us: its state at the end 
 MEMORY_PREVIOUS = "memory_previous"  # memory not preceding us: its state at the end of tick k-1
 
 
+class _NotLocal:
+    """What :attr:`TickProtocol.local_answer` returns for a provider not hosted in-process."""
+
+    def __repr__(self):
+        return "NOT_LOCAL"
+
+
+NOT_LOCAL = _NotLocal()
+
+
 class Request(NamedTuple):
     """Ask ``providers`` for their percepts for ``tick``."""
     tick: int
@@ -151,6 +161,12 @@ class TickProtocol:
         self._weights = tuple(spec.sources.items())
         self._provider_modes = tuple(spec.providers.items())
         self._sensor, self._drive = spec.kind == "sensor", spec.kind == "drive"
+        # ``local_answer(provider)``: the answer an in-process provider's get_percept would give
+        # now (None: it is dead), or NOT_LOCAL. Read when the tick completes, with no Request:
+        # the tick is complete only once every provider that precedes us settled it, and
+        # nothing of the robot starts the next tick before we settle this one, so the answer
+        # is the one a round trip would bring (double-buffered answers are read by tick).
+        self.local_answer = None
         self.reset(None)
 
     # ------------------------------------------------------------------ trial
@@ -488,6 +504,7 @@ class TickProtocol:
                 wanted = []
                 awaited = []
                 if run:
+                    local = self.local_answer
                     for prov, mode in self._provider_modes:
                         # Skip requests to direct sources that reported level 0: they did
                         # not fire, so their percept is None anyway (saves a round trip).
@@ -501,7 +518,11 @@ class TickProtocol:
                             else:
                                 awaited.append(prov)     # fired: its percept message is on the way
                         else:
-                            wanted.append(prov)
+                            answer = NOT_LOCAL if local is None else local(prov)
+                            if answer is NOT_LOCAL:
+                                wanted.append(prov)
+                            else:
+                                buf.percepts[prov] = self._read(prov, buf.tick, answer, out)
                 if wanted or awaited:
                     buf.requesting = True
                     buf.request_time = now
