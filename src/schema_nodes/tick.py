@@ -260,7 +260,8 @@ class TickProtocol:
         out: List = []
         if key not in self._inputs:
             return out
-        self._heard("input:" + key, out)
+        if self._silent:
+            self._heard("input:" + key, out)
         buf = self._buffer(tick, now)
         if buf is None:
             return out
