@@ -226,19 +226,9 @@ def _panel_split_kernel(K):
     float64 array), or None (then _panel_split runs)."""
     if K.dtype != np.float64 or K.ndim != 2 or not K.flags.c_contiguous or K.flags.writeable:
         return None
-    if _panel_split_loop not in _SPLIT:
-        try:
-            from numba import types
-        except ImportError:            # pragma: no cover - numba is a dependency
-            _SPLIT[_panel_split_loop] = None
-        else:
-            i64, f64 = types.int64, types.float64
-            _SPLIT[_panel_split_loop] = compiled(_panel_split_loop, types.UniTuple(i64, 2)(
-                types.Array(f64, 2, "C", readonly=True), i64, i64, i64, f64, f64))
-    return _SPLIT[_panel_split_loop]
-
-
-_SPLIT: dict = {}
+    return compiled(_panel_split_loop, lambda types: types.UniTuple(types.int64, 2)(
+        types.Array(types.float64, 2, "C", readonly=True), types.int64, types.int64, types.int64,
+        types.float64, types.float64))
 
 
 def _grey_neighbour(cls, kwall, wall_idx, j, step, expected, tol, n):

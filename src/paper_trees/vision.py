@@ -313,17 +313,22 @@ def _classify_loop(rgb, colours, cc, kmin, kmax, priority, disc, disc_levels, di
 _KERNELS: dict = {}
 
 
-def compiled(func, signature: str):
+def compiled(func, signature):
     """``func`` compiled by numba for ``signature`` (cached on disk, so compiled once per
     machine), made on the first call only: processes that never need it do not import
     numba (~0.6 s). None where numba is missing (callers then run their numpy code). Where
-    no cache directory is writable it is compiled in memory, once per process, with a warning."""
+    no cache directory is writable it is compiled in memory, once per process, with a warning.
+
+    ``signature``: a numba signature string, or ``signature(types)`` making one from
+    ``numba.types`` (what a string cannot say, e.g. read-only arrays)."""
     if func not in _KERNELS:
         try:
-            from numba import njit
+            from numba import njit, types
         except ImportError:            # pragma: no cover - numba is a dependency
             _KERNELS[func] = None
         else:
+            if callable(signature):
+                signature = signature(types)
             options = dict(nogil=True, error_model="numpy")
             try:
                 _KERNELS[func] = njit(signature, cache=True, **options)(func)
@@ -344,18 +349,12 @@ def load_kernels() -> None:
 
 def _classify_kernel():
     """The compiled _classify_loop (see :func:`compiled`); the pixels are read-only."""
-    if _classify_loop not in _KERNELS:
-        try:
-            from numba import types
-        except ImportError:            # pragma: no cover - numba is a dependency
-            _KERNELS[_classify_loop] = None
-            return None
+    def signature(types):
         f64, i64 = types.float64, types.int64
         c1, c2 = types.Array(f64, 1, "C"), types.Array(f64, 2, "C")
-        compiled(_classify_loop, types.void(types.Array(types.uint8, 2, "C", readonly=True), c2, c1, c1, c1, c1,
-                                            types.Array(i64, 1, "C"), c2, c1, f64, c2, c2,
-                                            types.Array(i64, 1, "C"), c1))
-    return _KERNELS[_classify_loop]
+        return types.void(types.Array(types.uint8, 2, "C", readonly=True), c2, c1, c1, c1, c1,
+                          types.Array(i64, 1, "C"), c2, c1, f64, c2, c2, types.Array(i64, 1, "C"), c1)
+    return compiled(_classify_loop, signature)
 
 
 _PALETTES: dict = {}
@@ -624,17 +623,11 @@ def _run_table_loop(cls, px, max_gap, ints, us):
 def _run_table_kernel():
     """The compiled _run_table_loop (see :func:`compiled`); it reads the classification's
     read-only arrays as they are."""
-    if _run_table_loop not in _KERNELS:
-        try:
-            from numba import types
-        except ImportError:            # pragma: no cover - numba is a dependency
-            _KERNELS[_run_table_loop] = None
-            return None
+    def signature(types):
         ro = dict(readonly=True)
-        compiled(_run_table_loop, types.int64(types.Array(types.int64, 1, "C", **ro),
-                                              types.Array(types.float64, 2, "C", **ro), types.int64,
-                                              types.Array(types.int64, 2, "C"), types.Array(types.float64, 2, "C")))
-    return _KERNELS[_run_table_loop]
+        return types.int64(types.Array(types.int64, 1, "C", **ro), types.Array(types.float64, 2, "C", **ro),
+                           types.int64, types.Array(types.int64, 2, "C"), types.Array(types.float64, 2, "C"))
+    return compiled(_run_table_loop, signature)
 
 
 def _run_table(cls, px, max_gap: int = 1):
