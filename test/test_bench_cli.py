@@ -48,4 +48,15 @@ def test_stack_per_layer_reports_it_beside_single_hosting(tmp_path):
     assert result["cpu_ms_per_tick_per_layer"] > result["cpu_ms_per_tick_single"] > 0
     assert result["rtf_cpu_bound_per_layer"] == pytest.approx(
         1e3 * TICK_PERIOD / (result["cpu_ms_per_tick_per_layer"] / result["cores"]), rel=0.01)
+    # One process per layer and the run's own; each schema process takes at least its /clock
+    # per tick from DDS, and the layers' reports to one another besides.
+    from experiment_harness import runconfig
+    from schema_nodes.hosting import groups
+    graphs = runconfig.build_graphs("foraging", "approach_general_feeder_position", runconfig.load("foraging"))
+    layers = len(groups(graphs, "per-layer"))
+    assert result["dds_processes_per_layer"] == 1 + layers
+    assert result["dds_deliveries_per_tick_per_layer"] > 2 * layers
+    assert result["ring_cpu_us_per_delivery"] > 0
+    assert result["ring_cpu_ms_per_tick_per_layer"] == pytest.approx(
+        result["dds_deliveries_per_tick_per_layer"] * result["ring_cpu_us_per_delivery"] / 1e3, rel=0.01)
     assert out.stdout.startswith("stack: {")

@@ -14,28 +14,17 @@ the median over the rounds of each round's cost (see `run`).
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
 import time
 from types import SimpleNamespace
 
+from schema_nodes import host
+from schema_nodes.hosting import process_cpu
+
 STEADY_FROM = 20        # ticks: the steady-state per-tick costs leave out the start-up
-
-
-def children_cpu(pids) -> float:
-    """CPU seconds (user + system) the live processes `pids` have used so far; Linux's
-    /proc/<pid>/stat (0.0 where it cannot be read: another system, a process gone)."""
-    ticks_per_s = os.sysconf("SC_CLK_TCK")
-    total = 0
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as handle:
-                fields = handle.read().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        total += int(fields[11]) + int(fields[12])         # utime, stime (clock ticks)
-    return total / ticks_per_s
 
 
 class _Clock:
@@ -54,13 +43,13 @@ class _Clock:
         if self.ticks == STEADY_FROM:
             self.first = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
             if self.pids is not None:
-                self.tree_first = time.process_time() + children_cpu(self.pids())
+                self.tree_first = time.process_time() + process_cpu(self.pids())
         self.last = (time.perf_counter(), time.process_time(), time.thread_time(), self.ticks)
 
     def tree_cpu_per_tick(self) -> float:
         """CPU s per tick of this process and its children after the first STEADY_FROM
         ticks (call right after the trial: what follows its last tick is counted too)."""
-        now = time.process_time() + children_cpu(self.pids())
+        now = time.process_time() + process_cpu(self.pids())
         return (now - self.tree_first) / (self.last[3] - self.first[3])
 
     def per_tick(self):
@@ -83,8 +72,14 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
                                                   duration, context=context, local_taps=local_taps)
             return box["rec"]
         extra.append(make)
-    session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
-                      extra_nodes=extra, hosting=hosting)
+    counts = tempfile.mkdtemp(prefix="khepera-counts-") if hosting != "single" else None
+    if counts:
+        os.environ[host.COUNTS_VARIABLE] = counts          # the schema processes inherit it
+    try:
+        session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
+                          extra_nodes=extra, hosting=hosting)
+    finally:
+        os.environ.pop(host.COUNTS_VARIABLE, None)
     clock = _Clock(session.host.pids)
     session.sim.on_tick.append(clock)
     try:
@@ -97,11 +92,27 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
         if "rec" in box:
             box["rec"].close()
         session.close()
-    return {"rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
+    taken = _read_counts(counts) if counts else {}
+    return {**taken, "ticks": clock.ticks, "rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
             "cpu_tick": cpu_tick, "thread_tick": thread_tick, "tree_cpu_tick": tree_tick,
             "sha": summary["trajectory_sha256"],
             "timeouts": summary["command_timeouts"], "degraded": summary["degraded"],
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
+
+
+def _read_counts(folder: str) -> dict:
+    """The schema processes' counts (schema_nodes.host.write_counts), summed; the folder removed."""
+    total = {"processes": 0, "dds_heard": 0, "clock_subscriptions": 0}
+    try:
+        for name in os.listdir(folder):
+            with open(os.path.join(folder, name)) as handle:
+                counts = json.load(handle)
+            total["processes"] += 1
+            total["dds_heard"] += counts["dds_heard"]
+            total["clock_subscriptions"] += counts["clock_subscriptions"]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return total
 
 
 def _floor(cfg, duration: float, seed: int) -> dict:
@@ -220,7 +231,15 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
     (this one and the schema processes), best; ``rtf_cpu_bound_*``: the real-time factor
     no scheduling could exceed with that much CPU per tick on this machine's cores
     (tick period / (CPU per tick / cores)): the hosting's CPU cost per tick, not its
-    waiting, is what a target above that bound would have to cut."""
+    waiting, is what a target above that bound would have to cut.
+    ``dds_deliveries_per_tick_*``: the messages and service calls the schema processes took
+    from DDS per tick (their counts, ``schema_nodes.host.write_counts``; one ``/clock`` per
+    process and tick included; the simulator's own not: a lower bound), fewest of the rounds;
+    ``ring_cpu_us_per_delivery``: what one DDS delivery costs round a ring of as many
+    processes (``schema_nodes.dds_bench``, the cheapest of its rounds, measured after the
+    trials); ``ring_cpu_ms_per_tick_*``: what that many deliveries cost per tick at the
+    ring's rate, beside ``cpu_ms_per_tick_*`` (a model, not a bound: a process that takes
+    several messages per wake-up pays less per message than the ring's one at a time)."""
     from . import runconfig
     cfg = runconfig.load("foraging")
     _trial(cfg, 3.0, seed, None)                          # warm-up: imports, caches
@@ -231,6 +250,11 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
     best = max(multi["rtf"] for _, multi in rounds)
     cpu_tick = min(multi["tree_cpu_tick"] for _, multi in rounds)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    period = cfg["robot"]["tick_period"]
+    deliveries = min(m["dds_heard"] / m["ticks"] + m["clock_subscriptions"] for _, m in rounds)
+    processes = 1 + max(m["processes"] for _, m in rounds)              # and this one
+    from schema_nodes import dds_bench
+    ring = dds_bench.cheapest(processes, repeats=min(repeats, 2))
     return {"hosting": hosting, "duration": duration, "repeats": repeats,
             "loadavg": [round(x, 2) for x in os.getloadavg()],
             # four significant digits: a loaded machine's 0.2x keeps the ratio's precision
@@ -243,7 +267,11 @@ def run_hosting(hosting: str, duration: float = 120.0, repeats: int = 3, seed: i
             "cpu_ms_per_tick_single": round(1e3 * min(single["tree_cpu_tick"] for single, _ in rounds), 3),
             f"cpu_ms_per_tick_{key}": round(1e3 * cpu_tick, 3),
             "cores": cores,
-            f"rtf_cpu_bound_{key}": _sig(cfg["robot"]["tick_period"] / (cpu_tick / cores)),
+            f"rtf_cpu_bound_{key}": _sig(period / (cpu_tick / cores)),
+            f"dds_processes_{key}": processes,
+            f"dds_deliveries_per_tick_{key}": round(deliveries, 1),
+            "ring_cpu_us_per_delivery": ring["cpu_us_per_delivery"],
+            f"ring_cpu_ms_per_tick_{key}": round(deliveries * 1e-3 * ring["cpu_us_per_delivery"], 3),
             # the same trajectory in every hosting, and no last-resort timeout changed one
             "same_trajectory": len({r["sha"] for pair in rounds for r in pair}) == 1,
             "degraded": any(r["degraded"] for pair in rounds for r in pair),

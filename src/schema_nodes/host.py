@@ -16,7 +16,7 @@ import rclpy
 from .graph import Graph
 from .hosting import default_executor
 from .node import SchemaNode
-from .transport import LocalBus
+from .transport import CLOCK_TOPIC, LocalBus
 from .runtoken import RunToken
 
 
@@ -36,6 +36,26 @@ def watch_parent(parent: int) -> None:
             time.sleep(1.0)
         signal.alarm(TEARDOWN_LIMIT)
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+# Benchmark aid: COUNTS_VARIABLE=DIR writes DIR/<pid>.json (write_counts) as the process ends.
+COUNTS_VARIABLE = "SCHEMA_NODES_COUNTS"
+
+
+def write_counts(folder: str, nodes) -> None:
+    """What this process took from DDS: ``dds_heard``, the messages and service calls its
+    schema nodes took (SchemaNode.dds_heard), and ``clock_subscriptions``, its ``/clock``
+    subscriptions (one delivery each per simulated tick). ``bench.py stack --hosting``
+    reads them."""
+    # rclpy's own (use_sim_time) or the one a LocalBus follows for all (LocalBus.follow_clock)
+    clocks = sum(1 for node in nodes for sub in node.subscriptions if sub.topic_name == CLOCK_TOPIC)
+    counts = {"pid": os.getpid(), "nodes": len(nodes), "dds_heard": sum(node.dds_heard for node in nodes),
+              "clock_subscriptions": clocks}
+    try:
+        with open(os.path.join(folder, f"{os.getpid()}.json"), "w") as handle:
+            json.dump(counts, handle)
+    except OSError as err:
+        print(f"schema_nodes.host: cannot write the counts to {folder}: {err}", file=sys.stderr)
 
 
 def main(argv=None) -> int:
@@ -95,6 +115,8 @@ def main(argv=None) -> int:
         # Leaving is not negotiable: a teardown stuck in the middleware (seen after an
         # interrupted run: children alive an hour later, ignoring SIGTERM) ends the process.
         signal.alarm(TEARDOWN_LIMIT)
+        if os.environ.get(COUNTS_VARIABLE):
+            write_counts(os.environ[COUNTS_VARIABLE], nodes)
         for node in nodes:
             executor.remove_node(node)
             node.destroy_node()

@@ -43,6 +43,21 @@ def ros_env(env: Optional[dict] = None) -> dict:
     return env
 
 
+def process_cpu(pids) -> float:
+    """CPU seconds (user + system, all threads) the live processes ``pids`` have used so far;
+    Linux's /proc/<pid>/stat (0.0 where it cannot be read: another system, a process gone)."""
+    ticks_per_s = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        total += int(fields[11]) + int(fields[12])         # utime, stime (clock ticks)
+    return total / ticks_per_s
+
+
 def _die_with_parent():
     """preexec_fn: own process group, and SIGTERM when the parent dies (Linux), so no orphans."""
     os.setpgid(0, 0)

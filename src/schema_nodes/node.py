@@ -184,6 +184,7 @@ class SchemaNode(Node):
         self._dead = False
         self._clock_jumps = None        # follows /clock once a source is gone (_on_gone)
         self.degraded_reports = 0       # DEGRADED_TOPIC messages this node has written
+        self.dds_heard = 0              # messages and calls taken from DDS (bench.py stack --hosting)
 
         # Outputs. ``local``: the subscriptions of nodes on our bus, which hear us in-process.
         # The other schemas' specs (every node of a run reads percept topics alike).
@@ -298,7 +299,8 @@ class SchemaNode(Node):
         return [f"/{self.robot}/{topic}" for topic, _ in self.schema.input_topics().values()]
 
     def _subscribe_input(self, key: str, topic: str, mtype) -> None:
-        sub = self.create_subscription(mtype, f"/{self.robot}/{topic}", partial(self._on_input, key), LOCKSTEP_QOS)
+        sub = self.create_subscription(mtype, f"/{self.robot}/{topic}", partial(self._on_dds_input, key),
+                                       LOCKSTEP_QOS)
         self._input_subs[key] = sub
         self._subs.append(sub)
 
@@ -317,6 +319,7 @@ class SchemaNode(Node):
 
     # ------------------------------------------------------------------ callbacks (dispatch only)
     def _on_activation(self, source: str, msg: String) -> None:
+        self.dds_heard += 1
         topic = activation_topic(self.robot, source)
         if source in self._local_sources and self._bus.own(topic, msg.data):
             return                                   # our bus's own write: heard in-process
@@ -335,6 +338,7 @@ class SchemaNode(Node):
         self._run(self.protocol.on_activation(source, act.tick, act.level, time.monotonic()))
 
     def _on_suppression(self, drive: str, msg: String) -> None:
+        self.dds_heard += 1
         topic = suppression_topic(self.robot, drive)
         if drive in self._local_sources and self._bus.own(topic, msg.data):
             return                                   # our bus's own write: heard in-process
@@ -370,7 +374,12 @@ class SchemaNode(Node):
         if actions:                      # a sensor's inputs but its last only fill the tick
             self._run(actions)
 
+    def _on_dds_input(self, key: str, msg) -> None:
+        self.dds_heard += 1
+        self._on_input(key, msg)
+
     def _on_published(self, provider: str, msg: String) -> None:
+        self.dds_heard += 1
         try:
             answer = codec.decode_percept(msg.data)
             if answer.sender != provider:
@@ -382,6 +391,7 @@ class SchemaNode(Node):
         self._run(self.protocol.on_published_percept(provider, _frozen(answer), time.monotonic()))
 
     def _on_answer(self, provider: str, tick: int, future) -> None:
+        self.dds_heard += 1
         answer = None
         try:
             if future.cancelled() or future.exception() is not None:
@@ -398,6 +408,7 @@ class SchemaNode(Node):
 
     def _on_get_percept(self, request, response):
         # Answer from the last settled tick only: deterministic, never waits.
+        self.dds_heard += 1
         response.success = self.core.fired
         response.message = self.core.answer_text()
         return response

@@ -9,11 +9,16 @@
                                                   the same trial in that hosting beside single
                                                   hosting, round by round (rtf_per_node, ...),
                                                   and the CPU per tick of all its processes
-                                                  with the rtf that CPU allows (rtf_cpu_bound_*)
+                                                  with the rtf that CPU allows (rtf_cpu_bound_*),
+                                                  the DDS deliveries per tick its schema processes
+                                                  took and what they cost at the rate of a ring
+                                                  of as many processes (see `dds`)
     python scripts/bench.py record [--json FILE]  the recorder over DDS alone, on the bare
                                                   simulator and synthetic loops (no schema nodes)
     python scripts/bench.py codec [--json FILE]   the message encoder vs json.dumps, bare orjson
                                                   and msgspec (same messages, same run)
+    python scripts/bench.py dds   [--json FILE]   CPU per DDS delivery round rings of 2, 8 and 26
+                                                  processes (one at a time and in bursts of 2)
     python scripts/bench.py ray   [--json FILE]   the same trials on a local Ray cluster, one worker vs two
                                                   (speedup: wall time ratio; needs the ray extra)
     python scripts/bench.py all   [--json FILE]
@@ -36,6 +41,7 @@ BENCHES = {
     "stack": "experiment_harness.bench",
     "record": "recording.bench",
     "codec": "schema_nodes.codec_bench",
+    "dds": "schema_nodes.dds_bench",
     "ray": "experiment_harness.bench_ray",
 }
 
