@@ -24,6 +24,10 @@ run: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bringup.py foraging $(ARGS)
 
 test: $(STAMP)
+	# Bytecode of the sources, for the hundreds of processes the tests start: with
+	# PYTHONDONTWRITEBYTECODE set (as on this project's development machine) each would
+	# compile them again (about 0.1 s of CPU a schema process here).
+	$(PY) -m compileall -q src scripts
 	# Two workers (2 cores); each test module runs on a ROS domain of its own (test/conftest.py);
 	# loadgroup keeps test/test_determinism.py's busy loops on one worker.
 	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup --durations=15 $(ARGS)
