@@ -2,6 +2,7 @@
 packaged Fast DDS profile (UDPv4 only, discovery announced to every participant id of the
 domain), unless the user configured Fast DDS."""
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -57,7 +58,17 @@ def test_a_multi_process_host_and_its_children_talk_over_udp_only(monkeypatch):
         pids = host.pids()
         assert pids
         for pid in pids:
+            _wait_for_exec(pid)
             assert _environ(pid).get("FASTRTPS_DEFAULT_PROFILES_FILE") == middleware.profile_path(), pid
+
+
+def _wait_for_exec(pid: int, limit: float = 60.0) -> None:
+    """Until child ``pid`` runs the host program: between fork and exec (a loaded machine can
+    hold it there for a while) /proc shows the environment this process started with."""
+    deadline = time.monotonic() + limit
+    while b"schema_nodes.host" not in Path(f"/proc/{pid}/cmdline").read_bytes():
+        assert time.monotonic() < deadline, f"child {pid} did not start the host within {limit:g} s"
+        time.sleep(0.05)
 
 
 
