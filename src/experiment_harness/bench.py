@@ -14,6 +14,7 @@ the median over the rounds of each round's cost (see `run`).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -72,27 +73,22 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
                                                   duration, context=context, local_taps=local_taps)
             return box["rec"]
         extra.append(make)
-    counts = tempfile.mkdtemp(prefix="khepera-counts-") if hosting != "single" else None
-    if counts:
-        os.environ[host.COUNTS_VARIABLE] = counts          # the schema processes inherit it
-    try:
+    with _schema_counts(hosting) as counts:
         session = Session("foraging", "approach_general_feeder_position", cfg, duration=duration, seed=seed,
                           extra_nodes=extra, hosting=hosting)
-    finally:
-        os.environ.pop(host.COUNTS_VARIABLE, None)
-    clock = _Clock(session.host.pids)
-    session.sim.on_tick.append(clock)
-    try:
-        cpu0 = time.process_time()
-        summary = session.run_trial()
-        cpu = time.process_time() - cpu0
-        tree_tick = clock.tree_cpu_per_tick()
-        wall_tick, cpu_tick, thread_tick = clock.per_tick()
-    finally:
-        if "rec" in box:
-            box["rec"].close()
-        session.close()
-    taken = _read_counts(counts) if counts else {}
+        clock = _Clock(session.host.pids)
+        session.sim.on_tick.append(clock)
+        try:
+            cpu0 = time.process_time()
+            summary = session.run_trial()
+            cpu = time.process_time() - cpu0
+            tree_tick = clock.tree_cpu_per_tick()
+            wall_tick, cpu_tick, thread_tick = clock.per_tick()
+        finally:
+            if "rec" in box:
+                box["rec"].close()
+            session.close()              # its schema processes end: they write their counts
+        taken = _read_counts(counts) if counts else {}
     return {**taken, "ticks": clock.ticks, "rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
             "cpu_tick": cpu_tick, "thread_tick": thread_tick, "tree_cpu_tick": tree_tick,
             "sha": summary["trajectory_sha256"],
@@ -100,18 +96,30 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}
 
 
+@contextlib.contextmanager
+def _schema_counts(hosting: str):
+    """A folder the schema processes started meanwhile write their DDS counts to
+    (schema_nodes.host.write_counts; they inherit the variable), or None in single hosting."""
+    if hosting == "single":
+        yield None
+        return
+    with tempfile.TemporaryDirectory(prefix="khepera-counts-") as folder:
+        os.environ[host.COUNTS_VARIABLE] = folder
+        try:
+            yield folder
+        finally:
+            os.environ.pop(host.COUNTS_VARIABLE, None)
+
+
 def _read_counts(folder: str) -> dict:
-    """The schema processes' counts (schema_nodes.host.write_counts), summed; the folder removed."""
+    """The schema processes' counts in ``folder``, summed."""
     total = {"processes": 0, "dds_heard": 0, "clock_subscriptions": 0}
-    try:
-        for name in os.listdir(folder):
-            with open(os.path.join(folder, name)) as handle:
-                counts = json.load(handle)
-            total["processes"] += 1
-            total["dds_heard"] += counts["dds_heard"]
-            total["clock_subscriptions"] += counts["clock_subscriptions"]
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+    for name in os.listdir(folder):
+        with open(os.path.join(folder, name)) as handle:
+            counts = json.load(handle)
+        total["processes"] += 1
+        total["dds_heard"] += counts["dds_heard"]
+        total["clock_subscriptions"] += counts["clock_subscriptions"]
     return total
 
 
