@@ -174,8 +174,9 @@ def cheapest(processes: int, deliveries: int = 6000, repeats: int = 2) -> dict:
 
 
 def run(repeats: int = 2) -> dict:
-    """Rings of 2, 8 and 26 processes (the run's own and a process per layer or per schema
-    of the top foraging strategy): the cheapest round of each."""
+    """Rings of 2, 8 and 26 processes (per-layer hosting of the top foraging strategy has 9
+    with the run's own, per-node 26; ``bench.py stack --hosting`` measures a ring of the
+    hosting's own size): the cheapest round of each."""
     return {"repeats": repeats, "loadavg": [round(x, 2) for x in os.getloadavg()],
             "rings": [cheapest(n, repeats=repeats) for n in (2, 8, 26)]}
 
