@@ -239,26 +239,28 @@ class LocalBus:
 
     def post(self, fn, *args) -> None:
         """Run ``fn(*args)`` after the deliveries already queued (FIFO)."""
-        self._queue.append((fn, args))
+        self._queue.append(((fn,), args))
         if not self._draining:
             self._drain()
 
     def post_each(self, fns, *args) -> None:
         """:meth:`post` of ``fn(*args)`` for each of ``fns``, in turn (a report's receivers):
-        queued at once, so what they post runs after all of them."""
-        self._queue.extend((fn, args) for fn in fns)
+        one entry of the queue, so what they post runs after all of them."""
+        self._queue.append((fns, args))
         if not self._draining:
             self._drain()
 
     def _drain(self) -> None:
         self._draining = True
+        queue = self._queue
         try:
-            while self._queue:
-                fn, args = self._queue.popleft()
-                try:
-                    fn(*args)
-                except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
-                    traceback.print_exc()
+            while queue:
+                fns, args = queue.popleft()
+                for fn in fns:
+                    try:
+                        fn(*args)
+                    except Exception:  # noqa: BLE001 - one bad delivery must not stop the others
+                        traceback.print_exc()
         finally:
             self._draining = False
 
