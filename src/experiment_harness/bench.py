@@ -89,8 +89,8 @@ def _trial(cfg, duration: float, seed: int, bag: str | None, local_taps: bool = 
                 box["rec"].close()
             session.close()              # its schema processes end: they write their counts
         taken = _read_counts(counts) if counts else {}
-    return {**taken, "ticks": clock.ticks, "rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu, "wall_tick": wall_tick,
-            "cpu_tick": cpu_tick, "thread_tick": thread_tick, "tree_cpu_tick": tree_tick,
+    return {**taken, "ticks": clock.ticks, "rtf": summary["rtf"], "cpu_rtf": summary["sim_time"] / cpu,
+            "wall_tick": wall_tick, "cpu_tick": cpu_tick, "thread_tick": thread_tick, "tree_cpu_tick": tree_tick,
             "sha": summary["trajectory_sha256"],
             "timeouts": summary["command_timeouts"], "degraded": summary["degraded"],
             "messages": sum(box["rec"].counts.values()) if "rec" in box else 0}

@@ -17,7 +17,6 @@ deliveries"), which is why the ring has the hosting's size.
 """
 import argparse
 import os
-import subprocess
 import sys
 import time
 
@@ -25,7 +24,7 @@ import rclpy
 from std_msgs.msg import String
 
 from . import middleware
-from .hosting import default_executor, process_cpu, ros_env
+from .hosting import Supervisor, default_executor, process_cpu
 from .qos import STREAM_QOS
 
 # An activation report as the codec writes it (the size matters little below a kilobyte).
@@ -33,6 +32,11 @@ PAYLOAD = '{"tick":1234,"sender":"approach_general_feeder_position_drive","level
 START_LIMIT = 120.0     # [wall s] for the ring to connect (a hang guard only)
 SETTLE = 2.0            # [wall s] after connecting: the members' discovery traffic calms down
 STALL_LIMIT = 60.0      # [wall s] without a message coming round: a hang guard only
+
+
+def _refuse_impossible(processes: int = 2, laps: int = 1, burst: int = 1) -> None:
+    if processes < 2 or laps < 1 or burst < 1:
+        raise ValueError("a ring needs >= 2 processes, >= 1 lap and >= 1 message per lap")
 
 
 def _topic(member: int) -> str:
@@ -74,17 +78,18 @@ class Ring:
     children, stopped by :meth:`close`): :meth:`lap` times messages going round it."""
 
     def __init__(self, processes: int):
-        if processes < 2:
-            raise ValueError("a ring needs >= 2 processes, >= 1 lap and >= 1 message per lap")
+        _refuse_impossible(processes)
         self.processes = processes
         self.context, self.node, self.executor, self.pub = _member(0, processes)
-        self.members = [subprocess.Popen([sys.executable, "-m", "schema_nodes.dds_bench", "--member", str(k),
-                                          "--processes", str(processes)], env=ros_env(), start_new_session=True)
-                        for k in range(1, processes)]
+        # The run's own supervisor: process groups, SIGTERM when this process dies, stop_all.
+        self.members = Supervisor()
         self.heard, self.total, self.burst, self.timing = 0, 0, 1, False
         self.msg = String(data=PAYLOAD)
-        self.node.create_subscription(String, _topic(0), self._back, STREAM_QOS)
         try:
+            for k in range(1, processes):
+                self.members.start(f"member {k}", [sys.executable, "-m", "schema_nodes.dds_bench",
+                                                   "--member", str(k), "--processes", str(processes)])
+            self.node.create_subscription(String, _topic(0), self._back, STREAM_QOS)
             self._connect()
         except BaseException:
             self.close()
@@ -97,8 +102,8 @@ class Ring:
                 self.pub.publish(self.msg)
 
     def _check(self) -> None:
-        if any(p.poll() is not None for p in self.members):
-            raise RuntimeError("dds_bench: a member of the ring died")
+        if self.members.check():
+            raise RuntimeError(f"dds_bench: {'; '.join(self.members.failures)}")
 
     def _connect(self) -> None:
         # Connected once a probe has gone round (a probe sent before a member's writer matched
@@ -114,10 +119,9 @@ class Ring:
 
     def lap(self, laps: int, burst: int = 1) -> dict:
         """``laps`` laps of ``burst`` messages at a time; CPU and wall time per delivery."""
-        if laps < 1 or burst < 1:
-            raise ValueError("a ring needs >= 2 processes, >= 1 lap and >= 1 message per lap")
+        _refuse_impossible(laps=laps, burst=burst)
         self.heard, self.total, self.burst, self.timing = 0, laps * burst, burst, True
-        pids = [os.getpid()] + [p.pid for p in self.members]
+        pids = [os.getpid()] + self.members.pids()
         cpu0, wall0 = process_cpu(pids), time.perf_counter()
         for _ in range(burst):
             self.pub.publish(self.msg)
@@ -135,14 +139,7 @@ class Ring:
                 "wall_us_per_delivery": round(1e6 * wall / deliveries, 1)}
 
     def close(self) -> None:
-        for p in self.members:
-            p.terminate()
-        for p in self.members:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        self.members.stop_all()
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
@@ -150,8 +147,7 @@ class Ring:
 
 def measure(processes: int = 2, laps: int = 3000, burst: int = 1) -> dict:
     """``laps`` laps of ``burst`` messages round a new ring of ``processes``."""
-    if processes < 2 or laps < 1 or burst < 1:
-        raise ValueError("a ring needs >= 2 processes, >= 1 lap and >= 1 message per lap")
+    _refuse_impossible(processes, laps, burst)         # before any process starts
     ring = Ring(processes)
     try:
         return ring.lap(laps, burst)

@@ -49,8 +49,7 @@ def write_counts(folder: str, nodes) -> None:
     reads them."""
     # rclpy's own (use_sim_time) or the one a LocalBus follows for all (LocalBus.follow_clock)
     clocks = sum(1 for node in nodes for sub in node.subscriptions if sub.topic_name == CLOCK_TOPIC)
-    counts = {"pid": os.getpid(), "nodes": len(nodes), "dds_heard": sum(node.dds_heard for node in nodes),
-              "clock_subscriptions": clocks}
+    counts = {"dds_heard": sum(node.dds_heard for node in nodes), "clock_subscriptions": clocks}
     try:
         with open(os.path.join(folder, f"{os.getpid()}.json"), "w") as handle:
             json.dump(counts, handle)
