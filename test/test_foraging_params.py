@@ -47,27 +47,36 @@ def test_sequence_of_the_default_map_is_the_papers_square():
     assert derived == ["north_west", "north_east", "south_east", "south_west"]
 
 
-def test_low_energy_threshold_follows_energy_model_arena_and_speed():
+def test_low_energy_threshold_follows_energy_model_camera_and_speed_not_the_arena():
     points = {"a": (0.5, 0.5), "b": (-0.5, -0.5)}
     cfg = {"world": world_with(points, side=1.0), "robot": robot()}
     threshold = TREE.derive_params(cfg)["low_energy"]["threshold"]
-    # A quarter of the 1.0 m arena's boundary (4 m) at 0.12 m/s, 0.025 energy per second,
-    # spent from the energy after a feeding (2.0).
-    spent = 0.25 * (4.0 / 0.12) * (0.0016 / 0.064)
+    # The feeder (radius 0.03) spans 4 of the 120 pixels of a 120-degree camera at
+    # 0.03 / sin(2 deg) = 0.86 m; at 0.12 m/s the robot can be that far from it after
+    # 7.2 s, at 0.025 energy per second, spent from the energy after a feeding (2.0).
+    seeing = 0.03 / math.sin(math.radians(2.0))
+    spent = seeing / 0.12 * (0.0016 / 0.064)
     assert threshold == pytest.approx(2.0 - spent)
+    assert TREE.derive_params(cfg)["approach_full_feeders"]["max_distance"] == pytest.approx(seeing)
     # Faster decay: the same time costs more energy, the sense fires at a lower level.
     faster = TREE.derive_params({"world": world_with(points, 1.0), "robot": robot(0.0024)})
     assert faster["low_energy"]["threshold"] == pytest.approx(2.0 - 1.5 * spent)
-    # A larger arena (a longer lap) or a slower robot: the robot explores on longer.
+    # The arena's size does not enter: a 2.0 m square or a rectangle fire at the same level.
     large = TREE.derive_params({"world": world_with(points, 2.0), "robot": robot()})
-    assert large["low_energy"]["threshold"] == pytest.approx(2.0 - 2.0 * spent)
+    assert large["low_energy"]["threshold"] == pytest.approx(threshold)
+    rect = {"world": {**world_with(points), "arena": {"size": [2.0, 1.0]}}, "robot": robot()}
+    assert TREE.derive_params(rect)["low_energy"]["threshold"] == pytest.approx(threshold)
+    # A larger feeder is recognised farther away: the robot explores on longer.
+    big = {"world": {**world_with(points), "feeder": {"radius": 0.06}}, "robot": robot()}
+    assert TREE.derive_params(big)["low_energy"]["threshold"] == pytest.approx(2.0 - 2.0 * spent, rel=1e-3)
+    # The cruising speed is the fastest of the layers': only raising all of them halves the time.
     slow = {"world": world_with(points, 1.0), "robot": robot(),
             "params": {"structured_exploration": {"speed": 0.06}}}
-    assert TREE.derive_params(slow)["low_energy"]["threshold"] == pytest.approx(2.0 - 2.0 * spent)
-    # A rectangle: its boundary, not its longer side, decides.
-    rect = {"world": {**world_with(points), "arena": {"size": [2.0, 1.0]}}, "robot": robot()}
-    assert TREE.derive_params(rect)["low_energy"]["threshold"] == pytest.approx(2.0 - 1.5 * spent)
-    # Never below zero (a lap longer than a full charge lasts: the sense never fires).
+    assert TREE.derive_params(slow)["low_energy"]["threshold"] == pytest.approx(threshold)
+    fast = {"world": world_with(points, 1.0), "robot": robot(),
+            "params": {"move": {"speed": 0.24}}}
+    assert TREE.derive_params(fast)["low_energy"]["threshold"] == pytest.approx(2.0 - 0.5 * spent)
+    # Never below zero (the feeder out of sight only after a full charge is spent).
     huge = TREE.derive_params({"world": world_with(points, 1.0), "robot": robot(0.05)})
     assert huge["low_energy"]["threshold"] == 0.0
 

@@ -113,9 +113,6 @@ def boundary_sequence(world) -> list[str]:
 # Rules of the derived parameters (docs/parameters.md gives each its reason).
 # The exploration's corners count as reached this fraction of the arena's shorter side away.
 REACH_FRACTION = 0.25
-# The low-energy sense fires once this fraction of an exploration lap (the arena's
-# boundary at the exploration's speed) has been spent since a full charge.
-RETURN_AFTER = 0.25
 # A feeder narrower than this many camera pixels is not trusted: its two edge pixels are
 # mixed with the background, and fewer than two pure pixels cannot tell full from empty.
 FEEDER_MIN_PIXELS = 4.0
@@ -140,14 +137,15 @@ def derive_params(cfg: dict) -> dict:
     arrived = param("approach_visible_feeder_position", "arrived", visible["arrived"])
     cruising = max(speed, visible_speed, param("move", "speed", MoveDrive.defaults["speed"]),
                    param("approach_full_feeders", "speed", ApproachFullFeedersDrive.defaults["speed"]))
+    seeing = feeder_range(world, robot["camera"])
     return {
         "structured_exploration": {
             "sequence": boundary_sequence(world),
             "reach_distance": reach,
             "follow_avoidance": follow_avoidance(robot, speed, param("approach_object", "max_turn", 2.5)),
         },
-        "low_energy": {"threshold": low_energy_threshold(robot, width, height, speed)},
-        "approach_full_feeders": {"max_distance": feeder_range(world, robot["camera"])},
+        "low_energy": {"threshold": low_energy_threshold(robot, seeing, cruising)},
+        "approach_full_feeders": {"max_distance": seeing},
         "approach_visible_feeder_position": {
             "landmark_radius": reach,
             "skirt": skirt_time(robot, visible_speed),
@@ -163,15 +161,16 @@ def settle_time(arrived, speed) -> float:
     return arrived / speed
 
 
-def low_energy_threshold(robot, width, height, speed) -> float:
-    """The energy left RETURN_AFTER of an exploration lap (the boundary, 2 (width + height),
-    at `speed`) after a full charge: the robot is then about a quarter lap past the feeder
-    it fed at, far enough not to be at it any more, near enough to be back well before the
-    lap would bring it there (a return across the arena costs far less than the energy
-    left, in every arena the robot can explore: a lap at most 80 s)."""
+def low_energy_threshold(robot, seeing, speed) -> float:
+    """The energy left a full charge once the robot, moving straight away at its cruising
+    `speed`, can have left the distance `seeing` at which it recognises the feeder
+    (approach_full_feeders.max_distance): until then a full feeder may still bring it back
+    by sight; from then on only the remembered position can. Measured on generated worlds
+    (docs/parameters.md), returning then beats returning a quarter lap after feeding: the
+    robot is back near the feeder as it refills, also in small arenas, where a quarter lap
+    brought it back after the refill; the arena's size does not enter."""
     per_second = robot["energy"]["decay_per_tick"] / robot["tick_period"]
-    lap = 2.0 * (width + height) / speed
-    return max(0.0, float(robot["energy"]["max"]) - RETURN_AFTER * lap * per_second)
+    return max(0.0, float(robot["energy"]["max"]) - seeing / speed * per_second)
 
 
 def follow_avoidance(robot, speed, max_turn) -> float:

@@ -56,9 +56,10 @@ structured_exploration:
   reach_width: 1.2            # ... or, without a position fix, when its panel spans this angle
   search_bearing: -1.2        # target not visible: turn right, as at a corner (clockwise sequence)
 
-# derived: low_energy.threshold - fires once a quarter of an exploration lap (the arena's
-#   boundary at structured_exploration.speed) has been spent since a feeding, from the
-#   robot's energy model (decay_per_tick / tick_period): 1.69 in the 1.5 m arena.
+# derived: low_energy.threshold - fires once the robot, at its cruising speed (the fastest
+#   forward speed of the layers), can have left the range at which it recognises the
+#   feeder (approach_full_feeders.max_distance) since a feeding, from the robot's energy
+#   model (decay_per_tick / tick_period): 1.82 in every arena (0.86 m at 0.12 m/s, 7.2 s).
 #   The feeder's refill time is a world property the strategy does not read.
 
 feeder_position_memory:
