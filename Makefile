@@ -30,7 +30,11 @@ test: $(STAMP)
 	$(PY) -m compileall -q src scripts
 	# Two workers (2 cores); each test module runs on a ROS domain of its own (test/conftest.py);
 	# loadgroup keeps test/test_determinism.py's busy loops on one worker.
-	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup --durations=15 $(ARGS)
+	$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadgroup -m "not serial" --durations=15 $(ARGS)
+	# Then the tests marked serial, alone: they clean Fast DDS's shared memory, which must not
+	# happen while another test's participant starts (schema_nodes/middleware.py). Status 5
+	# (ARGS selected none of them) is no failure here.
+	$(ROS_ENV) $(PY) -m pytest -m serial $(ARGS); rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ]
 
 bench: $(STAMP)
 	$(ROS_ENV) $(PY) scripts/bench.py all

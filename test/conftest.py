@@ -34,6 +34,22 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(_LO + 4 * (os.getpid() % _BLOCKS)))
 def pytest_configure(config):
     if _RANGE_ERROR:
         raise pytest.UsageError(_RANGE_ERROR)
+    _clean_shared_memory()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _clean_shared_memory()
+
+
+def _clean_shared_memory():
+    """Remove the Fast DDS shared-memory files of dead processes (schema_nodes.middleware):
+    before the tests, what earlier runs left (about 1700 such files made a run here fail to
+    open its ports); after them, what tests that SIGKILL left. Only in the controlling
+    process, before its workers start and after they end: never while a participant may
+    be starting."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        from schema_nodes import middleware
+        middleware.clean_shared_memory()
 
 
 # Compile (or load) the simulator's numba kernels once here, before any test starts a

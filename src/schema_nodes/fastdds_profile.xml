@@ -1,6 +1,8 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- The Fast DDS participant profile of every process of a run (schema_nodes/middleware.py):
-     UDPv4 only (no shared-memory transport), and unicast discovery announcements to the ports
+     UDPv4 instead of the built-in transports (under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+     rmw_fastrtps adds a shared-memory transport of its own after reading this; see
+     middleware.py), and unicast discovery announcements to the ports
      of participant ids 0-119 of the domain (its whole port range) instead of Fast DDS's
      default of the first few: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, discovery is
      unicast to these ports only, and per-node conflict hosting has 73 participants. -->

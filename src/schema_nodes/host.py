@@ -30,7 +30,7 @@ def watch_parent(parent: int) -> None:
     notices that too, unless the main thread is stuck in the middleware, where a Python
     signal handler never runs (SIGALRM's default action needs none). The thread itself
     needs Python's lock: a call stuck while holding it (seen in Fast DDS's shared-memory
-    transport, which runs no longer use) keeps it from running too."""
+    transport, which rmw_fastrtps adds under the LOCALHOST range) keeps it from running too."""
     def watch():
         while os.getppid() == parent:
             time.sleep(1.0)
