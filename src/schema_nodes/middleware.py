@@ -12,8 +12,10 @@ this package (through ``FASTRTPS_DEFAULT_PROFILES_FILE``), which changes two def
   next writer may wait on a mutex the dead process held (eProsima/Fast-DDS#6117); after
   about 1700 such files a fresh run here failed to open its ports ("RTPS_TRANSPORT_SHM
   Error: Failed init_port"). ``clean_shared_memory`` removes the files of dead processes
-  with Fast DDS's own ``fastdds shm clean``. The test suite runs it before and after its
-  tests; nothing runs it while other runs may be starting: a participant's lock file
+  with Fast DDS's own ``fastdds shm clean``: those whose lock files remain (a killed
+  process's). Port files left without their lock files it does not see; a participant
+  that opens such a port later takes it over (seen here). The test suite runs it before
+  and after its tests; nothing runs it while other runs may be starting: a participant's lock file
   exists for a moment before it is locked, and a clean in that moment would take a live
   participant's files.
 - **Discovery reaches every participant of the domain.** With the LOCALHOST range,
