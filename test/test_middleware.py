@@ -153,7 +153,7 @@ def _own(files, domain):
     shared by every domain)."""
     def domain_port(name):
         digits = name.rsplit("fastrtps_port", 1)[1]
-        return digits.isdigit() and int(digits) >= 7400 + 250 * domain
+        return digits.isdigit() and 7400 + 250 * domain <= int(digits) < 7400 + 250 * (domain + 1)
     return [f for f in files if ("fastrtps_port" not in f) or domain_port(f)]
 
 

@@ -15,9 +15,9 @@ this package (through ``FASTRTPS_DEFAULT_PROFILES_FILE``), which changes two def
   with Fast DDS's own ``fastdds shm clean``: those whose lock files remain (a killed
   process's). Port files left without their lock files it does not see; a participant
   that opens such a port later takes it over (seen here). The test suite runs it before
-  and after its tests; nothing runs it while other runs may be starting: a participant's lock file
-  exists for a moment before it is locked, and a clean in that moment would take a live
-  participant's files.
+  and after its tests; nothing runs it while other runs may be starting: a participant's
+  lock file exists for a moment before it is locked, and a clean in that moment would take
+  a live participant's files.
 - **Discovery reaches every participant of the domain.** With the LOCALHOST range,
   rmw_fastrtps discovers by unicast announcements to 127.0.0.1 only, at the ports of the
   first ``maxInitialPeersRange`` participant ids; participants beyond that range never
